@@ -1,0 +1,1 @@
+//! Dynamics algorithms (placeholder, being written).

@@ -1,0 +1,203 @@
+//! Error types of the library. Every variant names the file and the element (link, joint, row,
+//! column, scenario key) at fault, so that a message can be acted on without a debugger.
+
+use thiserror::Error;
+
+/// Why a URDF could not be turned into a [`crate::model::Model`].
+#[derive(Debug, Error)]
+pub enum ModelError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// Path of the file.
+        file: String,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The text is not well-formed XML.
+    #[error("{file}: malformed XML: {reason}")]
+    Xml {
+        /// Path of the file.
+        file: String,
+        /// What the XML parser said (with line and column).
+        reason: String,
+    },
+    /// urdf-rs refused the document.
+    #[error("{file}: invalid URDF: {reason}")]
+    Urdf {
+        /// Path of the file.
+        file: String,
+        /// What urdf-rs said.
+        reason: String,
+    },
+    /// A numeric attribute does not hold the expected count of finite numbers.
+    #[error("{file}: {element}: attribute `{attribute}` = \"{value}\": expected {expected}")]
+    BadNumber {
+        /// Path of the file.
+        file: String,
+        /// The element, e.g. `joint 'elbow' <origin>`.
+        element: String,
+        /// Attribute name.
+        attribute: String,
+        /// The raw text.
+        value: String,
+        /// What was expected, e.g. `3 finite numbers`.
+        expected: String,
+    },
+    /// Two links or two joints share a name.
+    #[error("{file}: duplicate {kind} name '{name}'")]
+    DuplicateName {
+        /// Path of the file.
+        file: String,
+        /// `link` or `joint`.
+        kind: &'static str,
+        /// The repeated name.
+        name: String,
+    },
+    /// A joint refers to a link that does not exist.
+    #[error("{file}: joint '{joint}': {role} link '{link}' does not exist")]
+    UnknownLink {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+        /// `parent` or `child`.
+        role: &'static str,
+        /// The missing link.
+        link: String,
+    },
+    /// A link is the child of two joints.
+    #[error("{file}: link '{link}' has two parent joints ('{first}' and '{second}')")]
+    TwoParents {
+        /// Path of the file.
+        file: String,
+        /// The link.
+        link: String,
+        /// First joint.
+        first: String,
+        /// Second joint.
+        second: String,
+    },
+    /// The joints form a closed loop.
+    #[error("{file}: kinematic loop through joint '{joint}' (URDF describes trees only)")]
+    KinematicLoop {
+        /// Path of the file.
+        file: String,
+        /// A joint on the loop.
+        joint: String,
+    },
+    /// There is not exactly one root link.
+    #[error("{file}: expected exactly one root link, found {}: {}", links.len(), links.join(", "))]
+    RootCount {
+        /// Path of the file.
+        file: String,
+        /// The links without a parent joint.
+        links: Vec<String>,
+    },
+    /// A joint type the dynamics does not support (floating, planar).
+    #[error("{file}: joint '{joint}': type '{kind}' is not supported (revolute, continuous, prismatic, fixed are)")]
+    UnsupportedJoint {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+        /// The type found.
+        kind: String,
+    },
+    /// A mimic joint whose leader is missing, fixed or itself a mimic follower.
+    #[error("{file}: joint '{joint}': <mimic joint='{leader}'>: {reason}")]
+    BadMimic {
+        /// Path of the file.
+        file: String,
+        /// The follower.
+        joint: String,
+        /// The named leader.
+        leader: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A joint axis of zero length.
+    #[error("{file}: joint '{joint}': <axis xyz> has zero length")]
+    ZeroAxis {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+    },
+    /// Joint limits with lower > upper.
+    #[error("{file}: joint '{joint}': <limit> lower {lower} > upper {upper}")]
+    BadLimits {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+        /// Lower limit.
+        lower: f64,
+        /// Upper limit.
+        upper: f64,
+    },
+    /// An inertia that is not physical (negative mass, not positive semi-definite, triangle
+    /// inequality broken). A warning unless strict mode is on; negative mass is always an error.
+    #[error("{file}: link '{link}': <inertial> is not physical: {reason}")]
+    InvalidInertia {
+        /// Path of the file.
+        file: String,
+        /// Link name.
+        link: String,
+        /// Why.
+        reason: String,
+    },
+    /// No independent moving joint.
+    #[error("{file}: robot has no moving joint (revolute, continuous or prismatic)")]
+    NoMovingJoint {
+        /// Path of the file.
+        file: String,
+    },
+    /// A moving joint whose subtree has no inertia about its axis: M(q) would be singular.
+    #[error("{file}: joint '{joint}': the links it moves have no mass or inertia about its axis (the mass matrix would be singular)")]
+    SingularSubtree {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+    },
+    /// `--lock JOINT=VALUE` names a joint that does not exist or is not a moving joint.
+    #[error("{file}: --lock {joint}: {reason}")]
+    BadLock {
+        /// Path of the file.
+        file: String,
+        /// The joint named.
+        joint: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A lookup by name that failed (frame, joint, parameter).
+#[derive(Debug, Error)]
+#[error("unknown {kind} '{name}' (known: {known})")]
+pub struct UnknownName {
+    /// What was looked up: `frame`, `joint`, `parameter`.
+    pub kind: &'static str,
+    /// The name given.
+    pub name: String,
+    /// The names that exist, comma-separated (possibly shortened).
+    pub known: String,
+}
+
+impl UnknownName {
+    /// Builds the error, listing at most 12 of the known names.
+    pub fn new<'a>(kind: &'static str, name: &str, known: impl Iterator<Item = &'a str>) -> Self {
+        let all: Vec<&str> = known.collect();
+        let mut list = all.iter().take(12).copied().collect::<Vec<_>>().join(", ");
+        if all.len() > 12 {
+            list.push_str(&format!(", ... ({} in all)", all.len()));
+        }
+        Self {
+            kind,
+            name: name.to_string(),
+            known: list,
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Joint log reader/writer (placeholder).

@@ -1,0 +1,40 @@
+//! # sensorless
+//!
+//! Sensorless force estimation and control for robot arms, after *"Observer Based Sensorless Force
+//! Control of Robot Manipulator"*: a disturbance observer on every joint turns the arm into a set of
+//! double integrators, an observer estimator with adaptive parameters predicts what the disturbance
+//! observer sees in free motion, and their difference is the external torque, mapped to a force at
+//! any frame through the Jacobian.
+//!
+//! The crate is layered, imports flowing one way:
+//!
+//! ```text
+//! cli -> scenario -> sim -> { observer, control } -> dynamics -> model -> spatial
+//! ```
+//!
+//! - [`spatial`]: 6-D motion/force algebra on stack types (`lin`/`ang` pairs of `Vector3`).
+//! - [`model`]: an immutable [`model::Model`] built once from a URDF.
+//! - [`dynamics`]: RNEA, CRBA, ABA, Jacobians, the joint-torque regressor and its momentum form,
+//!   all as functions over `(&Model, &mut Workspace, inputs, outputs)`.
+//! - [`observer`]: disturbance observer, observer estimator, force estimator, momentum observer.
+//! - [`control`], [`sim`], [`scenario`]: controllers, the simulated plant with parry contact, and
+//!   the scenario files that reproduce the paper's figures.
+//! - [`io`]: the joint-log format.
+//!
+//! Conventions are fixed once: 6-vectors flatten as `[linear; angular]`, inertial parameters per
+//! body are `m, mx, my, mz, ixx, ixy, iyy, ixz, iyz, izz` about the body frame origin (Pinocchio's
+//! order), forces act **on** the robot, SI units throughout.
+
+pub use nalgebra;
+
+pub mod error;
+pub mod spatial;
+pub mod model;
+pub mod dynamics;
+pub mod io;
+pub mod observer;
+pub mod control;
+pub mod sim;
+pub mod scenario;
+pub mod plot;
+pub mod cli;

@@ -1,0 +1,4 @@
+//! Observers: disturbance observer, observer estimator, force estimator, momentum observer.
+
+pub mod filter;
+pub mod noise;

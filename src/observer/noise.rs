@@ -1,0 +1,1 @@
+//! Velocity-noise estimation (placeholder).

@@ -1,0 +1,3 @@
+//! The simulated plant.
+
+pub mod contact;

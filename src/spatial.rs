@@ -1,0 +1,1 @@
+//! Spatial algebra (placeholder, being written).
