@@ -1,1 +1,571 @@
-//! SVG plots (placeholder).
+//! SVG figures: panels of time series stacked vertically, over plotters' SVG backend.
+//!
+//! Entry point: [`plot_panels`], which writes one SVG file holding one [`Panel`] per row, all
+//! sharing the x range, each with a title, labelled axes and a legend box. The paper's figures
+//! draw ground truth dotted and estimates solid: pick that per [`Series`] with [`LineStyle`].
+//!
+//! Robustness: non-finite points are skipped (the line is broken there rather than joined across
+//! the gap), a constant or empty series still gets a nonzero axis range, and series longer than
+//! [`MAX_POINTS`] are decimated so that a 10 kHz log does not make a 10 MB SVG.
+//!
+//! SVG only: text is written as SVG `<text>`, so no font files or font rendering are needed.
+
+use std::path::{Path, PathBuf};
+
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+use thiserror::Error;
+
+/// Series longer than this are decimated to at most this many points (every k-th point, plus the
+/// last one), which keeps a panel of several series well below 1 MB.
+pub const MAX_POINTS: usize = 4000;
+
+/// Width of the figure in pixels.
+const WIDTH: u32 = 1000;
+/// Height of one panel in pixels.
+const PANEL_HEIGHT: u32 = 320;
+/// Height of the figure title band in pixels.
+const TITLE_HEIGHT: u32 = 40;
+
+/// A qualitative palette (Tableau 10, first eight), distinguishable in print and for the common
+/// colour-vision deficiencies; [`Series::color_index`] wraps around it.
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// Why a figure could not be written.
+#[derive(Debug, Error)]
+pub enum PlotError {
+    /// [`plot_panels`] was given no panel.
+    #[error("{}: nothing to plot (no panels)", path.display())]
+    NoPanels {
+        /// The output file.
+        path: PathBuf,
+    },
+    /// A series has x and y of different lengths.
+    #[error(
+        "{}: panel '{panel}', series '{series}': x has {x_len} points but y has {y_len}",
+        path.display()
+    )]
+    LengthMismatch {
+        /// The output file.
+        path: PathBuf,
+        /// Title of the panel.
+        panel: String,
+        /// Label of the series.
+        series: String,
+        /// Length of `x`.
+        x_len: usize,
+        /// Length of `y`.
+        y_len: usize,
+    },
+    /// plotters failed while drawing.
+    #[error("{}: drawing failed: {reason}", path.display())]
+    Draw {
+        /// The output file.
+        path: PathBuf,
+        /// What plotters said.
+        reason: String,
+    },
+    /// The SVG could not be written.
+    #[error("{}: cannot write: {source}", path.display())]
+    Io {
+        /// The output file.
+        path: PathBuf,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// How a series' line is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LineStyle {
+    /// A continuous line (estimates, in the paper's figures).
+    #[default]
+    Solid,
+    /// Short dots (ground truth, in the paper's figures).
+    Dotted,
+    /// Dashes (references, e.g. a force set-point).
+    Dashed,
+}
+
+/// One curve: `y` against `x`, both in the units of the panel's axis labels.
+#[derive(Debug, Clone)]
+pub struct Series<'a> {
+    /// Legend text.
+    pub label: String,
+    /// Abscissae (usually time in s).
+    pub x: &'a [f64],
+    /// Ordinates; must have the same length as `x`.
+    pub y: &'a [f64],
+    /// Line pattern.
+    pub style: LineStyle,
+    /// Index into a fixed 8-colour palette (wraps around), so a quantity keeps its colour across
+    /// panels and figures (e.g. truth and estimate of `m2` both index 1).
+    pub color_index: usize,
+}
+
+/// One chart of the figure.
+#[derive(Debug, Clone)]
+pub struct Panel<'a> {
+    /// Caption above the chart.
+    pub title: String,
+    /// Y axis label, with units, e.g. `force (N)`.
+    pub y_label: String,
+    /// The curves, drawn in order (later on top).
+    pub series: Vec<Series<'a>>,
+}
+
+/// Writes one SVG figure with `panels` stacked vertically.
+///
+/// Every panel shares the x range (the finite extent of all series of all panels) and the x label
+/// `x_label`; its y range covers its own finite points with a 5 % margin. Each panel has a legend
+/// box in its upper-right corner.
+///
+/// # Errors
+///
+/// - [`PlotError::NoPanels`] for an empty `panels`;
+/// - [`PlotError::LengthMismatch`] when a series' `x` and `y` differ in length;
+/// - [`PlotError::Draw`] if plotters fails, [`PlotError::Io`] if the file cannot be written
+///   (e.g. its directory does not exist).
+///
+/// # Example
+///
+/// ```
+/// use sensorless::plot::{plot_panels, LineStyle, Panel, Series};
+///
+/// let t: Vec<f64> = (0..100).map(|i| i as f64 * 0.01).collect();
+/// let f: Vec<f64> = t.iter().map(|t| (5.0 * t).sin()).collect();
+/// let panel = Panel {
+///     title: "Contact force".into(),
+///     y_label: "force (N)".into(),
+///     series: vec![Series { label: "true".into(), x: &t, y: &f, style: LineStyle::Dotted, color_index: 0 }],
+/// };
+/// let path = std::env::temp_dir().join(format!("sensorless_doc_{}.svg", std::process::id()));
+/// plot_panels(&path, "Fig. 8", "time (s)", &[panel]).unwrap();
+/// assert!(std::fs::read_to_string(&path).unwrap().contains("Contact force"));
+/// std::fs::remove_file(&path).unwrap();
+/// ```
+pub fn plot_panels(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+) -> Result<(), PlotError> {
+    if panels.is_empty() {
+        return Err(PlotError::NoPanels {
+            path: path.to_path_buf(),
+        });
+    }
+    for panel in panels {
+        for s in &panel.series {
+            if s.x.len() != s.y.len() {
+                return Err(PlotError::LengthMismatch {
+                    path: path.to_path_buf(),
+                    panel: panel.title.clone(),
+                    series: s.label.clone(),
+                    x_len: s.x.len(),
+                    y_len: s.y.len(),
+                });
+            }
+        }
+    }
+
+    let x_range = padded_range(
+        panels
+            .iter()
+            .flat_map(|p| &p.series)
+            .flat_map(|s| s.x.iter().zip(s.y).filter(|(_, y)| y.is_finite()))
+            .map(|(x, _)| *x),
+        0.0,
+    );
+
+    // Render into memory and write the file ourselves: the backend's own file output reports I/O
+    // failures only as a drawing error, without the path.
+    let mut svg = String::new();
+    let height = TITLE_HEIGHT + PANEL_HEIGHT * panels.len() as u32;
+    draw(&mut svg, (WIDTH, height), title, x_label, x_range, panels).map_err(|reason| {
+        PlotError::Draw {
+            path: path.to_path_buf(),
+            reason,
+        }
+    })?;
+    std::fs::write(path, svg).map_err(|source| PlotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Draws the whole figure into `svg`; errors are plotters' messages.
+fn draw(
+    svg: &mut String,
+    size: (u32, u32),
+    title: &str,
+    x_label: &str,
+    x_range: (f64, f64),
+    panels: &[Panel],
+) -> Result<(), String> {
+    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let root = SVGBackend::with_string(svg, size).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let body = root.titled(title, ("sans-serif", 24)).map_err(err)?;
+    for (panel, area) in panels.iter().zip(body.split_evenly((panels.len(), 1))) {
+        let y_range = padded_range(
+            panel
+                .series
+                .iter()
+                .flat_map(|s| s.x.iter().zip(s.y).filter(|(x, _)| x.is_finite()))
+                .map(|(_, y)| *y),
+            0.05,
+        );
+        let mut chart = ChartBuilder::on(&area)
+            .caption(&panel.title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(panel.y_label.as_str())
+            .label_style(("sans-serif", 13))
+            // One light line between bold ones: the default ten crowd a 300 px panel.
+            .max_light_lines(1)
+            .draw()
+            .map_err(err)?;
+        for s in &panel.series {
+            draw_series(&mut chart, s).map_err(err)?;
+        }
+        if !panel.series.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws one series as one or more lines (split at non-finite points) and registers its legend
+/// entry once.
+fn draw_series(
+    chart: &mut Chart<'_, '_>,
+    s: &Series,
+) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+    let color = PALETTE[s.color_index % PALETTE.len()];
+    let shape = color.stroke_width(2);
+    let mut runs = finite_runs(s.x, s.y);
+    if runs.is_empty() {
+        // Keep the legend entry, so that a series which is all NaN is visibly empty, not missing.
+        runs.push(Vec::new());
+    }
+    for (i, run) in runs.into_iter().enumerate() {
+        let anno = match s.style {
+            LineStyle::Solid => chart.draw_series(LineSeries::new(run, shape))?,
+            // Dots: dash as long as the line is wide, so round-ish marks.
+            LineStyle::Dotted => chart.draw_series(DashedLineSeries::new(run, 2, 4, shape))?,
+            LineStyle::Dashed => chart.draw_series(DashedLineSeries::new(run, 8, 5, shape))?,
+        };
+        if i == 0 {
+            let style = s.style;
+            anno.label(s.label.as_str()).legend(move |(x, y)| {
+                let pts = vec![(x, y), (x + 24, y)];
+                let (size, gap) = match style {
+                    LineStyle::Solid => (24, 0),
+                    LineStyle::Dotted => (2, 4),
+                    LineStyle::Dashed => (8, 5),
+                };
+                DashedPathElement::new(pts, size, gap, shape)
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The points kept for drawing: every k-th index (k chosen so at most about [`MAX_POINTS`]
+/// remain) plus the last, split into runs of consecutive finite points.
+fn finite_runs(x: &[f64], y: &[f64]) -> Vec<Vec<(f64, f64)>> {
+    let n = x.len().min(y.len());
+    let stride = n.div_ceil(MAX_POINTS).max(1);
+    let mut runs = Vec::new();
+    let mut run = Vec::new();
+    let last = n.saturating_sub(1);
+    for i in (0..n).filter(|i| i % stride == 0 || *i == last) {
+        let (xi, yi) = (x[i], y[i]);
+        if xi.is_finite() && yi.is_finite() {
+            run.push((xi, yi));
+        } else if !run.is_empty() {
+            runs.push(std::mem::take(&mut run));
+        }
+    }
+    if !run.is_empty() {
+        runs.push(run);
+    }
+    runs
+}
+
+/// `[min, max]` of the finite values, widened by `margin` × span on each side; a constant set gets
+/// ±10 % of its magnitude (at least ±1), and an empty one `[0, 1]`.
+fn padded_range(values: impl Iterator<Item = f64>, margin: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        return (0.0, 1.0);
+    }
+    let span = hi - lo;
+    // Also catches a span that overflowed to infinity, or is below f64 resolution at this scale.
+    if !(span.is_finite() && span > 1e-12 * lo.abs().max(hi.abs())) {
+        let half = (0.1 * lo.abs().max(hi.abs())).max(1.0);
+        let mid = 0.5 * lo + 0.5 * hi;
+        return (mid - half, mid + half);
+    }
+    (lo - margin * span, hi + margin * span)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_svg(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!(
+            "sensorless_plot_{}_{}_{:?}.svg",
+            name,
+            std::process::id(),
+            std::thread::current().id()
+        ))
+    }
+
+    #[test]
+    fn writes_svg_with_labels_and_styles() {
+        let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.01).collect();
+        let truth: Vec<f64> = t.iter().map(|t| (2.0 * t).sin()).collect();
+        let est: Vec<f64> = t.iter().map(|t| (2.0 * t).sin() + 0.05 * t).collect();
+        let reference = vec![0.5; t.len()];
+        let panels = [
+            Panel {
+                title: "Force x".into(),
+                y_label: "f_x (N)".into(),
+                series: vec![
+                    Series {
+                        label: "true f_x".into(),
+                        x: &t,
+                        y: &truth,
+                        style: LineStyle::Dotted,
+                        color_index: 0,
+                    },
+                    Series {
+                        label: "estimated f_x".into(),
+                        x: &t,
+                        y: &est,
+                        style: LineStyle::Solid,
+                        color_index: 1,
+                    },
+                ],
+            },
+            Panel {
+                title: "Reference & <set-point>".into(),
+                y_label: "f_ref (N)".into(),
+                series: vec![Series {
+                    label: "f_ref".into(),
+                    x: &t,
+                    y: &reference,
+                    style: LineStyle::Dashed,
+                    color_index: 10,
+                }],
+            },
+        ];
+        let path = temp_svg("labels");
+        plot_panels(&path, "Fig. 8: force estimate", "time (s)", &panels).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(
+            svg.starts_with("<svg") || svg.starts_with("<?xml"),
+            "{}",
+            &svg[..80]
+        );
+        assert!(svg.trim_end().ends_with("</svg>"));
+        for label in [
+            "Fig. 8: force estimate",
+            "time (s)",
+            "Force x",
+            "f_x (N)",
+            "true f_x",
+            "estimated f_x",
+            "f_ref (N)",
+            // The SVG backend escapes markup in text.
+            "Reference &amp; &lt;set-point&gt;",
+        ] {
+            assert!(svg.contains(label), "missing label {label:?}");
+        }
+        // The solid series is one polyline, the dotted and dashed ones many short ones (the
+        // legend adds one sample line per series).
+        let strokes = |c: RGBColor| {
+            let stroke = format!("stroke=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
+            svg.lines()
+                .filter(|l| l.starts_with("<polyline") && l.contains(&stroke))
+                .count()
+        };
+        assert_eq!(strokes(PALETTE[1]), 2);
+        assert!(strokes(PALETTE[0]) > 100, "{} dots", strokes(PALETTE[0]));
+        // color_index 10 wraps around to palette entry 2.
+        assert!(strokes(PALETTE[2]) > 50, "{} dashes", strokes(PALETTE[2]));
+    }
+
+    #[test]
+    fn nan_and_constant_input_do_not_panic() {
+        let x = [0.0, 1.0, 2.0, f64::NAN, 4.0, 5.0];
+        let y = [1.0, f64::NAN, 1.0, 1.0, f64::INFINITY, 1.0];
+        let all_nan = [f64::NAN; 6];
+        let panels = [
+            Panel {
+                title: "gappy constant".into(),
+                y_label: "y (m)".into(),
+                series: vec![Series {
+                    label: "gappy".into(),
+                    x: &x,
+                    y: &y,
+                    style: LineStyle::Solid,
+                    color_index: 0,
+                }],
+            },
+            Panel {
+                title: "all missing".into(),
+                y_label: "z (m)".into(),
+                series: vec![Series {
+                    label: "nothing".into(),
+                    x: &x,
+                    y: &all_nan,
+                    style: LineStyle::Dotted,
+                    color_index: 1,
+                }],
+            },
+            Panel {
+                title: "empty".into(),
+                y_label: "w (m)".into(),
+                series: vec![],
+            },
+        ];
+        let path = temp_svg("nan");
+        plot_panels(&path, "robustness", "t (s)", &panels).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(svg.contains("gappy") && svg.contains("nothing"));
+        assert!(!svg.contains("NaN") && !svg.contains("inf"));
+    }
+
+    #[test]
+    fn long_series_are_decimated_below_a_megabyte() {
+        let n = 200_000;
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * 1e-4).collect();
+        let a: Vec<f64> = t.iter().map(|t| (7.0 * t).sin() * 12.345).collect();
+        let b: Vec<f64> = t.iter().map(|t| (3.0 * t).cos() * 6.789).collect();
+        let panels = [Panel {
+            title: "long".into(),
+            y_label: "q (rad)".into(),
+            series: vec![
+                Series {
+                    label: "a".into(),
+                    x: &t,
+                    y: &a,
+                    style: LineStyle::Solid,
+                    color_index: 0,
+                },
+                Series {
+                    label: "b".into(),
+                    x: &t,
+                    y: &b,
+                    style: LineStyle::Dotted,
+                    color_index: 1,
+                },
+            ],
+        }];
+        let path = temp_svg("long");
+        plot_panels(&path, "decimation", "t (s)", &panels).unwrap();
+        let bytes = std::fs::metadata(&path).unwrap().len();
+        std::fs::remove_file(&path).unwrap();
+        assert!(bytes < 1_000_000, "{bytes} bytes");
+        let runs = finite_runs(&t, &a);
+        assert_eq!(runs.len(), 1);
+        assert!(runs[0].len() <= MAX_POINTS + 1, "{}", runs[0].len());
+        // The last sample survives decimation, so the line reaches the end of the x range.
+        assert_eq!(runs[0].last().unwrap().0, t[n - 1]);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let x = [0.0, 1.0];
+        let y = [0.0];
+        let panel = Panel {
+            title: "p".into(),
+            y_label: "y".into(),
+            series: vec![Series {
+                label: "short".into(),
+                x: &x,
+                y: &y,
+                style: LineStyle::Solid,
+                color_index: 0,
+            }],
+        };
+        let path = temp_svg("err");
+        let e = plot_panels(&path, "t", "x", &[panel]).unwrap_err();
+        assert!(matches!(
+            e,
+            PlotError::LengthMismatch {
+                x_len: 2,
+                y_len: 1,
+                ..
+            }
+        ));
+        assert!(e.to_string().contains("short"));
+        assert!(matches!(
+            plot_panels(&path, "t", "x", &[]),
+            Err(PlotError::NoPanels { .. })
+        ));
+        let missing_dir = std::env::temp_dir()
+            .join(format!("sensorless_no_such_dir_{}", std::process::id()))
+            .join("f.svg");
+        let ok = Panel {
+            title: "p".into(),
+            y_label: "y".into(),
+            series: vec![],
+        };
+        assert!(matches!(
+            plot_panels(&missing_dir, "t", "x", &[ok]),
+            Err(PlotError::Io { .. })
+        ));
+    }
+
+    #[test]
+    fn ranges_have_margin_and_survive_degenerate_input() {
+        let (lo, hi) = padded_range([0.0, 10.0].into_iter(), 0.05);
+        assert!((lo + 0.5).abs() < 1e-12 && (hi - 10.5).abs() < 1e-12);
+        assert_eq!(padded_range([3.0, 3.0].into_iter(), 0.05), (2.0, 4.0));
+        assert_eq!(padded_range([100.0].into_iter(), 0.05), (90.0, 110.0));
+        assert_eq!(padded_range([f64::NAN].into_iter(), 0.05), (0.0, 1.0));
+        let (lo, hi) = padded_range([-f64::MAX, f64::MAX].into_iter(), 0.05);
+        assert!(lo.is_finite() && hi.is_finite() && lo < hi);
+    }
+}
