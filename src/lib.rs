@@ -27,14 +27,14 @@
 
 pub use nalgebra;
 
-pub mod error;
-pub mod spatial;
-pub mod model;
-pub mod dynamics;
-pub mod io;
-pub mod observer;
-pub mod control;
-pub mod sim;
-pub mod scenario;
-pub mod plot;
 pub mod cli;
+pub mod control;
+pub mod dynamics;
+pub mod error;
+pub mod io;
+pub mod model;
+pub mod observer;
+pub mod plot;
+pub mod scenario;
+pub mod sim;
+pub mod spatial;

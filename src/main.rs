@@ -1,3 +1,5 @@
+//! `sensorless`: the command-line tool. All the work is in the library (`sensorless::cli`).
+
 fn main() -> std::process::ExitCode {
-    std::process::ExitCode::SUCCESS
+    sensorless::cli::main()
 }

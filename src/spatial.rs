@@ -1,1 +1,491 @@
-//! Spatial algebra (placeholder, being written).
+//! Spatial (6-D) algebra on stack types.
+//!
+//! Conventions, fixed once for the whole crate:
+//! - A [`Motion`] (twist, spatial velocity or acceleration) and a [`Force`] (wrench) are pairs of
+//!   `Vector3` with named fields `lin` and `ang`, both expressed at the origin of a frame, in that
+//!   frame's axes. Flattened (Jacobian rows, wrench outputs, body regressor rows) the order is
+//!   **`[linear; angular]`**, as Pinocchio and force/torque sensors do.
+//! - A [`Transform`] is a **pose**: `parent_from_child` maps child coordinates to parent
+//!   coordinates, `x_parent = rot · x_child + trans`. Featherstone's `Xup` (parent → child
+//!   coordinate transform of motions) is its inverse action, [`Transform::inv_act_motion`].
+//! - A [`SpatialInertia`] is `(m, h = m·c, I_o)`, `I_o` the rotational inertia about the frame
+//!   origin (not the centre of mass), so that it is linear in the 10 inertial parameters.
+//!
+//! No 6×6 matrix is formed anywhere: every operation is a handful of 3-vector and 3×3 products.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+/// The skew-symmetric matrix `S(v)` with `S(v)·x = v × x`.
+#[inline]
+pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// `(v·v)·1 − v·vᵀ = S(v)ᵀS(v)`: the parallel-axis term (times a mass) of a point at `v`.
+#[inline]
+pub fn parallel_axis(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::from_diagonal_element(v.norm_squared()) - v * v.transpose()
+}
+
+/// A spatial motion vector (twist, velocity or acceleration) at a frame origin, in its axes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Motion {
+    /// Linear part: velocity of the body point at the frame origin (m/s, or m/s² for accelerations).
+    pub lin: Vector3<f64>,
+    /// Angular part (rad/s, rad/s²).
+    pub ang: Vector3<f64>,
+}
+
+/// A spatial force (wrench) at a frame origin, in its axes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Force {
+    /// Force (N).
+    pub lin: Vector3<f64>,
+    /// Moment about the frame origin (N m).
+    pub ang: Vector3<f64>,
+}
+
+impl Motion {
+    /// The zero motion.
+    pub const ZERO: Motion = Motion {
+        lin: Vector3::new(0.0, 0.0, 0.0),
+        ang: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    /// Builds a motion from its linear and angular parts.
+    #[inline]
+    pub fn new(lin: Vector3<f64>, ang: Vector3<f64>) -> Self {
+        Self { lin, ang }
+    }
+
+    /// `self ×ₘ m` (Featherstone's crm): the derivative of a motion `m` fixed in a body moving with
+    /// velocity `self`.
+    #[inline]
+    pub fn cross_motion(&self, m: &Motion) -> Motion {
+        Motion {
+            lin: self.ang.cross(&m.lin) + self.lin.cross(&m.ang),
+            ang: self.ang.cross(&m.ang),
+        }
+    }
+
+    /// `self ×* f` (Featherstone's crf = −crmᵀ): the derivative of a force `f` fixed in a body
+    /// moving with velocity `self`.
+    #[inline]
+    pub fn cross_force(&self, f: &Force) -> Force {
+        Force {
+            lin: self.ang.cross(&f.lin),
+            ang: self.ang.cross(&f.ang) + self.lin.cross(&f.lin),
+        }
+    }
+
+    /// The scaled motion `self · s`.
+    #[inline]
+    pub fn scale(&self, s: f64) -> Motion {
+        Motion {
+            lin: self.lin * s,
+            ang: self.ang * s,
+        }
+    }
+
+    /// `self + m`.
+    #[inline]
+    pub fn add(&self, m: &Motion) -> Motion {
+        Motion {
+            lin: self.lin + m.lin,
+            ang: self.ang + m.ang,
+        }
+    }
+
+    /// Power pairing `self · f` (W for a velocity and a wrench).
+    #[inline]
+    pub fn dot(&self, f: &Force) -> f64 {
+        self.lin.dot(&f.lin) + self.ang.dot(&f.ang)
+    }
+}
+
+impl Force {
+    /// The zero force.
+    pub const ZERO: Force = Force {
+        lin: Vector3::new(0.0, 0.0, 0.0),
+        ang: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    /// Builds a force from its linear (force) and angular (moment) parts.
+    #[inline]
+    pub fn new(lin: Vector3<f64>, ang: Vector3<f64>) -> Self {
+        Self { lin, ang }
+    }
+
+    /// `self + f`.
+    #[inline]
+    pub fn add(&self, f: &Force) -> Force {
+        Force {
+            lin: self.lin + f.lin,
+            ang: self.ang + f.ang,
+        }
+    }
+
+    /// `self − f`.
+    #[inline]
+    pub fn sub(&self, f: &Force) -> Force {
+        Force {
+            lin: self.lin - f.lin,
+            ang: self.ang - f.ang,
+        }
+    }
+
+    /// The scaled force `self · s`.
+    #[inline]
+    pub fn scale(&self, s: f64) -> Force {
+        Force {
+            lin: self.lin * s,
+            ang: self.ang * s,
+        }
+    }
+}
+
+/// A rigid transform used as a pose: `x_parent = rot · x_child + trans`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transform {
+    /// Rotation, child axes → parent axes.
+    pub rot: Matrix3<f64>,
+    /// Position of the child origin in the parent frame.
+    pub trans: Vector3<f64>,
+}
+
+impl Default for Transform {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+impl Transform {
+    /// The identity pose.
+    pub const IDENTITY: Transform = Transform {
+        rot: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        trans: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    /// Builds a pose from a rotation and a translation.
+    #[inline]
+    pub fn new(rot: Matrix3<f64>, trans: Vector3<f64>) -> Self {
+        Self { rot, trans }
+    }
+
+    /// A pose from URDF `<origin xyz rpy>`: `rpy` are fixed-axis X-Y-Z angles (roll about x, then
+    /// pitch about y, then yaw about z, all about the parent's axes), i.e. `R = Rz(y)·Ry(p)·Rx(r)`.
+    pub fn from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Self {
+        let rot = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])
+            .to_rotation_matrix()
+            .into_inner();
+        Self {
+            rot,
+            trans: Vector3::new(xyz[0], xyz[1], xyz[2]),
+        }
+    }
+
+    /// A pure rotation of `angle` about the unit `axis` (Rodrigues).
+    #[inline]
+    pub fn rotation_about(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
+        let (s, c) = angle.sin_cos();
+        let k = skew(axis);
+        Matrix3::identity() + k * s + k * k * (1.0 - c)
+    }
+
+    /// Composition `self ∘ other`: if `self` is `a_from_b` and `other` is `b_from_c`, the result is
+    /// `a_from_c`.
+    #[inline]
+    pub fn compose(&self, other: &Transform) -> Transform {
+        Transform {
+            rot: self.rot * other.rot,
+            trans: self.rot * other.trans + self.trans,
+        }
+    }
+
+    /// The inverse pose.
+    #[inline]
+    pub fn inverse(&self) -> Transform {
+        let rt = self.rot.transpose();
+        Transform {
+            rot: rt,
+            trans: -(rt * self.trans),
+        }
+    }
+
+    /// Maps a point from child to parent coordinates.
+    #[inline]
+    pub fn act_point(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rot * p + self.trans
+    }
+
+    /// A motion at the child origin (child axes) → the same motion at the parent origin (parent axes).
+    #[inline]
+    pub fn act_motion(&self, m: &Motion) -> Motion {
+        let ang = self.rot * m.ang;
+        Motion {
+            lin: self.rot * m.lin + self.trans.cross(&ang),
+            ang,
+        }
+    }
+
+    /// A motion at the parent origin (parent axes) → at the child origin (child axes)
+    /// (Featherstone's `Xup · m`).
+    #[inline]
+    pub fn inv_act_motion(&self, m: &Motion) -> Motion {
+        let rt = self.rot.transpose();
+        Motion {
+            lin: rt * (m.lin - self.trans.cross(&m.ang)),
+            ang: rt * m.ang,
+        }
+    }
+
+    /// A force at the child origin (child axes) → the same force at the parent origin (parent axes)
+    /// (Featherstone's `Xupᵀ · f`).
+    #[inline]
+    pub fn act_force(&self, f: &Force) -> Force {
+        let lin = self.rot * f.lin;
+        Force {
+            lin,
+            ang: self.rot * f.ang + self.trans.cross(&lin),
+        }
+    }
+
+    /// A force at the parent origin (parent axes) → at the child origin (child axes).
+    #[inline]
+    pub fn inv_act_force(&self, f: &Force) -> Force {
+        let rt = self.rot.transpose();
+        Force {
+            lin: rt * f.lin,
+            ang: rt * (f.ang - self.trans.cross(&f.lin)),
+        }
+    }
+
+    /// The rotation as a nalgebra `Rotation3` (for users of nalgebra's geometry types).
+    pub fn rotation(&self) -> Rotation3<f64> {
+        Rotation3::from_matrix_unchecked(self.rot)
+    }
+}
+
+/// A rigid body's spatial inertia about a frame origin: mass, first moment `h = m·c`, and the
+/// rotational inertia `I_o` about the origin (`I_o = I_com + m·S(c)ᵀS(c)`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpatialInertia {
+    /// Mass (kg).
+    pub mass: f64,
+    /// First moment of mass `m·c` (kg m), `c` the centre of mass.
+    pub h: Vector3<f64>,
+    /// Rotational inertia about the frame origin (kg m²), symmetric.
+    pub inertia: Matrix3<f64>,
+}
+
+impl Default for SpatialInertia {
+    fn default() -> Self {
+        Self::ZERO
+    }
+}
+
+/// Number of inertial parameters per body.
+pub const PARAMS_PER_BODY: usize = 10;
+
+impl SpatialInertia {
+    /// The inertia of nothing.
+    pub const ZERO: SpatialInertia = SpatialInertia {
+        mass: 0.0,
+        h: Vector3::new(0.0, 0.0, 0.0),
+        inertia: Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    };
+
+    /// From mass, centre of mass `com` and inertia `i_com` about the COM (all in the frame's axes).
+    pub fn from_com(mass: f64, com: &Vector3<f64>, i_com: &Matrix3<f64>) -> Self {
+        Self {
+            mass,
+            h: com * mass,
+            inertia: i_com + parallel_axis(com) * mass,
+        }
+    }
+
+    /// The centre of mass (the origin for a massless body).
+    pub fn com(&self) -> Vector3<f64> {
+        if self.mass > 0.0 {
+            self.h / self.mass
+        } else {
+            Vector3::zeros()
+        }
+    }
+
+    /// The rotational inertia about the centre of mass.
+    pub fn inertia_about_com(&self) -> Matrix3<f64> {
+        if self.mass > 0.0 {
+            self.inertia - parallel_axis(&self.h) / self.mass
+        } else {
+            self.inertia
+        }
+    }
+
+    /// Momentum `I·v` of a body moving with `v` (linear momentum, angular momentum about the origin).
+    #[inline]
+    pub fn mul_motion(&self, v: &Motion) -> Force {
+        Force {
+            lin: v.lin * self.mass - self.h.cross(&v.ang),
+            ang: self.inertia * v.ang + self.h.cross(&v.lin),
+        }
+    }
+
+    /// `self + other` (both about the same origin, same axes).
+    #[inline]
+    pub fn add(&self, other: &SpatialInertia) -> SpatialInertia {
+        SpatialInertia {
+            mass: self.mass + other.mass,
+            h: self.h + other.h,
+            inertia: self.inertia + other.inertia,
+        }
+    }
+
+    /// The same inertia seen from the parent frame of `parent_from_self` (about the parent origin,
+    /// in parent axes): rotation, then the parallel-axis shift, without dividing by the mass.
+    pub fn transformed(&self, parent_from_self: &Transform) -> SpatialInertia {
+        let r = &parent_from_self.rot;
+        let p = &parent_from_self.trans;
+        let h_rot = r * self.h;
+        // m·K(Rc + p) − m·K(Rc), K(x) = (x·x)1 − x xᵀ, written with h = m·c so m = 0 is fine.
+        let shift = Matrix3::from_diagonal_element(2.0 * h_rot.dot(p) + self.mass * p.dot(p))
+            - (h_rot * p.transpose() + p * h_rot.transpose() + p * p.transpose() * self.mass);
+        SpatialInertia {
+            mass: self.mass,
+            h: h_rot + p * self.mass,
+            inertia: r * self.inertia * r.transpose() + shift,
+        }
+    }
+
+    /// The 10 parameters `[m, mx, my, mz, ixx, ixy, iyy, ixz, iyz, izz]` (Pinocchio's order).
+    pub fn to_params(&self) -> [f64; PARAMS_PER_BODY] {
+        let i = &self.inertia;
+        [
+            self.mass,
+            self.h.x,
+            self.h.y,
+            self.h.z,
+            i[(0, 0)],
+            i[(0, 1)],
+            i[(1, 1)],
+            i[(0, 2)],
+            i[(1, 2)],
+            i[(2, 2)],
+        ]
+    }
+
+    /// Inverse of [`SpatialInertia::to_params`].
+    pub fn from_params(p: &[f64]) -> SpatialInertia {
+        SpatialInertia {
+            mass: p[0],
+            h: Vector3::new(p[1], p[2], p[3]),
+            inertia: Matrix3::new(p[4], p[5], p[7], p[5], p[6], p[8], p[7], p[8], p[9]),
+        }
+    }
+
+    /// Whether this is a physical rigid body: `m > 0`, the inertia about the COM positive
+    /// semi-definite and its principal moments satisfying the triangle inequalities
+    /// (`I_a + I_b ≥ I_c`). Returns the reason when not.
+    pub fn physical_check(&self, tol: f64) -> Result<(), String> {
+        physical_check_com(self.mass, &self.inertia_about_com(), tol)
+    }
+}
+
+/// The physical-consistency check of a body given by its mass and inertia about the COM.
+/// `tol` is a relative tolerance on the principal moments.
+pub fn physical_check_com(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> Result<(), String> {
+    if !mass.is_finite() || mass <= 0.0 {
+        return Err(format!("mass {mass} is not positive"));
+    }
+    let sym = (i_com + i_com.transpose()) * 0.5;
+    let eig = sym.symmetric_eigenvalues();
+    let scale = eig.iter().fold(0.0f64, |a, &b| a.max(b.abs())).max(1e-12);
+    let (a, b, c) = (eig[0], eig[1], eig[2]);
+    if a.min(b).min(c) < -tol * scale {
+        return Err(format!(
+            "inertia about the COM is not positive semi-definite (principal moments {a:.6e}, {b:.6e}, {c:.6e})"
+        ));
+    }
+    for (x, y, z) in [(a, b, c), (b, c, a), (c, a, b)] {
+        if x + y < z - tol * scale {
+            return Err(format!(
+                "principal moments {a:.6e}, {b:.6e}, {c:.6e} break the triangle inequality"
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn sample_transform() -> Transform {
+        Transform::from_xyz_rpy([0.3, -0.2, 0.5], [0.4, -0.7, 1.1])
+    }
+
+    #[test]
+    fn rpy_is_fixed_axis_xyz() {
+        let t = Transform::from_xyz_rpy([0.0; 3], [0.4, -0.7, 1.1]);
+        let rx = Transform::rotation_about(&Vector3::x(), 0.4);
+        let ry = Transform::rotation_about(&Vector3::y(), -0.7);
+        let rz = Transform::rotation_about(&Vector3::z(), 1.1);
+        assert_relative_eq!(t.rot, rz * ry * rx, epsilon = 1e-14);
+    }
+
+    #[test]
+    fn motion_and_force_transforms_preserve_power() {
+        let x = sample_transform();
+        let v = Motion::new(Vector3::new(0.1, 0.2, -0.3), Vector3::new(1.0, -2.0, 0.5));
+        let f = Force::new(Vector3::new(3.0, -1.0, 2.0), Vector3::new(0.2, 0.4, -0.6));
+        // v given in child coordinates, f in parent coordinates: power is frame-independent.
+        let p_child = v.dot(&x.inv_act_force(&f));
+        let p_parent = x.act_motion(&v).dot(&f);
+        assert_relative_eq!(p_child, p_parent, epsilon = 1e-12);
+        let back = x.inv_act_motion(&x.act_motion(&v));
+        assert_relative_eq!(back.lin, v.lin, epsilon = 1e-12);
+        assert_relative_eq!(back.ang, v.ang, epsilon = 1e-12);
+        let fb = x.inv_act_force(&x.act_force(&f));
+        assert_relative_eq!(fb.ang, f.ang, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn cross_force_is_minus_transpose_of_cross_motion() {
+        let v = Motion::new(Vector3::new(0.1, 0.2, -0.3), Vector3::new(1.0, -2.0, 0.5));
+        let m = Motion::new(Vector3::new(-0.4, 0.7, 0.1), Vector3::new(0.3, 0.2, -0.9));
+        let f = Force::new(Vector3::new(3.0, -1.0, 2.0), Vector3::new(0.2, 0.4, -0.6));
+        assert_relative_eq!(
+            v.cross_motion(&m).dot(&f),
+            -m.dot(&v.cross_force(&f)),
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn inertia_transform_matches_momentum_transform() {
+        // h_parent = X*·(I·(X⁻¹ v)) must equal I_parent · v for any v.
+        let x = sample_transform();
+        let i_com = Matrix3::new(0.3, 0.01, -0.02, 0.01, 0.2, 0.03, -0.02, 0.03, 0.25);
+        let body = SpatialInertia::from_com(2.5, &Vector3::new(0.1, -0.05, 0.2), &i_com);
+        let v = Motion::new(Vector3::new(0.1, 0.2, -0.3), Vector3::new(1.0, -2.0, 0.5));
+        let expected = x.act_force(&body.mul_motion(&x.inv_act_motion(&v)));
+        let got = body.transformed(&x).mul_motion(&v);
+        assert_relative_eq!(got.lin, expected.lin, epsilon = 1e-12);
+        assert_relative_eq!(got.ang, expected.ang, epsilon = 1e-12);
+        let round = SpatialInertia::from_params(&body.to_params());
+        assert_relative_eq!(round.inertia, body.inertia, epsilon = 0.0);
+        assert_relative_eq!(body.inertia_about_com(), i_com, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn physical_check_catches_triangle_inequality() {
+        let ok = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.5));
+        assert!(physical_check_com(1.0, &ok, 1e-9).is_ok());
+        let bad = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 3.0));
+        assert!(physical_check_com(1.0, &bad, 1e-9).is_err());
+        assert!(physical_check_com(-1.0, &ok, 1e-9).is_err());
+        let neg = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, 1.0));
+        assert!(physical_check_com(1.0, &neg, 1e-9).is_err());
+    }
+}

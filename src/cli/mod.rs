@@ -1,1 +1,211 @@
-//! Command-line interface (placeholder).
+//! The command-line interface (`sensorless inspect | eval | estimate | identify | simulate |
+//! bench`), as `../shared/interfaces.md` fixes it. The binary only calls [`main`]; each command
+//! lives in its own file and uses the library's public API.
+//!
+//! Exit codes: 0 success, 2 bad usage or bad input (the message names the file and the element,
+//! row or column at fault), 1 anything else.
+
+mod eval;
+mod inspect;
+
+use crate::model::{BuildOptions, Model};
+use clap::{Args, Parser, Subcommand};
+use nalgebra::Vector3;
+use std::process::ExitCode;
+
+/// An error of a command, with its exit code.
+#[derive(Debug)]
+pub enum CliError {
+    /// Bad usage or bad input: exit code 2.
+    Input(String),
+    /// Anything else: exit code 1.
+    Failure(String),
+}
+
+impl CliError {
+    /// A bad-input error from anything displayable.
+    pub fn input(e: impl std::fmt::Display) -> Self {
+        CliError::Input(e.to_string())
+    }
+
+    /// A runtime failure from anything displayable.
+    pub fn failure(e: impl std::fmt::Display) -> Self {
+        CliError::Failure(e.to_string())
+    }
+}
+
+/// Result of a command.
+pub type CliResult = Result<(), CliError>;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "sensorless",
+    version,
+    about = "Sensorless force estimation and control for robot arms, from URDF and joint logs"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Summarise a URDF model: joints, links, masses, frames, base parameters.
+    Inspect(inspect::InspectArgs),
+    /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
+    Eval(eval::EvalArgs),
+}
+
+/// Options shared by every command that reads a URDF.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ModelArgs {
+    /// Lock a moving joint at a value (repeatable), e.g. `--lock panda_finger_joint1=0`.
+    #[arg(long = "lock", value_name = "JOINT=VALUE", allow_hyphen_values = true)]
+    pub lock: Vec<String>,
+    /// Gravity vector in the root frame (m/s²).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    pub gravity: Option<String>,
+    /// Remove joint friction from the model (its terms and regressor columns).
+    #[arg(long)]
+    pub no_friction: bool,
+    /// Treat non-physical inertias as errors instead of warnings.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+impl ModelArgs {
+    /// The build options these flags describe.
+    pub fn build_options(&self) -> Result<BuildOptions, CliError> {
+        let mut opts = BuildOptions {
+            friction: !self.no_friction,
+            strict: self.strict,
+            ..Default::default()
+        };
+        for l in &self.lock {
+            let (name, value) = l
+                .split_once('=')
+                .ok_or_else(|| CliError::Input(format!("--lock {l}: expected JOINT=VALUE")))?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
+                .ok_or_else(|| {
+                    CliError::Input(format!("--lock {l}: '{value}' is not a finite number"))
+                })?;
+            opts.locks.push((name.trim().to_string(), v));
+        }
+        if let Some(g) = &self.gravity {
+            let v = parse_vector(g, "--gravity")?;
+            if v.len() != 3 {
+                return Err(CliError::Input(format!(
+                    "--gravity {g}: expected 3 numbers X,Y,Z"
+                )));
+            }
+            opts.gravity = Vector3::new(v[0], v[1], v[2]);
+        }
+        Ok(opts)
+    }
+
+    /// Loads the model at `path` with these options, printing its warnings on stderr.
+    pub fn load(&self, path: &str) -> Result<Model, CliError> {
+        let opts = self.build_options()?;
+        let model = Model::from_urdf_file(path, &opts).map_err(CliError::input)?;
+        for w in &model.warnings {
+            eprintln!("warning: {w}");
+        }
+        Ok(model)
+    }
+}
+
+/// Parses a comma-separated list of finite numbers (`-0.3,0.5`).
+pub fn parse_vector(text: &str, what: &str) -> Result<Vec<f64>, CliError> {
+    text.split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    CliError::Input(format!(
+                        "{what} {text}: '{}' is not a finite number",
+                        t.trim()
+                    ))
+                })
+        })
+        .collect()
+}
+
+/// Parses a vector option that must have `n` entries (one per coordinate), naming the joints.
+pub fn parse_joint_vector(
+    text: Option<&str>,
+    what: &str,
+    model: &Model,
+) -> Result<Vec<f64>, CliError> {
+    let n = model.dof();
+    match text {
+        None => Ok(vec![0.0; n]),
+        Some(t) => {
+            let v = parse_vector(t, what)?;
+            if v.len() != n {
+                return Err(CliError::Input(format!(
+                    "{what} {t}: expected {n} values (joints {}), got {}",
+                    model.coord_names().join(", "),
+                    v.len()
+                )));
+            }
+            Ok(v)
+        }
+    }
+}
+
+/// Runs the command line; returns the process exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let result = match cli.command {
+        Command::Inspect(a) => inspect::run(&a),
+        Command::Eval(a) => eval::run(&a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError::Input(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(2)
+        }
+        Err(CliError::Failure(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Writes a JSON value to stdout, pretty-printed.
+pub(crate) fn print_json(v: &serde_json::Value) -> CliResult {
+    let mut s = serde_json::to_string_pretty(v).map_err(CliError::failure)?;
+    s.push('\n');
+    emit(&s);
+    Ok(())
+}
+
+/// Writes text to stdout; a closed pipe (`| head`) is not an error worth a panic.
+pub(crate) fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
+}
+
+/// A matrix as a JSON array of rows.
+pub(crate) fn matrix_json(m: &nalgebra::DMatrix<f64>) -> serde_json::Value {
+    serde_json::Value::Array(
+        (0..m.nrows())
+            .map(|r| serde_json::json!(m.row(r).iter().cloned().collect::<Vec<f64>>()))
+            .collect(),
+    )
+}

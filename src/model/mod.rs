@@ -1,1 +1,395 @@
-//! Robot model (placeholder, being written).
+//! The robot model: immutable, validated, built once from a URDF.
+//!
+//! Entry points: [`Model::from_urdf_file`], [`Model::from_urdf_str`] (with [`BuildOptions`] for
+//! `--lock`, gravity, friction), then lookups [`Model::frame_id`], [`Model::coord_index`].
+//!
+//! Structure (spatial_v2 style):
+//! - **bodies** are the links moved by a revolute, continuous or prismatic joint (every link fixed
+//!   to one of them merged in), in depth-first order from the root with `parent[i] < i`;
+//! - **coordinates** are the independent moving joints. A `<mimic>` follower is a body of its own
+//!   driven by its leader's coordinate, `q_body = multiplier·q_leader + offset`;
+//! - **frames** are every URDF link, each attached to a body (or to the fixed base) by a constant
+//!   placement.
+//!
+//! # Example
+//! ```
+//! use sensorless::model::{Model, BuildOptions};
+//! let urdf = r#"<robot name="pendulum">
+//!   <link name="base"/>
+//!   <link name="arm"><inertial><origin xyz="0 0 -0.5"/><mass value="2"/>
+//!     <inertia ixx="0.1" iyy="0.1" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+//!   <joint name="hinge" type="continuous"><parent link="base"/><child link="arm"/>
+//!     <axis xyz="1 0 0"/></joint>
+//! </robot>"#;
+//! let model = Model::from_urdf_str(urdf, "pendulum.urdf", &BuildOptions::default()).unwrap();
+//! assert_eq!(model.dof(), 1);
+//! assert_eq!(model.frame_id("arm").unwrap(), 1);
+//! assert!((model.bodies[0].inertia.mass - 2.0).abs() < 1e-12);
+//! ```
+
+mod urdf;
+
+pub use urdf::BuildOptions;
+
+use crate::error::{ModelError, UnknownName};
+use crate::spatial::{Motion, SpatialInertia, Transform, PARAMS_PER_BODY};
+use nalgebra::{DVector, Vector3};
+
+/// Kind of a moving joint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about the axis (URDF `revolute` or `continuous`).
+    Revolute,
+    /// Translation along the axis.
+    Prismatic,
+}
+
+/// How a joint's axis lies in its frame: axis-aligned joints take a cheaper path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AxisKind {
+    /// ±x.
+    X,
+    /// ±y.
+    Y,
+    /// ±z.
+    Z,
+    /// Any other unit vector.
+    General,
+}
+
+/// A moving body: a link moved by a joint, with every link fixed to it merged in.
+#[derive(Clone, Debug)]
+pub struct Body {
+    /// Name of the URDF link (the joint's child).
+    pub name: String,
+    /// Name of the URDF joint that moves it.
+    pub joint_name: String,
+    /// Name of that joint's URDF parent link.
+    pub parent_link: String,
+    /// Parent body (`None`: the fixed base).
+    pub parent: Option<usize>,
+    /// Pose of the joint frame (= this body's frame at q = 0) in the parent body's frame.
+    pub parent_from_joint: Transform,
+    /// Joint kind.
+    pub kind: JointKind,
+    /// Unit joint axis in the body frame.
+    pub axis: Vector3<f64>,
+    /// Axis classification (for axis-specialised code).
+    pub axis_kind: AxisKind,
+    /// Inertia about the body frame origin, in body axes (merged).
+    pub inertia: SpatialInertia,
+    /// Coordinate that drives this body.
+    pub coord: usize,
+    /// `q_body = multiplier·q[coord] + offset` (1 and 0 unless a mimic follower).
+    pub multiplier: f64,
+    /// See `multiplier`.
+    pub offset: f64,
+}
+
+impl Body {
+    /// The motion subspace `S` (unit twist of the joint) in the body frame.
+    #[inline]
+    pub fn subspace(&self) -> Motion {
+        match self.kind {
+            JointKind::Revolute => Motion::new(Vector3::zeros(), self.axis),
+            JointKind::Prismatic => Motion::new(self.axis, Vector3::zeros()),
+        }
+    }
+
+    /// Whether this body is a mimic follower.
+    pub fn is_mimic(&self) -> bool {
+        self.multiplier != 1.0 || self.offset != 0.0
+    }
+}
+
+/// An independent joint coordinate.
+#[derive(Clone, Debug)]
+pub struct Coordinate {
+    /// URDF joint name.
+    pub name: String,
+    /// The body moved directly by this joint (its leader body).
+    pub body: usize,
+    /// Joint kind.
+    pub kind: JointKind,
+    /// `continuous` in the URDF (angle wraps, no limits).
+    pub continuous: bool,
+    /// Lower limit (`None`: unlimited).
+    pub lower: Option<f64>,
+    /// Upper limit (`None`: unlimited).
+    pub upper: Option<f64>,
+    /// Viscous friction `fv` (N m s/rad or N s/m), URDF `<dynamics damping>`.
+    pub viscous: f64,
+    /// Coulomb friction `fc` (N m or N), URDF `<dynamics friction>`.
+    pub coulomb: f64,
+    /// Reflected rotor inertia (armature), from `drake:rotor_inertia` × `drake:gear_ratio`².
+    pub armature: Option<f64>,
+}
+
+/// A named frame: every URDF link.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Link name.
+    pub name: String,
+    /// Body it is attached to (`None`: the fixed base).
+    pub body: Option<usize>,
+    /// Its pose in that body's frame.
+    pub placement: Transform,
+    /// Number of joints (fixed included) between it and the root link.
+    pub depth: usize,
+}
+
+/// A URDF link as written (for `inspect`).
+#[derive(Clone, Debug)]
+pub struct LinkInfo {
+    /// Link name.
+    pub name: String,
+    /// Mass from `<inertial>` (0 when absent).
+    pub mass: f64,
+    /// Centre of mass in the link frame.
+    pub com: Vector3<f64>,
+}
+
+/// The immutable robot model. See the [module docs](self).
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// `<robot name>`.
+    pub name: String,
+    /// File it was read from (for messages).
+    pub file: String,
+    /// Moving bodies in topological order (`parent[i] < i`).
+    pub bodies: Vec<Body>,
+    /// Independent coordinates, depth-first from the root.
+    pub coords: Vec<Coordinate>,
+    /// Every URDF link as a frame, in URDF file order.
+    pub frames: Vec<Frame>,
+    /// Links as written in the URDF, in file order.
+    pub links: Vec<LinkInfo>,
+    /// Gravity in the root frame (m/s²).
+    pub gravity: Vector3<f64>,
+    /// Whether joint friction (viscous + Coulomb) is part of the dynamics and of the regressor.
+    pub friction: bool,
+    /// Velocity scale of the smoothed Coulomb sign `tanh(q̇/ε)` (rad/s or m/s).
+    pub coulomb_smoothing: f64,
+    /// Non-fatal findings (non-physical inertias, missing limits), one line each.
+    pub warnings: Vec<String>,
+}
+
+impl Model {
+    /// Reads and builds a model from a URDF file.
+    ///
+    /// # Errors
+    /// [`ModelError`] naming the file and the element at fault.
+    pub fn from_urdf_file(path: &str, opts: &BuildOptions) -> Result<Model, ModelError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+            file: path.to_string(),
+            source,
+        })?;
+        Self::from_urdf_str(&text, path, opts)
+    }
+
+    /// Builds a model from URDF text; `file` names it in messages.
+    ///
+    /// # Errors
+    /// [`ModelError`] naming the file and the element at fault.
+    pub fn from_urdf_str(text: &str, file: &str, opts: &BuildOptions) -> Result<Model, ModelError> {
+        urdf::build(text, file, opts)
+    }
+
+    /// Number of independent coordinates.
+    #[inline]
+    pub fn dof(&self) -> usize {
+        self.coords.len()
+    }
+
+    /// Number of moving bodies (≥ dof: mimic followers are bodies too).
+    #[inline]
+    pub fn nbodies(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// Number of parameters of the full parameter vector π: 10 per body, then `fv, fc` per
+    /// coordinate when friction is on, then one armature per coordinate that has one.
+    pub fn nparams(&self) -> usize {
+        PARAMS_PER_BODY * self.nbodies() + self.nfriction_params() + self.narmature()
+    }
+
+    /// Number of friction parameters (2 per coordinate, or 0 with friction off).
+    pub fn nfriction_params(&self) -> usize {
+        if self.friction {
+            2 * self.dof()
+        } else {
+            0
+        }
+    }
+
+    /// Number of coordinates with an armature parameter.
+    pub fn narmature(&self) -> usize {
+        self.coords.iter().filter(|c| c.armature.is_some()).count()
+    }
+
+    /// Index of the first friction parameter in π.
+    pub fn friction_offset(&self) -> usize {
+        PARAMS_PER_BODY * self.nbodies()
+    }
+
+    /// The full parameter vector π of this model (see [`Model::nparams`] for the layout).
+    pub fn params(&self) -> DVector<f64> {
+        let mut p = DVector::zeros(self.nparams());
+        for (i, b) in self.bodies.iter().enumerate() {
+            p.rows_mut(PARAMS_PER_BODY * i, PARAMS_PER_BODY)
+                .copy_from_slice(&b.inertia.to_params());
+        }
+        let mut k = self.friction_offset();
+        if self.friction {
+            for c in &self.coords {
+                p[k] = c.viscous;
+                p[k + 1] = c.coulomb;
+                k += 2;
+            }
+        }
+        for c in &self.coords {
+            if let Some(a) = c.armature {
+                p[k] = a;
+                k += 1;
+            }
+        }
+        p
+    }
+
+    /// Names of the parameters of π, as interfaces.md fixes them (`link.m`, `joint.fv`, ...).
+    pub fn param_names(&self) -> Vec<String> {
+        const SUFFIX: [&str; PARAMS_PER_BODY] = [
+            "m", "mx", "my", "mz", "ixx", "ixy", "iyy", "ixz", "iyz", "izz",
+        ];
+        let mut names = Vec::with_capacity(self.nparams());
+        for b in &self.bodies {
+            for s in SUFFIX {
+                names.push(format!("{}.{}", b.name, s));
+            }
+        }
+        if self.friction {
+            for c in &self.coords {
+                names.push(format!("{}.fv", c.name));
+                names.push(format!("{}.fc", c.name));
+            }
+        }
+        for c in &self.coords {
+            if c.armature.is_some() {
+                names.push(format!("{}.ia", c.name));
+            }
+        }
+        names
+    }
+
+    /// A copy of this model with parameters π replaced (same layout as [`Model::params`]).
+    /// Used to build the "true" plant of a simulation and fitted models.
+    ///
+    /// # Panics
+    /// If `p.len() != self.nparams()` (a programming error).
+    pub fn with_params(&self, p: &DVector<f64>) -> Model {
+        assert_eq!(
+            p.len(),
+            self.nparams(),
+            "with_params: expected {} parameters",
+            self.nparams()
+        );
+        let mut m = self.clone();
+        for (i, b) in m.bodies.iter_mut().enumerate() {
+            b.inertia = SpatialInertia::from_params(
+                p.rows(PARAMS_PER_BODY * i, PARAMS_PER_BODY).as_slice(),
+            );
+        }
+        let mut k = m.friction_offset();
+        if m.friction {
+            for c in m.coords.iter_mut() {
+                c.viscous = p[k];
+                c.coulomb = p[k + 1];
+                k += 2;
+            }
+        }
+        for c in m.coords.iter_mut() {
+            if c.armature.is_some() {
+                c.armature = Some(p[k]);
+                k += 1;
+            }
+        }
+        m
+    }
+
+    /// A copy with joint friction enabled or removed (`--no-friction`).
+    pub fn with_friction(&self, on: bool) -> Model {
+        let mut m = self.clone();
+        m.friction = on;
+        m
+    }
+
+    /// A copy with another gravity vector.
+    pub fn with_gravity(&self, g: Vector3<f64>) -> Model {
+        let mut m = self.clone();
+        m.gravity = g;
+        m
+    }
+
+    /// Index of the frame named `name` (a URDF link).
+    ///
+    /// # Errors
+    /// [`UnknownName`] listing the frames.
+    pub fn frame_id(&self, name: &str) -> Result<usize, UnknownName> {
+        self.frames
+            .iter()
+            .position(|f| f.name == name)
+            .ok_or_else(|| {
+                UnknownName::new("frame", name, self.frames.iter().map(|f| f.name.as_str()))
+            })
+    }
+
+    /// Index of the coordinate of joint `name`.
+    ///
+    /// # Errors
+    /// [`UnknownName`] listing the coordinates.
+    pub fn coord_index(&self, name: &str) -> Result<usize, UnknownName> {
+        self.coords
+            .iter()
+            .position(|c| c.name == name)
+            .ok_or_else(|| {
+                UnknownName::new("joint", name, self.coords.iter().map(|c| c.name.as_str()))
+            })
+    }
+
+    /// The default frame: the link with the most joints between it and the root, the first in
+    /// file order among equals (interfaces.md).
+    pub fn default_frame(&self) -> usize {
+        let mut best = 0;
+        for (i, f) in self.frames.iter().enumerate() {
+            if f.depth > self.frames[best].depth {
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// Names of the coordinates, in order.
+    pub fn coord_names(&self) -> Vec<String> {
+        self.coords.iter().map(|c| c.name.clone()).collect()
+    }
+
+    /// Wraps continuous-joint angles into (−π, π]; other coordinates are left as they are.
+    /// Dynamics is 2π-periodic in them anyway; this keeps logged angles readable.
+    pub fn wrap_angles(&self, q: &mut [f64]) {
+        for (c, qi) in self.coords.iter().zip(q.iter_mut()) {
+            if c.continuous {
+                let w = qi.rem_euclid(std::f64::consts::TAU);
+                *qi = if w > std::f64::consts::PI {
+                    w - std::f64::consts::TAU
+                } else {
+                    w
+                };
+            }
+        }
+    }
+
+    /// Total mass of every link in the URDF (kg).
+    pub fn total_mass(&self) -> f64 {
+        self.links.iter().map(|l| l.mass).sum()
+    }
+}

@@ -1,0 +1,97 @@
+//! `sensorless eval`: the model evaluated at one state, as one JSON object.
+
+use super::{matrix_json, parse_joint_vector, print_json, CliError, CliResult, ModelArgs};
+use crate::dynamics::{
+    coriolis_torques, forward_dynamics, frame_jacobian, frame_jdot_qd, friction_torques,
+    gravity_torques, inverse_dynamics, kinetic_energy, mass_matrix, potential_energy,
+    torque_regressor, Workspace,
+};
+use clap::Args;
+use nalgebra::{DMatrix, DVector};
+use serde_json::json;
+
+/// Arguments of `eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// The URDF file.
+    pub urdf: String,
+    /// Joint positions, comma-separated, in coordinate order.
+    #[arg(long, allow_hyphen_values = true)]
+    pub q: String,
+    /// Joint velocities (default zeros).
+    #[arg(long, allow_hyphen_values = true)]
+    pub dq: Option<String>,
+    /// Joint accelerations (default zeros).
+    #[arg(long, allow_hyphen_values = true)]
+    pub ddq: Option<String>,
+    /// Joint torques: adds forward dynamics `ddq` to the output.
+    #[arg(long, allow_hyphen_values = true)]
+    pub tau: Option<String>,
+    /// Frame (URDF link) for pose and Jacobian (default: the deepest link).
+    #[arg(long)]
+    pub frame: Option<String>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// Runs `eval`.
+pub fn run(a: &EvalArgs) -> CliResult {
+    let model = a.model.load(&a.urdf)?;
+    let n = model.dof();
+    let q = parse_joint_vector(Some(&a.q), "--q", &model)?;
+    let dq = parse_joint_vector(a.dq.as_deref(), "--dq", &model)?;
+    let ddq = parse_joint_vector(a.ddq.as_deref(), "--ddq", &model)?;
+    let frame = match &a.frame {
+        Some(f) => model
+            .frame_id(f)
+            .map_err(|e| CliError::Input(format!("--frame: {e}")))?,
+        None => model.default_frame(),
+    };
+    let mut ws = Workspace::new(&model);
+    let mut tau = DVector::zeros(n);
+    inverse_dynamics(&model, &mut ws, &q, &dq, &ddq, None, tau.as_mut_slice());
+    let mut m = DMatrix::zeros(n, n);
+    mass_matrix(&model, &mut ws, &q, &mut m);
+    let mut g = DVector::zeros(n);
+    gravity_torques(&model, &mut ws, &q, g.as_mut_slice());
+    let mut c = DVector::zeros(n);
+    coriolis_torques(&model, &mut ws, &q, &dq, c.as_mut_slice());
+    let mut tf = DVector::zeros(n);
+    friction_torques(&model, &dq, tf.as_mut_slice());
+    let mut j = DMatrix::zeros(6, n);
+    let pose = frame_jacobian(&model, &mut ws, &q, frame, &mut j);
+    let jdqd = frame_jdot_qd(&model, &mut ws, &q, &dq, frame);
+    let mut y = DMatrix::zeros(n, model.nparams());
+    torque_regressor(&model, &mut ws, &q, &dq, &ddq, &mut y);
+    let params = model.params();
+    let rot = DMatrix::from_fn(3, 3, |r, c| pose.rot[(r, c)]);
+    let mut out = json!({
+        "robot": model.name,
+        "joints": model.coord_names(),
+        "q": q, "dq": dq, "ddq_input": ddq,
+        "tau": tau.as_slice(),
+        "mass_matrix": matrix_json(&m),
+        "gravity": g.as_slice(),
+        "coriolis": c.as_slice(),
+        "friction": tf.as_slice(),
+        "frame": {
+            "name": model.frames[frame].name,
+            "position": [pose.trans.x, pose.trans.y, pose.trans.z],
+            "rotation": matrix_json(&rot),
+        },
+        "jacobian": matrix_json(&j),
+        "jdot_qd": [jdqd.lin.x, jdqd.lin.y, jdqd.lin.z, jdqd.ang.x, jdqd.ang.y, jdqd.ang.z],
+        "kinetic_energy": kinetic_energy(&model, &mut ws, &q, &dq),
+        "potential_energy": potential_energy(&model, &mut ws, &q),
+        "regressor": matrix_json(&y),
+        "params": params.as_slice(),
+        "param_names": model.param_names(),
+    });
+    if let Some(t) = &a.tau {
+        let tau_in = parse_joint_vector(Some(t), "--tau", &model)?;
+        let mut qdd = DVector::zeros(n);
+        forward_dynamics(&model, &mut ws, &q, &dq, &tau_in, None, qdd.as_mut_slice());
+        out["ddq"] = json!(qdd.as_slice());
+    }
+    print_json(&out)
+}

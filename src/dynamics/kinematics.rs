@@ -1,0 +1,142 @@
+//! Forward kinematics, frame poses and frame Jacobians.
+
+use super::{check_len, expand, update_poses, Workspace};
+use crate::model::{JointKind, Model};
+use crate::spatial::{Motion, Transform};
+use nalgebra::{DMatrix, Vector3};
+
+/// Forward kinematics of every body: after this, [`Workspace::world_from_body`] holds each body's
+/// pose in the world (root link) frame.
+pub fn forward_kinematics(model: &Model, ws: &mut Workspace, q: &[f64]) {
+    check_len(model, q, "forward_kinematics q");
+    update_poses(model, ws, q);
+}
+
+/// Pose of a frame's body in the world, from poses already in the workspace.
+#[inline]
+fn frame_world(model: &Model, ws: &Workspace, frame: usize) -> Transform {
+    let f = &model.frames[frame];
+    match f.body {
+        Some(b) => ws.xw[b].compose(&f.placement),
+        None => f.placement,
+    }
+}
+
+/// Pose of frame `frame` (an index from [`Model::frame_id`]) in the world at `q`.
+pub fn frame_pose(model: &Model, ws: &mut Workspace, q: &[f64], frame: usize) -> Transform {
+    forward_kinematics(model, ws, q);
+    frame_world(model, ws, frame)
+}
+
+/// Geometric Jacobian of a frame's origin, world-aligned (Pinocchio's `LOCAL_WORLD_ALIGNED`):
+/// rows `vx vy vz wx wy wz` in world axes, `v = J(q) q̇` the velocity of the frame origin.
+/// Returns the frame's pose.
+///
+/// # Panics
+/// If `j` is not `6 × dof` (a programming error).
+pub fn frame_jacobian(
+    model: &Model,
+    ws: &mut Workspace,
+    q: &[f64],
+    frame: usize,
+    j: &mut DMatrix<f64>,
+) -> Transform {
+    assert!(
+        j.nrows() == 6 && j.ncols() == model.dof(),
+        "frame_jacobian: output must be 6x{}",
+        model.dof()
+    );
+    forward_kinematics(model, ws, q);
+    let pose = frame_world(model, ws, frame);
+    j.fill(0.0);
+    let mut body = model.frames[frame].body;
+    while let Some(i) = body {
+        let b = &model.bodies[i];
+        let x = &ws.xw[i];
+        let axis = x.rot * b.axis * b.multiplier;
+        let c = b.coord;
+        match b.kind {
+            JointKind::Revolute => {
+                let lin = axis.cross(&(pose.trans - x.trans));
+                for r in 0..3 {
+                    j[(r, c)] += lin[r];
+                    j[(r + 3, c)] += axis[r];
+                }
+            }
+            JointKind::Prismatic => {
+                for r in 0..3 {
+                    j[(r, c)] += axis[r];
+                }
+            }
+        }
+        body = b.parent;
+    }
+    pose
+}
+
+/// Velocity of a frame origin, world axes: `(v, ω)`, the same as `J(q)·q̇`.
+pub fn frame_velocity(
+    model: &Model,
+    ws: &mut Workspace,
+    q: &[f64],
+    qd: &[f64],
+    frame: usize,
+) -> Motion {
+    check_len(model, qd, "frame_velocity qd");
+    forward_kinematics(model, ws, q);
+    body_velocities(model, ws, qd);
+    let f = &model.frames[frame];
+    match f.body {
+        None => Motion::ZERO,
+        Some(b) => {
+            let v = &ws.v[b];
+            let r = &f.placement.trans;
+            let rot = &ws.xw[b].rot;
+            Motion::new(rot * (v.lin + v.ang.cross(r)), rot * v.ang)
+        }
+    }
+}
+
+fn body_velocities(model: &Model, ws: &mut Workspace, qd: &[f64]) {
+    expand(model, qd, &mut ws.qdb);
+    for (i, b) in model.bodies.iter().enumerate() {
+        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
+        ws.v[i] = ws.xp[i]
+            .inv_act_motion(&vp)
+            .add(&b.subspace().scale(ws.qdb[i]));
+    }
+}
+
+/// `J̇(q, q̇)·q̇` of a frame origin, world-aligned: the frame's classical acceleration
+/// `(p̈, ω̇)` when `q̈ = 0` (paper's eq. 13, `p̈ = J̇q̇ + Jq̈`).
+pub fn frame_jdot_qd(
+    model: &Model,
+    ws: &mut Workspace,
+    q: &[f64],
+    qd: &[f64],
+    frame: usize,
+) -> Motion {
+    check_len(model, q, "frame_jdot_qd q");
+    check_len(model, qd, "frame_jdot_qd qd");
+    update_poses(model, ws, q);
+    expand(model, qd, &mut ws.qdb);
+    for (i, b) in model.bodies.iter().enumerate() {
+        let vj = b.subspace().scale(ws.qdb[i]);
+        let (vp, ap) = match b.parent {
+            Some(p) => (ws.v[p], ws.a[p]),
+            None => (Motion::ZERO, Motion::ZERO),
+        };
+        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
+        ws.a[i] = ws.xp[i].inv_act_motion(&ap).add(&v.cross_motion(&vj));
+        ws.v[i] = v;
+    }
+    let f = &model.frames[frame];
+    let Some(b) = f.body else { return Motion::ZERO };
+    let (v, a) = (&ws.v[b], &ws.a[b]);
+    let r: Vector3<f64> = f.placement.trans;
+    // spatial → classical acceleration of the point r: a_lin + α×r + ω×(v_lin + ω×r)
+    let vp = v.lin + v.ang.cross(&r);
+    let lin = a.lin + a.ang.cross(&r) + v.ang.cross(&vp);
+    let rot = &ws.xw[b].rot;
+    Motion::new(rot * lin, rot * a.ang)
+}

@@ -1,0 +1,436 @@
+//! Parameter maps `π = A·θ + b`: what an estimator adapts (θ) as a linear map onto the model's
+//! full parameter vector π, so that `τ = Y·π = (Y·A)·θ + Y·b` and no parameterisation needs code
+//! of its own (design.md, "Parameterisation").
+//!
+//! Maps (names as interfaces.md fixes them): [`ParamMap::inertial`] (all 10 per body),
+//! [`ParamMap::masses`] (each body's 10-vector scaled with its mass: the paper's φ = [m1, m2]),
+//! [`ParamMap::friction`], [`ParamMap::subset`] (any parameters by name), [`ParamMap::base`] (the
+//! identifiable combinations, by QR with column pivoting), and [`ParamMap::combine`].
+
+use super::{torque_regressor, Workspace};
+use crate::error::UnknownName;
+use crate::model::Model;
+use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
+use nalgebra::{DMatrix, DVector};
+
+/// A linear map `π = A·θ + b` with a sparse `A` (each θ touches a few entries of π).
+#[derive(Clone, Debug)]
+pub struct ParamMap {
+    /// Names of θ's entries.
+    pub names: Vec<String>,
+    /// Column `j` of `A` as `(index in π, coefficient)` pairs.
+    pub columns: Vec<Vec<(usize, f64)>>,
+    /// The fixed part `b` (the model's values of what θ does not cover).
+    pub offset: DVector<f64>,
+    /// θ at the model's own parameters.
+    pub nominal: DVector<f64>,
+    /// For each θ: the body whose mass it is (masses map) or whose 10 parameters it belongs to
+    /// (inertial map), for the physical projection.
+    pub kind: Vec<ThetaKind>,
+    /// For base parameters: each combination written out (`base.k = p_i + c·p_j …`).
+    pub descriptions: Vec<String>,
+}
+
+/// What one entry of θ is, for projection and gains.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ThetaKind {
+    /// The mass scale of body `i` (kept positive).
+    Mass(usize),
+    /// Parameter `k` (0..10) of body `i`'s 10-vector (body kept physical).
+    Inertial(usize, usize),
+    /// A viscous friction coefficient (kept ≥ 0).
+    Viscous,
+    /// A Coulomb friction level (kept ≥ 0).
+    Coulomb,
+    /// Armature (kept ≥ 0).
+    Armature,
+    /// A base-parameter combination (no constraint).
+    Base,
+}
+
+impl ParamMap {
+    fn from_selection(
+        model: &Model,
+        entries: Vec<(String, Vec<(usize, f64)>, ThetaKind)>,
+    ) -> ParamMap {
+        let pi = model.params();
+        let mut offset = pi.clone();
+        for (_, col, _) in &entries {
+            for &(idx, _) in col {
+                offset[idx] = 0.0;
+            }
+        }
+        let mut nominal = DVector::zeros(entries.len());
+        for (j, (_, col, kind)) in entries.iter().enumerate() {
+            nominal[j] = match kind {
+                ThetaKind::Mass(b) => model.bodies[*b].inertia.mass,
+                _ => col.first().map(|&(i, c)| pi[i] / c).unwrap_or(0.0),
+            };
+        }
+        ParamMap {
+            names: entries.iter().map(|e| e.0.clone()).collect(),
+            columns: entries.iter().map(|e| e.1.clone()).collect(),
+            kind: entries.iter().map(|e| e.2).collect(),
+            offset,
+            nominal,
+            descriptions: Vec::new(),
+        }
+    }
+
+    /// Every inertial parameter of every body (`<link>.m`, `<link>.mx`, …).
+    pub fn inertial(model: &Model) -> ParamMap {
+        let names = model.param_names();
+        let entries = (0..PARAMS_PER_BODY * model.nbodies())
+            .map(|i| {
+                (
+                    names[i].clone(),
+                    vec![(i, 1.0)],
+                    ThetaKind::Inertial(i / PARAMS_PER_BODY, i % PARAMS_PER_BODY),
+                )
+            })
+            .collect();
+        Self::from_selection(model, entries)
+    }
+
+    /// One mass per body with the shape fixed: θ_i scales body i's whole 10-vector
+    /// (`<link>.mass`). Bodies without mass cannot be scaled and stay fixed.
+    pub fn masses(model: &Model) -> ParamMap {
+        let entries = model
+            .bodies
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.inertia.mass > 0.0)
+            .map(|(i, b)| {
+                let p = b.inertia.to_params();
+                let col = (0..PARAMS_PER_BODY)
+                    .filter(|&k| p[k] != 0.0)
+                    .map(|k| (PARAMS_PER_BODY * i + k, p[k] / b.inertia.mass))
+                    .collect();
+                (format!("{}.mass", b.name), col, ThetaKind::Mass(i))
+            })
+            .collect();
+        Self::from_selection(model, entries)
+    }
+
+    /// Viscous and Coulomb friction per coordinate (`<joint>.fv`, `<joint>.fc`); empty when the
+    /// model has friction off.
+    pub fn friction(model: &Model) -> ParamMap {
+        let mut entries = Vec::new();
+        if model.friction {
+            let o = model.friction_offset();
+            for (k, c) in model.coords.iter().enumerate() {
+                entries.push((
+                    format!("{}.fv", c.name),
+                    vec![(o + 2 * k, 1.0)],
+                    ThetaKind::Viscous,
+                ));
+                entries.push((
+                    format!("{}.fc", c.name),
+                    vec![(o + 2 * k + 1, 1.0)],
+                    ThetaKind::Coulomb,
+                ));
+            }
+        }
+        Self::from_selection(model, entries)
+    }
+
+    /// Any parameters of π by name (as [`Model::param_names`]).
+    ///
+    /// # Errors
+    /// [`UnknownName`] for a name that is not a parameter.
+    pub fn subset(model: &Model, names: &[&str]) -> Result<ParamMap, UnknownName> {
+        let all = model.param_names();
+        let nin = PARAMS_PER_BODY * model.nbodies();
+        let mut entries = Vec::new();
+        for n in names {
+            let i = all
+                .iter()
+                .position(|a| a == n)
+                .ok_or_else(|| UnknownName::new("parameter", n, all.iter().map(|s| s.as_str())))?;
+            let kind = if i < nin {
+                ThetaKind::Inertial(i / PARAMS_PER_BODY, i % PARAMS_PER_BODY)
+            } else if n.ends_with(".fv") {
+                ThetaKind::Viscous
+            } else if n.ends_with(".fc") {
+                ThetaKind::Coulomb
+            } else {
+                ThetaKind::Armature
+            };
+            entries.push((n.to_string(), vec![(i, 1.0)], kind));
+        }
+        Ok(Self::from_selection(model, entries))
+    }
+
+    /// The union of maps over disjoint parts of π (e.g. masses and friction).
+    ///
+    /// # Panics
+    /// If two maps touch the same entry of π (a programming error).
+    pub fn combine(model: &Model, maps: &[ParamMap]) -> ParamMap {
+        let mut used = vec![false; model.nparams()];
+        let mut offset = model.params();
+        let mut out = ParamMap {
+            names: Vec::new(),
+            columns: Vec::new(),
+            offset: DVector::zeros(0),
+            nominal: DVector::zeros(0),
+            kind: Vec::new(),
+            descriptions: Vec::new(),
+        };
+        let mut nominal = Vec::new();
+        for m in maps {
+            for (j, col) in m.columns.iter().enumerate() {
+                for &(i, _) in col {
+                    assert!(!used[i], "ParamMap::combine: parameter {i} adapted twice");
+                    used[i] = true;
+                    offset[i] = 0.0;
+                }
+                out.names.push(m.names[j].clone());
+                out.columns.push(col.clone());
+                out.kind.push(m.kind[j]);
+                nominal.push(m.nominal[j]);
+            }
+            out.descriptions.extend(m.descriptions.iter().cloned());
+        }
+        out.offset = offset;
+        out.nominal = DVector::from_vec(nominal);
+        out
+    }
+
+    /// Number of entries of θ.
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Whether θ is empty.
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+
+    /// `π = A·θ + b`.
+    pub fn to_full(&self, theta: &[f64], pi: &mut DVector<f64>) {
+        pi.copy_from(&self.offset);
+        for (j, col) in self.columns.iter().enumerate() {
+            for &(i, c) in col {
+                pi[i] += c * theta[j];
+            }
+        }
+    }
+
+    /// `Y_θ = Y·A` (`dof × len`) and `y_b = Y·b` (`dof`), from a full regressor `Y`.
+    /// No allocation.
+    pub fn apply(&self, y: &DMatrix<f64>, y_theta: &mut DMatrix<f64>, y_b: &mut [f64]) {
+        let n = y.nrows();
+        y_theta.fill(0.0);
+        for (j, col) in self.columns.iter().enumerate() {
+            for &(i, c) in col {
+                let src = y.column(i);
+                let mut dst = y_theta.column_mut(j);
+                dst.axpy(c, &src, 1.0);
+            }
+        }
+        for r in 0..n {
+            y_b[r] = 0.0;
+        }
+        for (i, &b) in self.offset.iter().enumerate() {
+            if b != 0.0 {
+                for r in 0..n {
+                    y_b[r] += y[(r, i)] * b;
+                }
+            }
+        }
+    }
+
+    /// The base parameters: the identifiable combinations of the inertial parameters (gravity
+    /// in force), from a QR decomposition with column pivoting of the regressor stacked over
+    /// random states. θ_B = π₁ + K·π₂ (π₁ the independent columns, K = R₁₁⁻¹R₁₂); the map puts θ_B on
+    /// the independent entries and zero on the dependent ones, which gives the same torques.
+    /// Friction and armature stay fixed at the model's values.
+    pub fn base(model: &Model, seed: u64) -> ParamMap {
+        let nin = PARAMS_PER_BODY * model.nbodies();
+        let w = stacked_regressor(model, seed, 0);
+        let wi = w.columns(0, nin).into_owned();
+        let rank = numerical_rank(&wi);
+        let qr = wi.clone().col_piv_qr();
+        let r = qr.r();
+        let mut perm: Vec<usize> = (0..nin).collect();
+        // Recover the permutation by applying it to an index row.
+        let mut idx = DMatrix::from_fn(1, nin, |_, c| c as f64);
+        qr.p().permute_columns(&mut idx);
+        for c in 0..nin {
+            perm[c] = idx[(0, c)] as usize;
+        }
+        let r11 = r.view((0, 0), (rank, rank)).into_owned();
+        let r12 = r.view((0, rank), (rank, nin - rank)).into_owned();
+        let k = r11
+            .solve_upper_triangular(&r12)
+            .unwrap_or_else(|| DMatrix::zeros(rank, nin - rank));
+        let names = model.param_names();
+        let pi = model.params();
+        let mut entries = Vec::new();
+        let mut descriptions = Vec::new();
+        for b in 0..rank {
+            let i = perm[b];
+            let mut text = format!("base.{b} = {}", names[i]);
+            let mut nominal = pi[i];
+            for d in 0..(nin - rank) {
+                let c = k[(b, d)];
+                if c.abs() > 1e-9 {
+                    let j = perm[rank + d];
+                    text.push_str(&format!(
+                        " {} {:.6}·{}",
+                        if c < 0.0 { "-" } else { "+" },
+                        c.abs(),
+                        names[j]
+                    ));
+                    nominal += c * pi[j];
+                }
+            }
+            descriptions.push(text);
+            entries.push((
+                format!("base.{b}"),
+                vec![(i, 1.0)],
+                ThetaKind::Base,
+                nominal,
+            ));
+        }
+        let mut map = Self::from_selection(
+            model,
+            entries
+                .iter()
+                .map(|(n, c, k, _)| (n.clone(), c.clone(), *k))
+                .collect(),
+        );
+        // dependent inertial parameters are folded into the base ones: zero them in b
+        for d in rank..nin {
+            map.offset[perm[d]] = 0.0;
+        }
+        for (j, e) in entries.iter().enumerate() {
+            map.nominal[j] = e.3;
+        }
+        map.descriptions = descriptions;
+        map
+    }
+}
+
+/// A small deterministic generator (SplitMix64) for the random states of the rank computation:
+/// reproducible across platforms and releases, which `inspect` output relies on.
+pub(crate) struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    pub(crate) fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [lo, hi).
+    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next_f64()
+    }
+}
+
+/// A random state: q within the joint limits (or ±π), q̇ and q̈ in ±2.
+pub(crate) fn random_state(
+    model: &Model,
+    rng: &mut SplitMix,
+    q: &mut [f64],
+    qd: &mut [f64],
+    qdd: &mut [f64],
+) {
+    for (k, c) in model.coords.iter().enumerate() {
+        let (lo, hi) = match (c.lower, c.upper) {
+            (Some(l), Some(u)) if u > l => (l, u),
+            _ => (-std::f64::consts::PI, std::f64::consts::PI),
+        };
+        q[k] = rng.uniform(lo, hi);
+        qd[k] = rng.uniform(-2.0, 2.0);
+        qdd[k] = rng.uniform(-2.0, 2.0);
+    }
+}
+
+/// The regressor stacked over `states` random states (0 = enough for a rank: 200 or 4·nparams).
+pub fn stacked_regressor(model: &Model, seed: u64, states: usize) -> DMatrix<f64> {
+    let n = model.dof();
+    let p = model.nparams();
+    let states = if states == 0 {
+        200.max(4 * p / n.max(1))
+    } else {
+        states
+    };
+    let mut ws = Workspace::new(model);
+    let mut rng = SplitMix(seed);
+    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut y = DMatrix::zeros(n, p);
+    let mut w = DMatrix::zeros(n * states, p);
+    for s in 0..states {
+        random_state(model, &mut rng, &mut q, &mut qd, &mut qdd);
+        torque_regressor(model, &mut ws, &q, &qd, &qdd, &mut y);
+        w.view_mut((s * n, 0), (n, p)).copy_from(&y);
+    }
+    w
+}
+
+/// Numerical rank by singular values, with numpy's default tolerance
+/// (`σ > σ_max · max(rows, cols) · ε`), so that counts match Pinocchio-based references.
+pub fn numerical_rank(w: &DMatrix<f64>) -> usize {
+    if w.ncols() == 0 {
+        return 0;
+    }
+    let sv = w.clone().svd(false, false).singular_values;
+    let smax = sv.iter().cloned().fold(0.0, f64::max);
+    let tol = smax * (w.nrows().max(w.ncols()) as f64) * f64::EPSILON;
+    sv.iter().filter(|&&s| s > tol).count()
+}
+
+/// The number of identifiable parameter combinations: `(inertial only, with friction)`.
+pub fn base_parameter_counts(model: &Model, seed: u64) -> (usize, usize) {
+    let nin = PARAMS_PER_BODY * model.nbodies();
+    let w = stacked_regressor(&model.with_friction(true), seed, 0);
+    let inertial = numerical_rank(&w.columns(0, nin).into_owned());
+    let with_friction = numerical_rank(&w);
+    (inertial, with_friction)
+}
+
+/// Projects a body's 10-vector onto the physical set: mass at least `min_mass`, inertia about the
+/// COM positive semi-definite with principal moments satisfying the triangle inequalities.
+/// Returns whether it changed.
+pub fn project_physical(p: &mut [f64], min_mass: f64) -> bool {
+    let body = SpatialInertia::from_params(p);
+    if body.physical_check(1e-9).is_ok() && body.mass >= min_mass {
+        return false;
+    }
+    let m = body.mass.max(min_mass);
+    let c = if body.mass > 0.0 {
+        body.h / body.mass
+    } else {
+        nalgebra::Vector3::zeros()
+    };
+    let i_com = body.inertia - crate::spatial::parallel_axis(&c) * m;
+    let sym = (i_com + i_com.transpose()) * 0.5;
+    let eig = sym.symmetric_eigen();
+    let mut d = eig.eigenvalues;
+    for k in 0..3 {
+        d[k] = d[k].max(0.0);
+    }
+    // triangle inequality: each principal moment at most the sum of the other two
+    for _ in 0..3 {
+        for k in 0..3 {
+            let (a, b) = (d[(k + 1) % 3], d[(k + 2) % 3]);
+            if d[k] > a + b {
+                let excess = d[k] - (a + b);
+                d[k] -= excess / 3.0 * 2.0;
+                d[(k + 1) % 3] += excess / 3.0;
+                d[(k + 2) % 3] += excess / 3.0;
+            }
+        }
+    }
+    let i_fixed =
+        eig.eigenvectors * nalgebra::Matrix3::from_diagonal(&d) * eig.eigenvectors.transpose();
+    let fixed = SpatialInertia::from_com(m, &c, &i_fixed);
+    p.copy_from_slice(&fixed.to_params());
+    true
+}
