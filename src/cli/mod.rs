@@ -5,8 +5,12 @@
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the file and the element,
 //! row or column at fault), 1 anything else.
 
+mod bench;
+mod estimate;
 mod eval;
+mod identify;
 mod inspect;
+mod simulate;
 
 use crate::model::{BuildOptions, Model};
 use clap::{Args, Parser, Subcommand};
@@ -54,6 +58,14 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
     Eval(eval::EvalArgs),
+    /// Estimate external torques and forces from a joint log (CSV), causally.
+    Estimate(estimate::EstimateArgs),
+    /// Fit masses, friction or base parameters to a contact-free window of a joint log.
+    Identify(identify::IdentifyArgs),
+    /// Run a scenario (the paper's Figs. 6-9 by default) and write logs, summary and plots.
+    Simulate(simulate::SimulateArgs),
+    /// Time the hot paths (median ns per call).
+    Bench(bench::BenchArgs),
 }
 
 /// Options shared by every command that reads a URDF.
@@ -172,6 +184,10 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Estimate(a) => estimate::run(&a),
+        Command::Identify(a) => identify::run(&a),
+        Command::Simulate(a) => simulate::run(&a),
+        Command::Bench(a) => bench::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,4 +1,23 @@
-//! Observers: disturbance observer, observer estimator, force estimator, momentum observer.
+//! Observers: what a real controller can run, from measured `q`, `q̇` and the commanded `τ` only
+//! (never the simulator's truth).
+//!
+//! Entry points:
+//! - [`Estimator`]: the whole sensorless force estimator of one robot (DOB + observer estimator
+//!   with adaptation + force estimator, or the momentum observer), one tick at a time;
+//! - [`DisturbanceObserver`] (the paper's Fig. 1) and [`MomentumObserver`] behind
+//!   [`TorqueObserver`];
+//! - [`ForceEstimator`] (eq. 21), [`adapt::Adapter`] (eq. 17 and RLS), [`adapt::ContactDetector`];
+//! - [`filter::LowPass`] (exact discretisation of Q(s)), [`noise::NoiseEstimator`].
 
+pub mod adapt;
+pub mod dob;
+pub mod estimator;
 pub mod filter;
+pub mod force;
 pub mod noise;
+
+pub use dob::{DisturbanceObserver, MomentumObserver, TorqueObserver};
+pub use estimator::{
+    EstimateError, Estimates, Estimator, EstimatorConfig, LearnUntil, ObserverKind,
+};
+pub use force::{ForceEstimator, ForceKind};

@@ -1,0 +1,306 @@
+//! Parameter adaptation of the observer estimator (eqs. 16–17) and the contact gate.
+//!
+//! Both laws work on the filtered regressor `Y_f` (n × p, θ's columns) and the prediction error
+//! `τ̃ = Q[τ] − Y_f·θ − y_f0` (design.md, step 4):
+//! - **gradient** (the paper's eq. 17 with its sign corrected, design.md): descent on
+//!   `J = ½‖τ̃‖²`, `θ̇ = +Γ·Y_fᵀ·τ̃`, normalised, `Γ = γ·diag(sⱼ²)/(ν + Σⱼ sⱼ²‖Y_f,j‖²)` with `sⱼ`
+//!   the scale of θⱼ, so that one `γ` (1/s) gives the same relative rate on any robot; each step is
+//!   clamped to 2 % of `sⱼ` so it cannot diverge;
+//! - **recursive least squares**, one joint row at a time (no matrix inverse), with forgetting.
+
+use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
+use crate::spatial::PARAMS_PER_BODY;
+use nalgebra::{DMatrix, DVector};
+
+/// Adaptation law.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Recursive least squares (fast: settles in milliseconds on clean data).
+    Rls,
+    /// The paper's gradient law (eq. 17), normalised.
+    Gradient,
+}
+
+/// The adaptive part: θ, its law and its projection.
+#[derive(Debug, Clone)]
+pub struct Adapter {
+    /// The map θ → π.
+    pub map: ParamMap,
+    /// Current estimate.
+    pub theta: DVector<f64>,
+    scale: DVector<f64>,
+    method: Method,
+    gamma: f64,
+    forgetting: f64,
+    p: DMatrix<f64>,
+    p0_trace: f64,
+    pphi: DVector<f64>,
+    pi_scratch: DVector<f64>,
+    block: [f64; PARAMS_PER_BODY],
+    /// Measurement variance of one joint's torque in RLS ((N m)²).
+    pub rls_noise: f64,
+}
+
+impl Adapter {
+    /// An adapter over `map`, starting from `theta0`.
+    pub fn new(
+        map: ParamMap,
+        theta0: DVector<f64>,
+        method: Method,
+        gamma: f64,
+        forgetting: f64,
+    ) -> Self {
+        let np = map.len();
+        let scale = DVector::from_fn(np, |j, _| {
+            let s = theta0[j].abs().max(map.nominal[j].abs());
+            match map.kind[j] {
+                ThetaKind::Viscous | ThetaKind::Coulomb => s.max(0.1),
+                ThetaKind::Armature => s.max(0.01),
+                _ => s.max(1e-3),
+            }
+        });
+        let p = DMatrix::from_diagonal(&scale.map(|s| s * s));
+        let p0_trace = p.trace();
+        let nin = map.offset.len();
+        Self {
+            theta: theta0,
+            scale,
+            method,
+            gamma,
+            forgetting,
+            p,
+            p0_trace,
+            pphi: DVector::zeros(np),
+            pi_scratch: DVector::zeros(nin),
+            block: [0.0; PARAMS_PER_BODY],
+            rls_noise: 1e-4,
+            map,
+        }
+    }
+
+    /// Number of adapted parameters.
+    pub fn len(&self) -> usize {
+        self.theta.len()
+    }
+
+    /// Whether nothing is adapted.
+    pub fn is_empty(&self) -> bool {
+        self.theta.is_empty()
+    }
+
+    /// The RLS covariance (for snapshots).
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+
+    /// Restores θ and the covariance from a snapshot.
+    pub fn restore(&mut self, theta: &DVector<f64>, p: &DMatrix<f64>) {
+        self.theta.copy_from(theta);
+        self.p.copy_from(p);
+    }
+
+    /// One adaptation step over `h` seconds. `yf` is `n × p`, `resid` the prediction error
+    /// `τ̃` at the current θ (updated in place as θ moves, RLS row by row). No allocation.
+    pub fn step(&mut self, h: f64, yf: &DMatrix<f64>, resid: &mut [f64]) {
+        let np = self.theta.len();
+        if np == 0 {
+            return;
+        }
+        let n = yf.nrows();
+        match self.method {
+            Method::Gradient => {
+                let mut norm = 1e-12;
+                for j in 0..np {
+                    let col = yf.column(j);
+                    norm += self.scale[j] * self.scale[j] * col.norm_squared();
+                }
+                for j in 0..np {
+                    let g: f64 = (0..n).map(|r| yf[(r, j)] * resid[r]).sum();
+                    let s2 = self.scale[j] * self.scale[j];
+                    let step = (h * self.gamma * s2 * g / norm)
+                        .clamp(-0.02 * self.scale[j], 0.02 * self.scale[j]);
+                    self.pphi[j] = step;
+                }
+                for j in 0..np {
+                    self.theta[j] += self.pphi[j];
+                }
+            }
+            Method::Rls => {
+                if self.forgetting < 1.0 {
+                    let tr = self.p.trace();
+                    // forgetting without excitation would blow P up: cap its trace at the start's
+                    if tr < self.p0_trace {
+                        self.p /= self.forgetting.powf(h / 1e-3);
+                    }
+                }
+                for r in 0..n {
+                    // φ = row r of Y_f; Pφ; k = Pφ/(σ² + φᵀPφ)
+                    let mut denom = self.rls_noise;
+                    for i in 0..np {
+                        let mut s = 0.0;
+                        for j in 0..np {
+                            s += self.p[(i, j)] * yf[(r, j)];
+                        }
+                        self.pphi[i] = s;
+                        denom += yf[(r, i)] * s;
+                    }
+                    let e = resid[r];
+                    for i in 0..np {
+                        self.theta[i] += self.pphi[i] * e / denom;
+                    }
+                    for i in 0..np {
+                        for j in 0..np {
+                            self.p[(i, j)] -= self.pphi[i] * self.pphi[j] / denom;
+                        }
+                    }
+                    // the error of the remaining rows at the new θ
+                    for rr in 0..n {
+                        let mut d = 0.0;
+                        for i in 0..np {
+                            d += yf[(rr, i)] * self.pphi[i] * e / denom;
+                        }
+                        resid[rr] -= d;
+                    }
+                }
+            }
+        }
+        self.project();
+    }
+
+    /// Keeps θ physical: masses positive, friction and armature non-negative, bodies of the
+    /// inertial map physical (mass, PSD inertia about the COM, triangle inequalities).
+    pub fn project(&mut self) {
+        let np = self.theta.len();
+        let mut touched_inertial = false;
+        for j in 0..np {
+            match self.map.kind[j] {
+                ThetaKind::Mass(_) => {
+                    let floor = 1e-3 * self.map.nominal[j].abs().max(1e-3);
+                    if self.theta[j] < floor {
+                        self.theta[j] = floor;
+                    }
+                }
+                ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => {
+                    if self.theta[j] < 0.0 {
+                        self.theta[j] = 0.0;
+                    }
+                }
+                ThetaKind::Inertial(..) => touched_inertial = true,
+                ThetaKind::Base => {}
+            }
+        }
+        if touched_inertial {
+            self.map
+                .to_full(self.theta.as_slice(), &mut self.pi_scratch);
+            let nb = self.map.offset.len() / PARAMS_PER_BODY;
+            let mut changed = false;
+            for b in 0..nb {
+                let has = self
+                    .map
+                    .kind
+                    .iter()
+                    .any(|k| matches!(k, ThetaKind::Inertial(bb, _) if *bb == b));
+                if !has {
+                    continue;
+                }
+                self.block.copy_from_slice(
+                    &self.pi_scratch.as_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)],
+                );
+                let floor = 1e-3 * self.nominal_mass(b).max(1e-3);
+                if project_physical(&mut self.block, floor) {
+                    self.pi_scratch.as_mut_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)]
+                        .copy_from_slice(&self.block);
+                    changed = true;
+                }
+            }
+            if changed {
+                for j in 0..np {
+                    if let ThetaKind::Inertial(b, k) = self.map.kind[j] {
+                        self.theta[j] = self.pi_scratch[PARAMS_PER_BODY * b + k];
+                    }
+                }
+            }
+        }
+    }
+
+    fn nominal_mass(&self, body: usize) -> f64 {
+        for j in 0..self.theta.len() {
+            if self.map.kind[j] == ThetaKind::Inertial(body, 0) {
+                return self.map.nominal[j].abs();
+            }
+        }
+        1.0
+    }
+}
+
+/// The automatic contact detector (design.md, step 4): a residual computed with a **delayed**
+/// parameter snapshot (so that a fast law cannot learn the contact away before it is seen),
+/// compared with the level it had settled to.
+#[derive(Debug, Clone)]
+pub struct ContactDetector {
+    /// Ratio of the residual to its settled level that declares contact.
+    pub ratio: f64,
+    /// Absolute floor of the threshold (N m).
+    pub floor: f64,
+    /// Time the residual must stay low before contact is released (s).
+    pub release_s: f64,
+    fast: f64,
+    baseline: f64,
+    in_contact: bool,
+    low_for: f64,
+    started: bool,
+}
+
+impl ContactDetector {
+    /// A detector with the given ratio and floor.
+    pub fn new(ratio: f64, floor: f64) -> Self {
+        Self {
+            ratio,
+            floor,
+            release_s: 0.2,
+            fast: 0.0,
+            baseline: 0.0,
+            in_contact: false,
+            low_for: 0.0,
+            started: false,
+        }
+    }
+
+    /// Feeds the norm of the delayed-parameter residual; returns whether contact is detected.
+    pub fn update(&mut self, h: f64, residual_norm: f64) -> bool {
+        if !self.started {
+            self.fast = residual_norm;
+            self.baseline = residual_norm;
+            self.started = true;
+        }
+        // fast envelope: 10 ms
+        let af = (-h / 0.01).exp();
+        self.fast = af * self.fast + (1.0 - af) * residual_norm;
+        let threshold = self.ratio * self.baseline + self.floor;
+        if self.in_contact {
+            if self.fast < 0.5 * threshold {
+                self.low_for += h;
+                if self.low_for >= self.release_s {
+                    self.in_contact = false;
+                }
+            } else {
+                self.low_for = 0.0;
+            }
+        } else if self.fast > threshold {
+            self.in_contact = true;
+            self.low_for = 0.0;
+        } else {
+            // settle: follow decreases within 50 ms, increases only over 2 s
+            let tau = if self.fast < self.baseline { 0.05 } else { 2.0 };
+            let ab = (-h / tau).exp();
+            self.baseline = ab * self.baseline + (1.0 - ab) * self.fast;
+        }
+        self.in_contact
+    }
+
+    /// Whether contact is currently declared.
+    pub fn in_contact(&self) -> bool {
+        self.in_contact
+    }
+}

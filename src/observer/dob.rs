@@ -1,0 +1,157 @@
+//! The per-joint disturbance observer (the paper's Fig. 1, eq. 2) and the generalized-momentum
+//! observer (De Luca et al.), both behind [`TorqueObserver`].
+
+use super::filter::{FilterOrder, InvalidCutoff, LowPass};
+
+/// An observer of joint torques that a real controller can run: fed the torque held over the
+/// last step, the generalized momentum `p = M(q)q̇` and `β = Cᵀq̇ − g − τ_f` at the new sample,
+/// it returns its estimate of the external torque. Never needs `q̈`.
+pub trait TorqueObserver {
+    /// Starts at rest in the steady state of the first sample (no external torque assumed).
+    fn reset(&mut self, tau: &[f64], p: &[f64], beta: &[f64]);
+    /// Advances by `h` seconds: `tau_held` acted over the step, `p`, `beta` at its end.
+    fn update(&mut self, h: f64, tau_held: &[f64], p: &[f64], beta: &[f64]);
+    /// The external-torque estimate at the last sample (acting on the robot).
+    fn tau_ext(&self) -> &[f64];
+}
+
+/// The paper's disturbance observer on every joint: `τ̂_d = Q(s)·(τ − M_n·s·q̇)` (eq. 2), in the
+/// velocity form `τ̂_d = Q[τ] − M_n·(s·Q)[q̇]` so that no `q̈` is formed. `Q[τ]` is integrated
+/// exactly for the zero-order-held torque; `(s·Q)[q̇]` treats `q̇` as linear between samples.
+#[derive(Debug, Clone)]
+pub struct DisturbanceObserver {
+    m_n: Vec<f64>,
+    q_tau: LowPass,
+    q_vel: LowPass,
+    prev_v: Vec<f64>,
+    scratch: Vec<f64>,
+    out: Vec<f64>,
+}
+
+impl DisturbanceObserver {
+    /// A DOB with nominal diagonal inertia `m_n` (one per joint) and low-pass `Q` of the given
+    /// cutoff and order.
+    ///
+    /// # Errors
+    /// A cutoff that is not a positive finite frequency.
+    pub fn new(m_n: &[f64], cutoff_hz: f64, order: FilterOrder) -> Result<Self, InvalidCutoff> {
+        let n = m_n.len();
+        Ok(Self {
+            m_n: m_n.to_vec(),
+            q_tau: LowPass::new(n, cutoff_hz, order)?,
+            q_vel: LowPass::new(n, cutoff_hz, order)?,
+            prev_v: vec![0.0; n],
+            scratch: vec![0.0; n],
+            out: vec![0.0; n],
+        })
+    }
+
+    /// Changes the cutoff, keeping the filter states.
+    ///
+    /// # Errors
+    /// A cutoff that is not a positive finite frequency.
+    pub fn set_cutoff_hz(&mut self, cutoff_hz: f64) -> Result<(), InvalidCutoff> {
+        self.q_tau.set_cutoff_hz(cutoff_hz)?;
+        self.q_vel.set_cutoff_hz(cutoff_hz)
+    }
+
+    /// Starts in the steady state of torque `tau` and velocity `qd`.
+    pub fn reset(&mut self, tau: &[f64], qd: &[f64]) {
+        for k in 0..self.m_n.len() {
+            self.prev_v[k] = self.m_n[k] * qd[k];
+        }
+        self.q_tau.reset_to(tau);
+        self.q_vel.reset_to(&self.prev_v);
+        self.out.copy_from_slice(tau);
+    }
+
+    /// Advances by `h`: `tau_held` was applied over the step, `qd` is measured at its end.
+    /// Returns `τ̂_d` at the new sample. Allocates nothing.
+    pub fn update(&mut self, h: f64, tau_held: &[f64], qd: &[f64]) -> &[f64] {
+        for k in 0..self.m_n.len() {
+            self.scratch[k] = self.m_n[k] * qd[k];
+        }
+        self.q_tau.step_zoh(h, tau_held);
+        self.q_vel.step_foh(h, &self.prev_v, &self.scratch);
+        self.prev_v.copy_from_slice(&self.scratch);
+        self.q_vel
+            .derivative_output_into(&self.scratch, &mut self.out);
+        for (o, &qt) in self.out.iter_mut().zip(self.q_tau.output()) {
+            *o = qt - *o;
+        }
+        &self.out
+    }
+
+    /// `M_n·(s·Q)[q̇]`, the filtered nominal inertia torque (the part both sides share).
+    pub fn filtered_inertia_torque(&self, out: &mut [f64]) {
+        for (k, (o, &qt)) in out.iter_mut().zip(self.q_tau.output()).enumerate() {
+            *o = qt - self.out[k];
+        }
+    }
+
+    /// The last estimate `τ̂_d`.
+    pub fn output(&self) -> &[f64] {
+        &self.out
+    }
+
+    /// The nominal inertia `M_n`.
+    pub fn nominal_inertia(&self) -> &[f64] {
+        &self.m_n
+    }
+}
+
+/// The generalized-momentum observer (De Luca et al.): `r = K_O·(p − p₀ − ∫(τ + β + r) dt)`, so
+/// that `r = K_O/(s + K_O)·τ_ext`: a first-order filter of the external torque, needing no `q̈`.
+/// The integral is exact for the held `τ` and trapezoidal for `β` and `r`.
+#[derive(Debug, Clone)]
+pub struct MomentumObserver {
+    gain: f64,
+    p0: Vec<f64>,
+    integral: Vec<f64>,
+    prev_beta: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl MomentumObserver {
+    /// An observer of `n` joints with gain `K_O = 2π·cutoff_hz` (rad/s).
+    pub fn new(n: usize, cutoff_hz: f64) -> Self {
+        Self {
+            gain: 2.0 * std::f64::consts::PI * cutoff_hz,
+            p0: vec![0.0; n],
+            integral: vec![0.0; n],
+            prev_beta: vec![0.0; n],
+            r: vec![0.0; n],
+        }
+    }
+
+    /// Changes the gain, keeping the state.
+    pub fn set_cutoff_hz(&mut self, cutoff_hz: f64) {
+        self.gain = 2.0 * std::f64::consts::PI * cutoff_hz;
+    }
+}
+
+impl TorqueObserver for MomentumObserver {
+    fn reset(&mut self, _tau: &[f64], p: &[f64], beta: &[f64]) {
+        self.p0.copy_from_slice(p);
+        self.integral.fill(0.0);
+        self.prev_beta.copy_from_slice(beta);
+        self.r.fill(0.0);
+    }
+
+    fn update(&mut self, h: f64, tau_held: &[f64], p: &[f64], beta: &[f64]) {
+        // r is implicit in the trapezoid: solve r_new = K(p − p0 − I − h/2·(r_old + r_new)).
+        let k = self.gain;
+        for j in 0..self.r.len() {
+            let i_known = self.integral[j]
+                + h * (tau_held[j] + 0.5 * (self.prev_beta[j] + beta[j]) + 0.5 * self.r[j]);
+            let r_new = k * (p[j] - self.p0[j] - i_known) / (1.0 + 0.5 * k * h);
+            self.integral[j] = i_known + 0.5 * h * r_new;
+            self.r[j] = r_new;
+            self.prev_beta[j] = beta[j];
+        }
+    }
+
+    fn tau_ext(&self) -> &[f64] {
+        &self.r
+    }
+}

@@ -1,0 +1,159 @@
+//! The force estimator (eq. 21): the external torque mapped to a force (or wrench) at a frame by
+//! least squares through `Jᵀ`, damped near singularities.
+
+use crate::dynamics::{frame_jacobian, Workspace};
+use crate::model::Model;
+use nalgebra::{DMatrix, Matrix3, Matrix6, Vector6};
+
+/// Point force or full wrench.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForceKind {
+    /// The 3-D force at the frame origin (world axes): `τ = J_vᵀ·f`.
+    Point,
+    /// The 6-D wrench `[f; m]` at the frame origin (world axes): `τ = Jᵀ·w`.
+    Wrench,
+}
+
+/// `f̂ = argmin ‖Jᵀf − τ̂_ext‖² + λ²‖f‖²` at a frame. Allocates in `new` only.
+#[derive(Debug, Clone)]
+pub struct ForceEstimator {
+    frame: usize,
+    kind: ForceKind,
+    /// Below this smallest singular value of `J` (m for the point force), damping sets in.
+    pub sigma_damping: f64,
+    jac: DMatrix<f64>,
+    out: [f64; 6],
+    sigma_min: f64,
+}
+
+impl ForceEstimator {
+    /// An estimator at frame `frame` (index from [`Model::frame_id`]).
+    pub fn new(model: &Model, frame: usize, kind: ForceKind) -> Self {
+        Self {
+            frame,
+            kind,
+            sigma_damping: 0.02,
+            jac: DMatrix::zeros(6, model.dof()),
+            out: [0.0; 6],
+            sigma_min: 0.0,
+        }
+    }
+
+    /// The frame index.
+    pub fn frame(&self) -> usize {
+        self.frame
+    }
+
+    /// Point force or wrench.
+    pub fn kind(&self) -> ForceKind {
+        self.kind
+    }
+
+    /// Estimates the force from the external torque `tau_ext` at configuration `q`.
+    /// Returns `[fx, fy, fz, mx, my, mz]` (moments zero for a point force).
+    pub fn estimate(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        tau_ext: &[f64],
+    ) -> &[f64; 6] {
+        frame_jacobian(model, ws, q, self.frame, &mut self.jac);
+        let n = model.dof();
+        let rows = match self.kind {
+            ForceKind::Point => 3,
+            ForceKind::Wrench => 6,
+        };
+        // Gram matrix J Jᵀ and J τ in a 6×6 (top-left block used for the point force).
+        let mut a = Matrix6::zeros();
+        let mut b = Vector6::zeros();
+        for r in 0..rows {
+            for c in 0..rows {
+                a[(r, c)] = (0..n).map(|k| self.jac[(r, k)] * self.jac[(c, k)]).sum();
+            }
+            b[r] = (0..n).map(|k| self.jac[(r, k)] * tau_ext[k]).sum();
+        }
+        self.out = [0.0; 6];
+        if rows == 3 {
+            let a3: Matrix3<f64> = a.fixed_view::<3, 3>(0, 0).into_owned();
+            let eig = a3.symmetric_eigen();
+            let (f, smin) = damped_solve(
+                eig.eigenvalues.as_slice(),
+                |i| eig.eigenvectors.column(i).into_owned(),
+                &b.fixed_rows::<3>(0).into_owned(),
+                n,
+                self.sigma_damping,
+            );
+            self.sigma_min = smin;
+            self.out[..3].copy_from_slice(f.as_slice());
+        } else {
+            let eig = a.symmetric_eigen();
+            let (w, smin) = damped_solve(
+                eig.eigenvalues.as_slice(),
+                |i| eig.eigenvectors.column(i).into_owned(),
+                &b,
+                n,
+                self.sigma_damping,
+            );
+            self.sigma_min = smin;
+            self.out.copy_from_slice(w.as_slice());
+        }
+        &self.out
+    }
+
+    /// Smallest singular value of the Jacobian used (translational rows for a point force) at
+    /// the last estimate: the conditioning of the force estimate.
+    pub fn sigma_min(&self) -> f64 {
+        self.sigma_min
+    }
+
+    /// The translational smallest singular value of the last Jacobian, whatever the kind (the
+    /// quantity the metrics of interfaces.md exclude samples by).
+    pub fn sigma_min_translational(&self) -> f64 {
+        let n = self.jac.ncols();
+        let a: Matrix3<f64> =
+            Matrix3::from_fn(|r, c| (0..n).map(|k| self.jac[(r, k)] * self.jac[(c, k)]).sum());
+        let mut e = a.symmetric_eigenvalues();
+        e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
+        e[3.min(n).max(1) - 1].max(0.0).sqrt()
+    }
+
+    /// The last Jacobian (6 × dof, world-aligned).
+    pub fn jacobian(&self) -> &DMatrix<f64> {
+        &self.jac
+    }
+}
+
+/// The damped pseudo-inverse through the eigen-decomposition `J Jᵀ = V diag(s²) Vᵀ`:
+/// `f = Σ vᵢ (vᵢ·Jτ)/(sᵢ² + λ²)` over the `min(rows, dof)` largest `sᵢ` (the others are
+/// structurally zero: e.g. the out-of-plane direction of a planar arm), `λ² = (1 − (σ/σ_d)²)·σ_d²`
+/// when the smallest of them `σ` is below `σ_d`. Returns the solution and `σ`.
+fn damped_solve<const R: usize>(
+    eigenvalues: &[f64],
+    vector: impl Fn(usize) -> nalgebra::SVector<f64, R>,
+    jt: &nalgebra::SVector<f64, R>,
+    dof: usize,
+    sigma_d: f64,
+) -> (nalgebra::SVector<f64, R>, f64) {
+    let mut order: [usize; 6] = [0, 1, 2, 3, 4, 5];
+    let order = &mut order[..R];
+    order.sort_by(|&i, &j| eigenvalues[j].total_cmp(&eigenvalues[i]));
+    let rank = R.min(dof);
+    let smin = eigenvalues[order[rank - 1]].max(0.0).sqrt();
+    let lam2 = if smin >= sigma_d {
+        0.0
+    } else {
+        let r = smin / sigma_d;
+        (1.0 - r * r) * sigma_d * sigma_d
+    };
+    let mut f = nalgebra::SVector::<f64, R>::zeros();
+    for &i in order.iter().take(rank) {
+        let s2 = eigenvalues[i].max(0.0);
+        let den = s2 + lam2;
+        if den > 1e-300 {
+            let v = vector(i);
+            f += v * (v.dot(jt) / den);
+        }
+    }
+    (f, smin)
+}
