@@ -1,16 +1,397 @@
-//! `sensorless identify` (being written).
+//! `sensorless identify`: masses, friction and/or base parameters fitted by regularised least
+//! squares over a contact-free window of a joint log ([`crate::observer::identify`]); prints the
+//! fit (JSON with `--json`: the file `estimate --fit` reads) and, with `--out`, writes the URDF
+//! with the fitted masses (each body's links' whole `<inertial>` scaled) and friction
+//! (`<dynamics damping= friction=>`), by editing the original XML text.
 
-use super::{CliError, CliResult, ModelArgs};
+use super::{emit, CliError, CliResult, ModelArgs};
+use crate::dynamics::params::ThetaKind;
+use crate::io::joint_log::{JointLogReader, Sample};
+use crate::model::Model;
+use crate::observer::identify::{identify, Fit, IdentifyOptions};
 use clap::Args;
+use std::fmt::Write as _;
 
 /// Arguments of `identify`.
 #[derive(Args, Debug)]
 pub struct IdentifyArgs {
+    /// The URDF file (the model whose parameters are fitted).
+    #[arg(long)]
+    pub urdf: String,
+    /// The joint log (CSV), `-` for stdin.
+    #[arg(long)]
+    pub log: String,
+    /// What to fit: masses, friction, base, inertial or parameter names, comma-separated.
+    #[arg(long, value_name = "MAP[,MAP]")]
+    pub params: String,
+    /// Start of the contact-free window (s; default: the first row).
+    #[arg(long, value_name = "T0", allow_hyphen_values = true)]
+    pub from: Option<f64>,
+    /// End of the window (s, inclusive; default: the last row).
+    #[arg(long, value_name = "T1", allow_hyphen_values = true)]
+    pub until: Option<f64>,
+    /// Write the URDF with the fitted masses and friction here.
+    #[arg(long, value_name = "URDF2")]
+    pub out: Option<String>,
+    /// Print the fit as JSON (the file `estimate --fit` reads).
+    #[arg(long)]
+    pub json: bool,
+    /// Cutoff of the zero-phase low-pass applied to the equations (Hz).
+    #[arg(long, default_value_t = 5.0)]
+    pub filter_hz: f64,
+    /// Relative regularisation toward the URDF's values.
+    #[arg(long, default_value_t = 1e-6)]
+    pub regularization: f64,
     #[command(flatten)]
     pub model: ModelArgs,
 }
 
+/// Reads every row of a joint log (`-` = stdin).
+pub(crate) fn read_log(path: &str, model: &Model) -> Result<Vec<Sample>, CliError> {
+    let joints = model.coord_names();
+    let rows = if path == "-" {
+        JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints).and_then(|r| r.read_all())
+    } else {
+        JointLogReader::open(std::path::Path::new(path), &joints).and_then(|r| r.read_all())
+    };
+    rows.map_err(CliError::input)
+}
+
 /// Runs `identify`.
-pub fn run(_a: &IdentifyArgs) -> CliResult {
-    Err(CliError::Failure("identify: not implemented yet".into()))
+pub fn run(a: &IdentifyArgs) -> CliResult {
+    let model = a.model.load(&a.urdf)?;
+    let params: Vec<String> = a
+        .params
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect();
+    for (flag, v) in [("--from", a.from), ("--until", a.until)] {
+        if let Some(t) = v {
+            if !t.is_finite() {
+                return Err(CliError::Input(format!("{flag} {t}: expected a time in s")));
+            }
+        }
+    }
+    if let (Some(f), Some(u)) = (a.from, a.until) {
+        if u <= f {
+            return Err(CliError::Input(format!(
+                "--from {f} --until {u}: the window is empty (T1 must be after T0)"
+            )));
+        }
+    }
+    let samples = read_log(&a.log, &model)?;
+    let opts = IdentifyOptions {
+        params,
+        from: a.from,
+        until: a.until,
+        filter_hz: a.filter_hz,
+        regularization: a.regularization,
+    };
+    let fit = identify(&model, &samples, &opts).map_err(|e| {
+        CliError::Input(format!(
+            "{}: {e}",
+            if a.log == "-" { "<stdin>" } else { &a.log }
+        ))
+    })?;
+    if let Some(out) = &a.out {
+        let text = std::fs::read_to_string(&a.urdf)
+            .map_err(|e| CliError::Input(format!("{}: cannot read: {e}", a.urdf)))?;
+        let (edited, skipped) = fitted_urdf(&text, &a.urdf, &model, &fit)?;
+        for s in &skipped {
+            eprintln!("warning: {out}: {s}");
+        }
+        std::fs::write(out, edited)
+            .map_err(|e| CliError::Failure(format!("{out}: cannot write: {e}")))?;
+        eprintln!("identify: wrote {out}");
+    }
+    if a.json {
+        let v = serde_json::to_value(fit.to_file(&model)).map_err(CliError::failure)?;
+        super::print_json(&v)
+    } else {
+        emit(&summary(&fit));
+        Ok(())
+    }
+}
+
+/// The human-readable fit.
+fn summary(fit: &Fit) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "fitted {} parameters ({}) over t = [{}, {}] s ({} rows)",
+        fit.names.len(),
+        fit.map.join(","),
+        fit.window[0],
+        fit.window[1],
+        fit.rows
+    );
+    let w = fit.names.iter().map(|n| n.len()).max().unwrap_or(4).max(9);
+    let _ = writeln!(
+        s,
+        "  {:<w$}  {:>14}  {:>14}  {:>9}",
+        "parameter", "fitted", "urdf", "change"
+    );
+    for j in 0..fit.names.len() {
+        let (v, n) = (fit.values[j], fit.nominal[j]);
+        let change = if n != 0.0 {
+            format!("{:+.2} %", 100.0 * (v - n) / n.abs())
+        } else {
+            "-".to_string()
+        };
+        let mark = if fit.constrained.contains(&fit.names[j]) {
+            "  (on its bound)"
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            s,
+            "  {:<w$}  {:>14.6}  {:>14.6}  {:>9}{mark}",
+            fit.names[j], v, n, change
+        );
+    }
+    for d in &fit.descriptions {
+        let _ = writeln!(s, "  {d}");
+    }
+    let cond = if fit.condition.is_finite() {
+        format!("{:.3e}", fit.condition)
+    } else {
+        "infinite (some parameters are not identifiable from this window)".to_string()
+    };
+    let _ = writeln!(s, "condition number (scaled normal matrix): {cond}");
+    let _ = writeln!(
+        s,
+        "torque residual RMS: {:.4} N m at the fit, {:.4} N m with the URDF's values (torque RMS {:.4} N m)",
+        fit.rms_residual_nm, fit.rms_nominal_nm, fit.rms_torque_nm
+    );
+    let per: Vec<String> = fit
+        .rms_residual_joint
+        .iter()
+        .map(|v| format!("{v:.4}"))
+        .collect();
+    let _ = writeln!(s, "  per joint: {}", per.join(", "));
+    s
+}
+
+/// The URDF text with the fitted masses and friction written in: returns the text and the parts
+/// of the fit a URDF cannot hold (base combinations, single inertial parameters).
+pub(crate) fn fitted_urdf(
+    text: &str,
+    file: &str,
+    model: &Model,
+    fit: &Fit,
+) -> Result<(String, Vec<String>), CliError> {
+    // declare undeclared namespace prefixes (as the model loader does), remove them at the end
+    let mut work = text.to_string();
+    let mut added: Vec<(usize, String)> = Vec::new();
+    let doc_ok = loop {
+        match roxmltree::Document::parse(&work) {
+            Ok(_) => break true,
+            Err(roxmltree::Error::UnknownNamespace(prefix, _)) if added.len() < 8 => {
+                let Some(pos) = work.find("<robot") else {
+                    break false;
+                };
+                let decl = format!(" xmlns:{prefix}=\"urn:sensorless:undeclared:{prefix}\"");
+                work.insert_str(pos + "<robot".len(), &decl);
+                added.push((pos + "<robot".len(), decl));
+            }
+            Err(_) => break false,
+        }
+    };
+    if !doc_ok {
+        return Err(CliError::Input(format!(
+            "{file}: cannot re-read the XML to write the fitted URDF"
+        )));
+    }
+    let doc = roxmltree::Document::parse(&work)
+        .map_err(|e| CliError::Input(format!("{file}: cannot re-read the XML: {e}")))?;
+    let root = doc.root_element();
+    let mut edits: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    let mut skipped = Vec::new();
+    let links: Vec<roxmltree::Node> = root.children().filter(|n| n.has_tag_name("link")).collect();
+    let joints: Vec<roxmltree::Node> = root
+        .children()
+        .filter(|n| n.has_tag_name("joint"))
+        .collect();
+    let mut friction: Vec<(usize, Option<f64>, Option<f64>)> = Vec::new();
+    for (j, kind) in fit.kinds.iter().enumerate() {
+        let v = fit.values[j];
+        match *kind {
+            ThetaKind::Mass(b) => {
+                let nominal = model.bodies[b].inertia.mass;
+                if nominal <= 0.0 {
+                    continue;
+                }
+                let factor = v / nominal;
+                for f in model.frames.iter().filter(|f| f.body == Some(b)) {
+                    let Some(link) = links
+                        .iter()
+                        .find(|l| l.attribute("name") == Some(f.name.as_str()))
+                    else {
+                        continue;
+                    };
+                    let Some(inertial) = link.children().find(|n| n.has_tag_name("inertial"))
+                    else {
+                        continue;
+                    };
+                    scale_inertial(&inertial, factor, &mut edits);
+                }
+            }
+            ThetaKind::Viscous | ThetaKind::Coulomb => {
+                let Some(coord) = fit.names[j]
+                    .rsplit_once('.')
+                    .and_then(|(name, _)| model.coord_index(name).ok())
+                else {
+                    skipped.push(format!("{}: no joint to write it to", fit.names[j]));
+                    continue;
+                };
+                let e = match friction.iter_mut().find(|e| e.0 == coord) {
+                    Some(e) => e,
+                    None => {
+                        friction.push((coord, None, None));
+                        friction.last_mut().expect("just pushed")
+                    }
+                };
+                if *kind == ThetaKind::Viscous {
+                    e.1 = Some(v);
+                } else {
+                    e.2 = Some(v);
+                }
+            }
+            ThetaKind::Base => skipped.push(format!(
+                "{} is a combination of parameters and cannot be written into a URDF: use `identify --json` and `estimate --fit`",
+                fit.names[j]
+            )),
+            ThetaKind::Inertial(..) | ThetaKind::Armature => skipped.push(format!(
+                "{} is not written (only masses and friction go into the URDF): use `identify --json` and `estimate --fit`",
+                fit.names[j]
+            )),
+        }
+    }
+    for (coord, fv, fc) in friction {
+        let name = &model.coords[coord].name;
+        let Some(joint) = joints
+            .iter()
+            .find(|n| n.attribute("name") == Some(name.as_str()))
+        else {
+            skipped.push(format!("joint '{name}' not found in the XML"));
+            continue;
+        };
+        set_dynamics(&work, joint, fv, fc, &mut edits)?;
+    }
+    edits.sort_by(|a, b| b.0.start.cmp(&a.0.start));
+    for w in edits.windows(2) {
+        if w[1].0.end > w[0].0.start {
+            return Err(CliError::Failure(format!(
+                "{file}: overlapping edits while writing the fitted URDF"
+            )));
+        }
+    }
+    for (range, new) in edits {
+        work.replace_range(range, &new);
+    }
+    for (pos, decl) in added.iter().rev() {
+        if work[*pos..].starts_with(decl.as_str()) {
+            work.replace_range(*pos..*pos + decl.len(), "");
+        }
+    }
+    Ok((work, skipped))
+}
+
+fn num(v: f64) -> String {
+    format!("{v}")
+}
+
+/// Scales `<mass value>` and every `<inertia>` moment of an `<inertial>` element by `factor`.
+fn scale_inertial(
+    inertial: &roxmltree::Node,
+    factor: f64,
+    edits: &mut Vec<(std::ops::Range<usize>, String)>,
+) {
+    for child in inertial.children().filter(|n| n.is_element()) {
+        let names: &[&str] = match child.tag_name().name() {
+            "mass" => &["value"],
+            "inertia" => &["ixx", "ixy", "ixz", "iyy", "iyz", "izz"],
+            _ => continue,
+        };
+        for attr in child.attributes() {
+            if names.contains(&attr.name()) {
+                if let Ok(x) = attr.value().trim().parse::<f64>() {
+                    edits.push((attr.range_value(), num(x * factor)));
+                }
+            }
+        }
+    }
+}
+
+/// Sets `damping` (viscous) and `friction` (Coulomb) of a joint's `<dynamics>`, creating the
+/// attribute or the element where absent.
+fn set_dynamics(
+    text: &str,
+    joint: &roxmltree::Node,
+    fv: Option<f64>,
+    fc: Option<f64>,
+    edits: &mut Vec<(std::ops::Range<usize>, String)>,
+) -> Result<(), CliError> {
+    if let Some(dynamics) = joint.children().find(|n| n.has_tag_name("dynamics")) {
+        let mut missing = String::new();
+        for (name, v) in [("damping", fv), ("friction", fc)] {
+            let Some(v) = v else { continue };
+            match dynamics.attributes().find(|a| a.name() == name) {
+                Some(a) => edits.push((a.range_value(), num(v))),
+                None => {
+                    let _ = write!(missing, " {name}=\"{}\"", num(v));
+                }
+            }
+        }
+        if !missing.is_empty() {
+            // after the tag name: `<dynamics` + the new attributes
+            let at = dynamics.range().start + "<dynamics".len();
+            edits.push((at..at, missing));
+        }
+        return Ok(());
+    }
+    let mut attrs = String::new();
+    for (name, v) in [("damping", fv), ("friction", fc)] {
+        if let Some(v) = v {
+            let _ = write!(attrs, " {name}=\"{}\"", num(v));
+        }
+    }
+    let range = joint.range();
+    let body = &text[range.clone()];
+    let Some(close) = body.rfind("</") else {
+        return Err(CliError::Input(format!(
+            "joint '{}' is an empty element: cannot add <dynamics>",
+            joint.attribute("name").unwrap_or("?")
+        )));
+    };
+    // indent like the joint's last child element, or two spaces deeper than the joint
+    let indent = joint
+        .children()
+        .filter(|n| n.is_element())
+        .last()
+        .map(|c| line_indent(text, c.range().start))
+        .unwrap_or_else(|| format!("{}  ", line_indent(text, range.start)));
+    let at = range.start + close;
+    // put the new element on its own line, before the closing tag's own indentation
+    let line_start = text[..at].rfind('\n').map_or(at, |p| p + 1);
+    let only_blank = text[line_start..at].chars().all(|c| c == ' ' || c == '\t');
+    if only_blank {
+        edits.push((
+            line_start..line_start,
+            format!("{indent}<dynamics{attrs}/>\n"),
+        ));
+    } else {
+        edits.push((at..at, format!("<dynamics{attrs}/>")));
+    }
+    Ok(())
+}
+
+/// The leading blanks of the line holding byte `pos`.
+fn line_indent(text: &str, pos: usize) -> String {
+    let start = text[..pos].rfind('\n').map_or(0, |p| p + 1);
+    text[start..pos]
+        .chars()
+        .take_while(|c| *c == ' ' || *c == '\t')
+        .collect()
 }

@@ -1,16 +1,151 @@
-//! `sensorless simulate` (being written).
+//! `sensorless simulate`: run scenarios (the paper's Section 4 by default) and write their
+//! outputs.
 
-use super::{CliError, CliResult, ModelArgs};
+use super::{emit, CliError, CliResult};
+use crate::scenario::output::{
+    summary, write_estimator_toml, write_log, write_plots, write_timeseries,
+};
+use crate::scenario::{run::run as run_scenario, Scenario, BUILTINS};
 use clap::Args;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `simulate`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    #[command(flatten)]
-    pub model: ModelArgs,
+    /// A built-in scenario (`paper-mass`, `paper-force`, `paper-hybrid`, `paper` = all three) or a
+    /// scenario TOML file.
+    #[arg(default_value = "paper")]
+    pub scenario: String,
+    /// Output directory (default `out/<name>/`; for `paper`, `DIR/<name>/`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override a scenario key, e.g. `--set sim.duration=5` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE", allow_hyphen_values = true)]
+    pub set: Vec<String>,
+}
+
+/// Runs one scenario into `dir`, returning a one-line summary.
+fn run_one(sc: &Scenario, dir: &Path) -> Result<String, CliError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(1000),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    bar.set_message(sc.name.clone());
+    let started = std::time::Instant::now();
+    let tr = run_scenario(sc, |f| {
+        if started.elapsed().as_secs_f64() > 1.0 {
+            bar.set_position((f * 1000.0) as u64);
+        }
+    })
+    .map_err(CliError::input)?;
+    bar.finish_and_clear();
+    let contact_window = contact_window(&tr);
+    let steps = sc.hybrid.as_ref().map(|h| h.force_steps.as_slice());
+    let sum = summary(&tr, sc.sim.duration, steps, contact_window);
+    write_log(&tr, &dir.join("log.csv")).map_err(CliError::failure)?;
+    write_timeseries(&tr, &dir.join("timeseries.csv")).map_err(CliError::failure)?;
+    write_estimator_toml(&tr, &sc.urdf_path(), &dir.join("estimator.toml"))
+        .map_err(CliError::failure)?;
+    let plots = write_plots(&tr, dir).map_err(CliError::failure)?;
+    let mut sum = sum;
+    sum["plots"] = serde_json::json!(plots);
+    let text = serde_json::to_string_pretty(&sum).map_err(CliError::failure)?;
+    std::fs::write(dir.join("summary.json"), text + "\n")
+        .map_err(|e| CliError::Failure(e.to_string()))?;
+    let mut line = format!(
+        "{}: {:.2} s simulated in {:.3} s -> {}",
+        sc.name,
+        sc.sim.duration,
+        tr.wall_time_s,
+        dir.display()
+    );
+    if let Some(p) = sum["params"].as_array() {
+        for v in p {
+            line.push_str(&format!(
+                "\n  {} true {} final {:.5}",
+                v["name"].as_str().unwrap_or(""),
+                v["true"],
+                v["final"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        if !p.is_empty() {
+            line.push_str(&format!(
+                "\n  param_settle_time_s {}",
+                sum["param_settle_time_s"]
+            ));
+        }
+    }
+    if let Some(f) = sum.get("force") {
+        line.push_str(&format!(
+            "\n  force rmse {} N, tau_ext rmse {} N m",
+            f["rmse_n"], f["tau_ext_rmse_nm"]
+        ));
+    }
+    if let Some(h) = sum.get("hybrid") {
+        line.push_str(&format!(
+            "\n  hybrid: overshoot {} %, rise {} s, steady error {} N, position rmse {} m",
+            h["overshoot_pct"], h["rise_time_s"], h["steady_error_n"], h["position_rmse_m"]
+        ));
+    }
+    Ok(line)
+}
+
+/// Where contact acted (for scenarios whose force comes from the environment).
+fn contact_window(tr: &crate::scenario::run::Trace) -> Option<[f64; 2]> {
+    let first = tr.f_true.iter().position(|f| f.iter().any(|v| *v != 0.0))?;
+    let last = tr
+        .f_true
+        .iter()
+        .rposition(|f| f.iter().any(|v| *v != 0.0))?;
+    Some([tr.t[first], tr.t[last]])
 }
 
 /// Runs `simulate`.
-pub fn run(_a: &SimulateArgs) -> CliResult {
-    Err(CliError::Failure("simulate: not implemented yet".into()))
+pub fn run_cmd(a: &SimulateArgs) -> CliResult {
+    let started = std::time::Instant::now();
+    let mut report = String::new();
+    if a.scenario == "paper" {
+        let base = a.out.clone().unwrap_or_else(|| PathBuf::from("out"));
+        for (name, _) in BUILTINS {
+            let sc = Scenario::builtin(name, &a.set)
+                .expect("built-in exists")
+                .map_err(CliError::input)?;
+            report.push_str(&run_one(&sc, &base.join(name))?);
+            report.push('\n');
+        }
+    } else {
+        let sc = match Scenario::builtin(&a.scenario, &a.set) {
+            Some(r) => r.map_err(CliError::input)?,
+            None => {
+                let p = Path::new(&a.scenario);
+                if !p.exists() {
+                    return Err(CliError::Input(format!(
+                        "{}: no such scenario file (built-ins: paper, {})",
+                        a.scenario,
+                        BUILTINS.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
+                    )));
+                }
+                Scenario::from_path(p, &a.set).map_err(CliError::input)?
+            }
+        };
+        let dir = a
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("out").join(&sc.name));
+        report.push_str(&run_one(&sc, &dir)?);
+        report.push('\n');
+    }
+    report.push_str(&format!(
+        "total wall time {:.3} s\n",
+        started.elapsed().as_secs_f64()
+    ));
+    emit(&report);
+    Ok(())
+}
+
+/// Entry point used by the command table.
+pub fn run(a: &SimulateArgs) -> CliResult {
+    run_cmd(a)
 }

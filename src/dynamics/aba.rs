@@ -72,7 +72,8 @@ pub fn forward_dynamics(
     if model
         .bodies
         .iter()
-        .any(|b| b.is_mimic() || b.coord != model.coords[b.coord].body)
+        .enumerate()
+        .any(|(i, b)| b.is_mimic() || model.coords[b.coord].body != i)
     {
         return forward_dynamics_dense(model, ws, q, qd, tau, f_ext, qdd);
     }

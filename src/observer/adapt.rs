@@ -3,9 +3,9 @@
 //! Both laws work on the filtered regressor `Y_f` (n × p, θ's columns) and the prediction error
 //! `τ̃ = Q[τ] − Y_f·θ − y_f0` (design.md, step 4):
 //! - **gradient** (the paper's eq. 17 with its sign corrected, design.md): descent on
-//!   `J = ½‖τ̃‖²`, `θ̇ = +Γ·Y_fᵀ·τ̃`, normalised, `Γ = γ·diag(sⱼ²)/(ν + Σⱼ sⱼ²‖Y_f,j‖²)` with `sⱼ`
-//!   the scale of θⱼ, so that one `γ` (1/s) gives the same relative rate on any robot; each step is
-//!   clamped to 2 % of `sⱼ` so it cannot diverge;
+//!   `J = ½‖τ̃‖²`, `θ̇ = +Γ·Y_fᵀ·τ̃`, normalised per parameter, `Γⱼ = γ/⟨‖Y_f,j‖²⟩` (a running
+//!   mean over 0.5 s), so that one `γ` (1/s) gives the same rate on any robot and for any units;
+//!   each step is clamped to 2 % of the parameter's scale so it cannot diverge;
 //! - **recursive least squares**, one joint row at a time (no matrix inverse), with forgetting.
 
 use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
@@ -36,6 +36,7 @@ pub struct Adapter {
     p: DMatrix<f64>,
     p0_trace: f64,
     pphi: DVector<f64>,
+    excitation: DVector<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
     /// Measurement variance of one joint's torque in RLS ((N m)²).
@@ -72,6 +73,7 @@ impl Adapter {
             p,
             p0_trace,
             pphi: DVector::zeros(np),
+            excitation: DVector::zeros(np),
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
             rls_noise: 1e-4,
@@ -110,17 +112,24 @@ impl Adapter {
         let n = yf.nrows();
         match self.method {
             Method::Gradient => {
-                let mut norm = 1e-12;
+                // Γ per parameter: γ over a running mean of ‖Y_f,j‖² (Jacobi-preconditioned
+                // gradient): every parameter converges at a rate set by γ alone, whatever its
+                // units or how weakly the motion excites it.
+                let a = (-h / 0.5).exp();
+                let mut dmax: f64 = 0.0;
                 for j in 0..np {
-                    let col = yf.column(j);
-                    norm += self.scale[j] * self.scale[j] * col.norm_squared();
+                    let c2 = yf.column(j).norm_squared();
+                    self.excitation[j] = if self.excitation[j] == 0.0 {
+                        c2
+                    } else {
+                        a * self.excitation[j] + (1.0 - a) * c2
+                    };
+                    dmax = dmax.max(self.excitation[j]);
                 }
                 for j in 0..np {
                     let g: f64 = (0..n).map(|r| yf[(r, j)] * resid[r]).sum();
-                    let s2 = self.scale[j] * self.scale[j];
-                    let step = (h * self.gamma * s2 * g / norm)
-                        .clamp(-0.02 * self.scale[j], 0.02 * self.scale[j]);
-                    self.pphi[j] = step;
+                    let step = h * self.gamma * g / (self.excitation[j] + 1e-6 * dmax + 1e-300);
+                    self.pphi[j] = step.clamp(-0.02 * self.scale[j], 0.02 * self.scale[j]);
                 }
                 for j in 0..np {
                     self.theta[j] += self.pphi[j];

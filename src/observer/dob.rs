@@ -65,6 +65,12 @@ impl DisturbanceObserver {
         self.out.copy_from_slice(tau);
     }
 
+    /// Starts with the filtered torque `Q[τ]` at `q_tau` (e.g. the model's `−β` when the motion
+    /// before the first sample is unknown) and velocity `qd`.
+    pub fn reset_filtered(&mut self, q_tau: &[f64], qd: &[f64]) {
+        self.reset(q_tau, qd);
+    }
+
     /// Advances by `h`: `tau_held` was applied over the step, `qd` is measured at its end.
     /// Returns `τ̂_d` at the new sample. Allocates nothing.
     pub fn update(&mut self, h: f64, tau_held: &[f64], qd: &[f64]) -> &[f64] {

@@ -220,6 +220,7 @@ pub struct Estimator {
     qd_buf: Vec<f64>,
     mn_scratch: Vec<f64>,
     samples: u64,
+    t0: f64,
     out: Estimates,
     learn_auto: bool,
     learn_until_t: f64,
@@ -437,6 +438,7 @@ impl Estimator {
             qd_buf: vec![0.0; n],
             mn_scratch: vec![0.0; n],
             samples: 0,
+            t0: 0.0,
             out: Estimates {
                 t: 0.0,
                 tau_ext: DVector::zeros(n),
@@ -601,6 +603,7 @@ impl Estimator {
         self.model_side(q, &qd_now);
         self.noise.push(&qd_now);
         if k == 0 {
+            self.t0 = t;
             let mn = match &self.cfg.nominal_inertia {
                 Some(m) => m.clone(),
                 None => {
@@ -612,13 +615,24 @@ impl Estimator {
             // M_n is fixed from here on (allocation here happens once, at the first sample)
             self.dob = DisturbanceObserver::new(&mn, self.cutoff_hz, self.order)
                 .map_err(|e| cfg_err("cutoff_hz", e.to_string()))?;
-            self.dob.reset(tau, &qd_now);
-            self.q_tau.reset_to(tau);
             self.q_p.reset_to(&self.cur_p);
             self.q_b.reset_to(&self.cur_b);
             self.q_p.derivative_output_into(&self.cur_p, &mut self.sq_p);
-            self.phat.copy_from_slice(&self.cur_p[n * self.np..]);
-            self.bhat.copy_from_slice(&self.cur_b[n * self.np..]);
+            for j in 0..n {
+                let (mut p, mut b) = (self.cur_p[n * self.np + j], self.cur_b[n * self.np + j]);
+                for c in 0..self.np {
+                    p += self.cur_p[c * n + j] * self.adapter.theta[c];
+                    b += self.cur_b[c * n + j] * self.adapter.theta[c];
+                }
+                self.phat[j] = p;
+                self.bhat[j] = b;
+                self.mn_scratch[j] = -b;
+            }
+            // Start as the momentum observer does (r = 0): the filtered torque starts at the
+            // model's −β̂, as if the motion had been balanced before the first sample, so that
+            // the start-up transient is not an external torque (nor learnt into θ).
+            self.q_tau.reset_to(&self.mn_scratch);
+            self.dob.reset_filtered(&self.mn_scratch, &qd_now);
             self.momentum.reset(tau, &self.phat, &self.bhat);
         } else {
             if self.choosing_cutoff() {
@@ -674,7 +688,10 @@ impl Estimator {
             let o = self.snap_oldest();
             self.adapter.restore(&self.snap_theta[o], &self.snap_p[o]);
         }
-        let learning = np > 0 && k > 0 && t < self.learn_until_t && !(self.learn_auto && contact);
+        // the filters start from an assumed steady state: wait ~8 time constants before learning
+        let settled = t - self.t0 > 8.0 / (2.0 * std::f64::consts::PI * self.cutoff_hz);
+        let learning =
+            np > 0 && k > 0 && settled && t < self.learn_until_t && !(self.learn_auto && contact);
         if learning {
             self.adapter.step(h, &self.yf, &mut self.resid);
             self.since_snap += h;

@@ -14,6 +14,7 @@ pub mod dob;
 pub mod estimator;
 pub mod filter;
 pub mod force;
+pub mod identify;
 pub mod noise;
 
 pub use dob::{DisturbanceObserver, MomentumObserver, TorqueObserver};

@@ -174,7 +174,7 @@ fn check_param(field: &'static str, value: f64) -> Result<(), ContactError> {
 }
 
 /// What [`Environment::contact_force`] found.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ContactReport {
     /// Whether the tool penetrates at least one shape (`depth > 0`).
     pub in_contact: bool,

@@ -1,3 +1,314 @@
-//! The simulated plant.
+//! The simulated "true" plant: forward dynamics (ABA) integrated by RK4 at a step finer than the
+//! control tick, with external force profiles and environment contact (parry), and a sensor
+//! model. This is the only module that knows the truth; observers and controllers never see it.
+//!
+//! Entry points: [`Simulator::new`], [`Simulator::advance`] (one control tick, torque held),
+//! [`Sensor::measure`], [`ForceProfile`].
 
 pub mod contact;
+
+use crate::dynamics::{
+    forward_dynamics, frame_jacobian, frame_velocity, kinetic_energy, potential_energy, Workspace,
+};
+use crate::model::Model;
+use crate::spatial::Force;
+use contact::{ContactReport, Environment, ToolShape};
+use nalgebra::{DMatrix, DVector, Vector3};
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// A force applied at a frame over a time window: `f(t) = offset + amplitude ⊙ sin(ω t + φ)`
+/// (world axes, acting on the robot), zero outside `[start, end)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceProfile {
+    /// Start time (s).
+    pub start: f64,
+    /// End time (s).
+    pub end: f64,
+    /// Constant part (N).
+    #[serde(default)]
+    pub offset: [f64; 3],
+    /// Amplitude of the sine per axis (N).
+    #[serde(default)]
+    pub amplitude: [f64; 3],
+    /// Angular frequency (rad/s).
+    #[serde(default)]
+    pub omega: f64,
+    /// Phase (rad).
+    #[serde(default)]
+    pub phase: f64,
+}
+
+impl ForceProfile {
+    /// The force at time `t`.
+    pub fn at(&self, t: f64) -> Vector3<f64> {
+        if t < self.start || t >= self.end {
+            return Vector3::zeros();
+        }
+        let s = (self.omega * t + self.phase).sin();
+        Vector3::new(
+            self.offset[0] + self.amplitude[0] * s,
+            self.offset[1] + self.amplitude[1] * s,
+            self.offset[2] + self.amplitude[2] * s,
+        )
+    }
+}
+
+/// What the plant did over one control tick, at its end.
+#[derive(Clone, Debug, Default)]
+pub struct StepReport {
+    /// True external torque at the end of the tick (N m), `Jᵀ·f` at the point of application.
+    pub tau_ext: DVector<f64>,
+    /// True external force at the tool (world, on the robot), profile + contact.
+    pub force: Vector3<f64>,
+    /// The contact at the end of the tick.
+    pub contact: ContactReport,
+}
+
+/// The plant. Owns the true model and its state.
+#[derive(Debug)]
+pub struct Simulator {
+    model: Model,
+    ws: Workspace,
+    /// Time (s).
+    pub t: f64,
+    /// Joint positions.
+    pub q: DVector<f64>,
+    /// Joint velocities.
+    pub qd: DVector<f64>,
+    /// Integration step (s).
+    pub dt: f64,
+    frame: usize,
+    profile: Option<ForceProfile>,
+    env: Option<(Environment, ToolShape)>,
+    k: [DVector<f64>; 4],
+    kq: [DVector<f64>; 4],
+    qs: DVector<f64>,
+    qds: DVector<f64>,
+    qdd: DVector<f64>,
+    f_ext: Vec<Force>,
+    jac: DMatrix<f64>,
+    report: StepReport,
+}
+
+impl Simulator {
+    /// A plant of the true `model` starting at `(q0, qd0)`, integrated with step `dt`, with an
+    /// optional force profile and environment acting at frame `frame`.
+    pub fn new(
+        model: Model,
+        q0: &[f64],
+        qd0: &[f64],
+        dt: f64,
+        frame: usize,
+        profile: Option<ForceProfile>,
+        env: Option<(Environment, ToolShape)>,
+    ) -> Self {
+        let n = model.dof();
+        let nb = model.nbodies();
+        let z = DVector::zeros(n);
+        let ws = Workspace::new(&model);
+        let mut s = Self {
+            ws,
+            t: 0.0,
+            q: DVector::from_column_slice(q0),
+            qd: DVector::from_column_slice(qd0),
+            dt,
+            frame,
+            profile,
+            env,
+            k: [z.clone(), z.clone(), z.clone(), z.clone()],
+            kq: [z.clone(), z.clone(), z.clone(), z.clone()],
+            qs: z.clone(),
+            qds: z.clone(),
+            qdd: z.clone(),
+            f_ext: vec![Force::ZERO; nb],
+            jac: DMatrix::zeros(6, n),
+            report: StepReport {
+                tau_ext: z,
+                force: Vector3::zeros(),
+                contact: ContactReport::default(),
+            },
+            model,
+        };
+        s.external(0.0, true);
+        s
+    }
+
+    /// The true model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Computes the external wrench at time `t` for the state in `qs`, `qds` into `f_ext`
+    /// (the frame's body, at its origin, in its axes); with `record`, fills the report.
+    fn external(&mut self, t: f64, record: bool) {
+        let (q, qd) = if record {
+            (&self.q, &self.qd)
+        } else {
+            (&self.qs, &self.qds)
+        };
+        self.f_ext.iter_mut().for_each(|f| *f = Force::ZERO);
+        let mut force = self
+            .profile
+            .as_ref()
+            .map(|p| p.at(t))
+            .unwrap_or_else(Vector3::zeros);
+        let pose = frame_jacobian(
+            &self.model,
+            &mut self.ws,
+            q.as_slice(),
+            self.frame,
+            &mut self.jac,
+        );
+        let mut contact = ContactReport::default();
+        if let Some((env, tool)) = &self.env {
+            let vel = frame_velocity(
+                &self.model,
+                &mut self.ws,
+                q.as_slice(),
+                qd.as_slice(),
+                self.frame,
+            );
+            contact = env.contact_force(tool, &pose.rot, &pose.trans, &vel.lin);
+            force += contact.force;
+        }
+        let fr = &self.model.frames[self.frame];
+        if let Some(b) = fr.body {
+            // the force acts at the frame origin: wrench about the body origin, body axes
+            let rot = self.ws.world_from_body(b).rot;
+            let f_body = rot.transpose() * force;
+            self.f_ext[b] = Force::new(f_body, fr.placement.trans.cross(&f_body));
+        }
+        if record {
+            let n = self.model.dof();
+            for k in 0..n {
+                self.report.tau_ext[k] = (0..3).map(|r| self.jac[(r, k)] * force[r]).sum();
+            }
+            self.report.force = force;
+            self.report.contact = contact;
+        }
+    }
+
+    fn derivative(&mut self, t: f64, tau: &[f64], stage: usize) {
+        self.external(t, false);
+        forward_dynamics(
+            &self.model,
+            &mut self.ws,
+            self.qs.as_slice(),
+            self.qds.as_slice(),
+            tau,
+            Some(&self.f_ext),
+            self.qdd.as_mut_slice(),
+        );
+        self.kq[stage].copy_from(&self.qds);
+        self.k[stage].copy_from(&self.qdd);
+    }
+
+    /// Advances by `duration` with the torque `tau` held (RK4 substeps of at most `dt`).
+    /// Returns the report at the end. Allocates nothing.
+    pub fn advance(&mut self, tau: &[f64], duration: f64) -> &StepReport {
+        let steps = (duration / self.dt).round().max(1.0) as usize;
+        let h = duration / steps as f64;
+        for _ in 0..steps {
+            let t0 = self.t;
+            self.qs.copy_from(&self.q);
+            self.qds.copy_from(&self.qd);
+            self.derivative(t0, tau, 0);
+            for (stage, (c, tc)) in [(0.5, 0.5), (0.5, 0.5), (1.0, 1.0)].iter().enumerate() {
+                self.qs.copy_from(&self.q);
+                self.qs.axpy(h * c, &self.kq[stage], 1.0);
+                self.qds.copy_from(&self.qd);
+                self.qds.axpy(h * c, &self.k[stage], 1.0);
+                self.derivative(t0 + h * tc, tau, stage + 1);
+            }
+            for s in 0..4 {
+                let w = h / 6.0 * if s == 1 || s == 2 { 2.0 } else { 1.0 };
+                self.q.axpy(w, &self.kq[s], 1.0);
+                self.qd.axpy(w, &self.k[s], 1.0);
+            }
+            self.t = t0 + h;
+        }
+        self.external(self.t, true);
+        &self.report
+    }
+
+    /// Total mechanical energy `T + V` of the true plant (J).
+    pub fn energy(&mut self) -> f64 {
+        kinetic_energy(
+            &self.model,
+            &mut self.ws,
+            self.q.as_slice(),
+            self.qd.as_slice(),
+        ) + potential_energy(&self.model, &mut self.ws, self.q.as_slice())
+    }
+
+    /// Kinetic energy of the true plant (J).
+    pub fn kinetic(&mut self) -> f64 {
+        kinetic_energy(
+            &self.model,
+            &mut self.ws,
+            self.q.as_slice(),
+            self.qd.as_slice(),
+        )
+    }
+
+    /// The last report.
+    pub fn report(&self) -> &StepReport {
+        &self.report
+    }
+}
+
+/// Encoder quantisation and velocity noise, seeded.
+#[derive(Debug)]
+pub struct Sensor {
+    /// Encoder counts per revolution (0 = ideal).
+    pub counts_per_rev: f64,
+    /// Standard deviation of the measured-velocity noise (rad/s).
+    pub velocity_noise: f64,
+    /// Standard deviation of position noise (rad), on top of quantisation.
+    pub position_noise: f64,
+    rng: StdRng,
+}
+
+impl Sensor {
+    /// A sensor model with a seed.
+    pub fn new(counts_per_rev: f64, velocity_noise: f64, position_noise: f64, seed: u64) -> Self {
+        Self {
+            counts_per_rev,
+            velocity_noise,
+            position_noise,
+            rng: StdRng::seed_from_u64(seed),
+        }
+    }
+
+    /// The measured `(q, q̇)` of a true state.
+    pub fn measure(&mut self, q: &[f64], qd: &[f64], q_out: &mut [f64], qd_out: &mut [f64]) {
+        let res = if self.counts_per_rev > 0.0 {
+            std::f64::consts::TAU / self.counts_per_rev
+        } else {
+            0.0
+        };
+        for k in 0..q.len() {
+            let mut v = q[k];
+            if self.position_noise > 0.0 {
+                v += Normal::new(0.0, self.position_noise)
+                    .map(|d| d.sample(&mut self.rng))
+                    .unwrap_or(0.0);
+            }
+            if res > 0.0 {
+                v = (v / res).round() * res;
+            }
+            q_out[k] = v;
+            let mut w = qd[k];
+            if self.velocity_noise > 0.0 {
+                w += Normal::new(0.0, self.velocity_noise)
+                    .map(|d| d.sample(&mut self.rng))
+                    .unwrap_or(0.0);
+            }
+            qd_out[k] = w;
+        }
+    }
+}

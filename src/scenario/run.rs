@@ -1,0 +1,458 @@
+//! Runs a scenario: plant, sensor, controller and estimator wired tick by tick (the only place
+//! where truth and estimates meet), recording a [`Trace`].
+
+use super::{Scenario, ScenarioError, ShapeSpec};
+use crate::control::{ik_velocity, inverse_kinematics, HybridForceController, SerdController};
+use crate::dynamics::params::ParamMap;
+use crate::dynamics::{frame_jacobian, mass_matrix, Workspace};
+use crate::model::{BuildOptions, Model};
+use crate::observer::filter::FilterOrder;
+use crate::observer::{Estimator, EstimatorConfig};
+use crate::sim::contact::{ContactParams, EnvShape, Environment, ToolShape};
+use crate::sim::{Sensor, Simulator};
+use nalgebra::{DMatrix, Vector3};
+
+/// Everything a run recorded, one entry per control tick (joint quantities flattened, `n` per
+/// tick).
+#[derive(Debug, Default, Clone)]
+pub struct Trace {
+    /// Scenario name.
+    pub name: String,
+    /// Coordinate names.
+    pub joints: Vec<String>,
+    /// Adapted parameter names.
+    pub param_names: Vec<String>,
+    /// True values of the adapted parameters (plant).
+    pub param_true: Vec<f64>,
+    /// Initial values of the adapted parameters.
+    pub param_initial: Vec<f64>,
+    /// Control period (s).
+    pub dt: f64,
+    /// Time of each tick.
+    pub t: Vec<f64>,
+    /// True joint positions.
+    pub q: Vec<f64>,
+    /// Measured positions and velocities (the log).
+    pub q_meas: Vec<f64>,
+    /// Measured velocities.
+    pub dq_meas: Vec<f64>,
+    /// Joint reference.
+    pub q_ref: Vec<f64>,
+    /// Commanded torque.
+    pub tau: Vec<f64>,
+    /// DOB output τ̂_d (estimator's).
+    pub tau_d_hat: Vec<f64>,
+    /// Observer-estimator output τ̂_d,model.
+    pub tau_d_model: Vec<f64>,
+    /// True external torque.
+    pub tau_ext_true: Vec<f64>,
+    /// Estimated external torque.
+    pub tau_ext_hat: Vec<f64>,
+    /// True force at the frame (world).
+    pub f_true: Vec<[f64; 3]>,
+    /// Estimated force at the frame.
+    pub f_hat: Vec<[f64; 3]>,
+    /// Force reference (hybrid task), along the normal times the normal.
+    pub f_ref: Option<Vec<[f64; 3]>>,
+    /// Adapted parameters per tick.
+    pub theta: Vec<f64>,
+    /// Smallest singular value of the frame's translational Jacobian (true configuration).
+    pub sigma_min: Vec<f64>,
+    /// Contact detector output.
+    pub contact: Vec<bool>,
+    /// Whether the estimator learnt on the tick.
+    pub learning: Vec<bool>,
+    /// Tool position (true) and the position reference of the hybrid task.
+    pub tool_pos: Vec<[f64; 3]>,
+    /// Path reference (hybrid task), before the force displacement.
+    pub path_ref: Vec<[f64; 3]>,
+    /// Force-controlled direction (hybrid task).
+    pub normal: Option<[f64; 3]>,
+    /// Force window `[start, end)` where a force acts by profile.
+    pub force_window: Option<[f64; 2]>,
+    /// The estimator settings that reproduce the estimates from `log.csv`.
+    pub estimator_config: EstimatorConfig,
+    /// Energy at each tick (J).
+    pub energy: Vec<f64>,
+    /// Wall-clock time of the run (s).
+    pub wall_time_s: f64,
+}
+
+fn invalid(sc: &Scenario, field: &str, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        path: sc.name.clone(),
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
+/// The true plant's model: the URDF (with its friction) and the scenario's overrides.
+fn plant_model(sc: &Scenario, nominal: &Model) -> Result<Model, ScenarioError> {
+    let m = nominal.with_friction(true);
+    let mut pi = m.params();
+    for (link, mass) in &sc.plant.masses {
+        let b = m
+            .bodies
+            .iter()
+            .position(|b| &b.name == link)
+            .ok_or_else(|| {
+                invalid(
+                    sc,
+                    &format!("plant.masses.{link}"),
+                    "no moving body of that name",
+                )
+            })?;
+        let m0 = m.bodies[b].inertia.mass;
+        if !(m0 > 0.0 && *mass > 0.0) {
+            return Err(invalid(
+                sc,
+                &format!("plant.masses.{link}"),
+                "masses must be positive",
+            ));
+        }
+        for k in 0..10 {
+            pi[10 * b + k] *= mass / m0;
+        }
+    }
+    let o = m.friction_offset();
+    for k in 0..m.dof() {
+        pi[o + 2 * k] += sc.plant.viscous;
+        pi[o + 2 * k + 1] += sc.plant.coulomb;
+    }
+    Ok(m.with_params(&pi))
+}
+
+/// Runs the scenario; `progress` is called with the fraction done.
+///
+/// # Errors
+/// A URDF or setting that does not work, naming it.
+pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, ScenarioError> {
+    let start_wall = std::time::Instant::now();
+    let urdf = sc.urdf_path();
+    let nominal = Model::from_urdf_file(&urdf.display().to_string(), &BuildOptions::default())?;
+    let n = nominal.dof();
+    let truth = plant_model(sc, &nominal)?;
+    let frame = match &sc.robot.frame {
+        Some(f) => nominal
+            .frame_id(f)
+            .map_err(|e| invalid(sc, "robot.frame", e.to_string()))?,
+        None => nominal.default_frame(),
+    };
+    let mut est_cfg = sc.estimator.clone();
+    est_cfg.frame = Some(nominal.frames[frame].name.clone());
+    let mut estimator =
+        Estimator::new(&nominal, &est_cfg).map_err(|e| invalid(sc, "estimator", e.to_string()))?;
+    let dt = sc.sim.control_dt;
+    let steps = (sc.sim.duration / dt).round() as usize;
+
+    // references
+    let mut ws = Workspace::new(&nominal);
+    let mut jac = DMatrix::zeros(6, n);
+    let mut q_ref = vec![0.0; n];
+    let mut qd_ref = vec![0.0; n];
+    let qdd_ref_zero = vec![0.0; n];
+    let mut qdd_ref = vec![0.0; n];
+    let joint_ref = |t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]| {
+        if let Some(tr) = &sc.trajectory {
+            for k in 0..n.min(tr.amplitude.len()) {
+                let (s, c) = (tr.omega[k] * t + tr.phase[k]).sin_cos();
+                q[k] = tr.offset[k] + tr.amplitude[k] * s;
+                qd[k] = tr.amplitude[k] * tr.omega[k] * c;
+                qdd[k] = -tr.amplitude[k] * tr.omega[k] * tr.omega[k] * s;
+            }
+        }
+    };
+    if let Some(tr) = &sc.trajectory {
+        if tr.amplitude.len() != n {
+            return Err(invalid(
+                sc,
+                "trajectory.amplitude",
+                format!("expected {n} values (one per joint)"),
+            ));
+        }
+    }
+    let hybrid = sc.hybrid.as_ref();
+    let path = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
+        let h = hybrid.expect("hybrid task");
+        let tan = Vector3::from(h.tangent).normalize();
+        let s = h.amplitude * (1.0 - (h.omega * t).cos());
+        let sd = h.amplitude * h.omega * (h.omega * t).sin();
+        (Vector3::from(h.start) + tan * s, tan * sd)
+    };
+    // initial state
+    let (q0, qd0) = if let Some(h) = hybrid {
+        let mut q = sc
+            .trajectory
+            .as_ref()
+            .map(|t| t.offset.clone())
+            .unwrap_or_else(|| vec![0.3; n]);
+        let err = inverse_kinematics(
+            &nominal,
+            &mut ws,
+            frame,
+            &Vector3::from(h.start),
+            &mut q,
+            &mut jac,
+            200,
+            1e-3,
+        );
+        if err > 1e-6 {
+            return Err(invalid(
+                sc,
+                "hybrid.start",
+                format!("unreachable: IK stops {err:.3e} m away"),
+            ));
+        }
+        (q, vec![0.0; n])
+    } else {
+        joint_ref(0.0, &mut q_ref, &mut qd_ref, &mut qdd_ref);
+        (q_ref.clone(), qd_ref.clone())
+    };
+    q_ref.copy_from_slice(&q0);
+
+    let env = match &sc.contact {
+        None => None,
+        Some(c) => {
+            let shapes: Vec<EnvShape> = c
+                .shapes
+                .iter()
+                .map(|s| match s {
+                    ShapeSpec::Wall { point, normal } => EnvShape::HalfSpace {
+                        point: *point,
+                        normal: *normal,
+                    },
+                    ShapeSpec::Cuboid {
+                        center,
+                        half_extents,
+                        rpy,
+                    } => EnvShape::Cuboid {
+                        center: *center,
+                        half_extents: *half_extents,
+                        rpy: *rpy,
+                    },
+                    ShapeSpec::Ball { center, radius } => EnvShape::Ball {
+                        center: *center,
+                        radius: *radius,
+                    },
+                })
+                .collect();
+            let params = ContactParams {
+                stiffness: c.stiffness,
+                damping: c.damping,
+                friction: c.friction,
+                friction_smoothing: 1e-3,
+            };
+            let env = Environment::new(&shapes, params)
+                .map_err(|e| invalid(sc, "contact", e.to_string()))?;
+            let tool = if c.tool_radius > 0.0 {
+                ToolShape::Ball {
+                    radius: c.tool_radius,
+                }
+            } else {
+                ToolShape::Point
+            };
+            Some((env, tool))
+        }
+    };
+    let mut sim = Simulator::new(
+        truth.clone(),
+        &q0,
+        &qd0,
+        sc.sim.sim_dt,
+        frame,
+        sc.force.clone(),
+        env,
+    );
+    let mut sensor = Sensor::new(
+        sc.sensor.encoder_counts,
+        sc.sensor.velocity_noise,
+        sc.sensor.position_noise,
+        sc.sensor.seed,
+    );
+
+    // controller on the nominal model: M_n = diag M(q0)
+    let mut m = DMatrix::zeros(n, n);
+    mass_matrix(&nominal, &mut ws, &q0, &mut m);
+    let m_n: Vec<f64> = (0..n).map(|i| m[(i, i)]).collect();
+    let order = FilterOrder::from_number(sc.controller.dob_order)
+        .ok_or_else(|| invalid(sc, "controller.dob_order", "must be 1 or 2"))?;
+    let mut ctrl = SerdController::new(
+        &m_n,
+        sc.controller.omega,
+        sc.controller.dob_cutoff_hz,
+        order,
+    )
+    .map_err(|e| invalid(sc, "controller.dob_cutoff_hz", e.to_string()))?;
+    let mut force_loop = hybrid
+        .map(|h| HybridForceController::new(Vector3::from(h.normal), h.stiffness, h.kp, h.ki));
+
+    // parameter truth for the summary
+    let names = estimator.param_names().to_vec();
+    let (param_true, param_initial) = true_params(&nominal, &truth, &est_cfg, &names)?;
+
+    let mut tr = Trace {
+        name: sc.name.clone(),
+        joints: nominal.coord_names(),
+        param_names: names.clone(),
+        param_true,
+        param_initial,
+        dt,
+        f_ref: hybrid.map(|_| Vec::with_capacity(steps + 1)),
+        normal: hybrid.map(|h| {
+            let v = Vector3::from(h.normal).normalize();
+            [v.x, v.y, v.z]
+        }),
+        force_window: sc
+            .force
+            .as_ref()
+            .map(|f| [f.start, f.end.min(sc.sim.duration)]),
+        estimator_config: est_cfg.clone(),
+        ..Default::default()
+    };
+    let mut q_m = vec![0.0; n];
+    let mut qd_m = vec![0.0; n];
+    let mut f_hat_prev = Vector3::zeros();
+    let mut truth_ws = Workspace::new(&truth);
+    let mut jac_true = DMatrix::zeros(6, n);
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        sensor.measure(sim.q.as_slice(), sim.qd.as_slice(), &mut q_m, &mut qd_m);
+        let mut f_ref_vec = None;
+        let mut path_pt = Vector3::zeros();
+        if let (Some(h), Some(fl)) = (hybrid, force_loop.as_mut()) {
+            let f_ref = h
+                .force_steps
+                .iter()
+                .filter(|s| s[0] <= t)
+                .last()
+                .map(|s| s[1])
+                .unwrap_or(0.0);
+            let (p, v) = path(t);
+            path_pt = p;
+            let dx = if t >= h.force_steps[0][0] {
+                fl.update(dt, f_ref, &f_hat_prev)
+            } else {
+                Vector3::zeros()
+            };
+            let target = p + dx;
+            inverse_kinematics(
+                &nominal, &mut ws, frame, &target, &mut q_ref, &mut jac, 3, 1e-3,
+            );
+            ik_velocity(&jac, &v, 1e-3, &mut qd_ref);
+            qdd_ref.copy_from_slice(&qdd_ref_zero);
+            let nrm = fl.normal * f_ref;
+            f_ref_vec = Some([nrm.x, nrm.y, nrm.z]);
+        } else {
+            joint_ref(t, &mut q_ref, &mut qd_ref, &mut qdd_ref);
+        }
+        let u = ctrl
+            .update(dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref)
+            .to_vec();
+        let e = estimator
+            .step(t, &q_m, Some(&qd_m), &u)
+            .map_err(|e| invalid(sc, "estimator", e.to_string()))?;
+        f_hat_prev = Vector3::new(e.wrench[0], e.wrench[1], e.wrench[2]);
+        // record
+        let rep = sim.report();
+        tr.t.push(t);
+        tr.q.extend_from_slice(sim.q.as_slice());
+        tr.q_meas.extend_from_slice(&q_m);
+        tr.dq_meas.extend_from_slice(&qd_m);
+        tr.q_ref.extend_from_slice(&q_ref);
+        tr.tau.extend_from_slice(&u);
+        tr.tau_d_hat.extend_from_slice(e.tau_d_hat.as_slice());
+        tr.tau_d_model.extend_from_slice(e.tau_d_model.as_slice());
+        tr.tau_ext_true.extend_from_slice(rep.tau_ext.as_slice());
+        tr.tau_ext_hat.extend_from_slice(e.tau_ext.as_slice());
+        tr.f_true.push([rep.force.x, rep.force.y, rep.force.z]);
+        tr.f_hat.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
+        tr.theta.extend_from_slice(e.theta.as_slice());
+        tr.contact.push(e.contact);
+        tr.learning.push(e.learning);
+        if let (Some(v), Some(f)) = (tr.f_ref.as_mut(), f_ref_vec) {
+            v.push(f);
+        }
+        let pose = frame_jacobian(
+            &truth,
+            &mut truth_ws,
+            sim.q.as_slice(),
+            frame,
+            &mut jac_true,
+        );
+        tr.sigma_min.push(translational_sigma_min(&jac_true));
+        tr.tool_pos.push([pose.trans.x, pose.trans.y, pose.trans.z]);
+        tr.path_ref.push([path_pt.x, path_pt.y, path_pt.z]);
+        if k % 10 == 0 {
+            tr.energy.push(sim.energy());
+        }
+        if k < steps {
+            sim.advance(&u, dt);
+        }
+        if k % 500 == 0 {
+            progress(k as f64 / steps as f64);
+        }
+    }
+    progress(1.0);
+    tr.wall_time_s = start_wall.elapsed().as_secs_f64();
+    Ok(tr)
+}
+
+/// Smallest singular value of the translational rows of a Jacobian (as many as the rank allows).
+pub fn translational_sigma_min(j: &DMatrix<f64>) -> f64 {
+    let n = j.ncols();
+    let a = nalgebra::Matrix3::from_fn(|r, c| (0..n).map(|k| j[(r, k)] * j[(c, k)]).sum::<f64>());
+    let mut e = a.symmetric_eigenvalues();
+    e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
+    e[3.min(n).max(1) - 1].max(0.0).sqrt()
+}
+
+/// True and initial values of the adapted parameters.
+fn true_params(
+    nominal: &Model,
+    truth: &Model,
+    cfg: &EstimatorConfig,
+    names: &[String],
+) -> Result<(Vec<f64>, Vec<f64>), ScenarioError> {
+    let nominal_map =
+        crate::observer::estimator::build_param_map(nominal, &cfg.adapt).map_err(|e| {
+            ScenarioError::Invalid {
+                path: String::new(),
+                field: "estimator.adapt".into(),
+                reason: e.to_string(),
+            }
+        })?;
+    // the same map on the true model gives the true θ (masses: the true body masses, …)
+    let truth_nf = if nominal.friction {
+        truth.clone()
+    } else {
+        truth.with_friction(false)
+    };
+    let true_map: ParamMap = crate::observer::estimator::build_param_map(&truth_nf, &cfg.adapt)
+        .map_err(|e| ScenarioError::Invalid {
+            path: String::new(),
+            field: "estimator.adapt".into(),
+            reason: e.to_string(),
+        })?;
+    let tru: Vec<f64> = names
+        .iter()
+        .map(|n| {
+            true_map
+                .names
+                .iter()
+                .position(|m| m == n)
+                .map(|j| true_map.nominal[j])
+                .unwrap_or(f64::NAN)
+        })
+        .collect();
+    let init: Vec<f64> = names
+        .iter()
+        .enumerate()
+        .map(|(j, n)| {
+            cfg.initial
+                .get(n)
+                .copied()
+                .unwrap_or(nominal_map.nominal[j])
+        })
+        .collect();
+    Ok((tru, init))
+}
