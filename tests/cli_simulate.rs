@@ -1,0 +1,115 @@
+//! `sensorless simulate` end to end: the paper's scenarios through the binary, checked on the
+//! metrics of `summary.json` against issue #5's figures, and the plant's energy balance.
+
+use sensorless::model::{BuildOptions, Model};
+use sensorless::sim::Simulator;
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sensorless-sim-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn simulate(args: &[&str], dir: &PathBuf) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .arg("simulate")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .expect("run sensorless");
+    assert!(out.status.success(), "simulate failed: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn summary(dir: &PathBuf) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+#[test]
+fn paper_scenarios_meet_the_papers_figures() {
+    let dir = out_dir("paper");
+    simulate(&["paper"], &dir);
+    // Figs. 6-7: masses from [1, 3] to [0.8, 2.3] within 1 %, settled (2 %) by 4 s
+    let s = summary(&dir.join("paper-mass"));
+    let truth = [0.8, 2.3];
+    for (p, t) in s["params"].as_array().unwrap().iter().zip(truth) {
+        let f = p["final"].as_f64().unwrap();
+        assert!((f - t).abs() <= 0.01 * t, "{}: final {f}, true {t}", p["name"]);
+        assert_eq!(p["true"].as_f64().unwrap(), t);
+        assert!(p["initial"].as_f64().unwrap() != t, "must start away from the truth");
+    }
+    let settle = s["param_settle_time_s"].as_f64().expect("settles");
+    assert!(settle <= 4.0, "settle time {settle}");
+    // Fig. 8: force error
+    let s = summary(&dir.join("paper-force"));
+    let rmse = s["force"]["rmse_n"].as_f64().unwrap();
+    assert!(rmse <= 0.03, "paper-force rmse {rmse} N");
+    assert!(s["force"]["excluded_fraction"].as_f64().unwrap() < 0.5);
+    // Fig. 9: hybrid control on the estimated force
+    let h = &summary(&dir.join("paper-hybrid"))["hybrid"];
+    let (ov, rise, st, pos) = (
+        h["overshoot_pct"].as_f64().unwrap(),
+        h["rise_time_s"].as_f64().unwrap(),
+        h["steady_error_pct"].as_f64().unwrap(),
+        h["position_rmse_m"].as_f64().unwrap(),
+    );
+    assert!(ov <= 10.0, "overshoot {ov} %");
+    assert!(rise <= 0.3, "rise {rise} s");
+    assert!(st <= 1.0, "steady error {st} % of the step");
+    assert!(pos <= 1e-3, "position rmse {pos} m");
+    for name in ["paper-mass", "paper-force", "paper-hybrid"] {
+        for f in ["log.csv", "timeseries.csv", "estimator.toml", "summary.json"] {
+            assert!(dir.join(name).join(f).is_file(), "{name}/{f} missing");
+        }
+    }
+    assert!(dir.join("paper-mass/fig6_parameters.svg").is_file());
+    assert!(dir.join("paper-force/fig8_force.svg").is_file());
+    assert!(dir.join("paper-hybrid/fig9_force_response.svg").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn rls_settles_within_half_a_second() {
+    let dir = out_dir("rls");
+    simulate(&["paper-mass", "--set", "estimator.method=\"rls\"", "--set", "sim.duration=3"], &dir);
+    let s = summary(&dir);
+    let settle = s["param_settle_time_s"].as_f64().expect("settles");
+    assert!(settle <= 0.5, "RLS settle time {settle}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_scenario_input_exits_2() {
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(["simulate", "no-such-scenario.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-scenario.toml"));
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(["simulate", "paper-mass", "--set", "sim.durationn=3"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("durationn"));
+}
+
+#[test]
+fn passive_arm_conserves_energy() {
+    // No control, no friction: T + V must stay constant; RK4 at 0.1 ms over 10 s.
+    let model = Model::from_urdf_file("robots/planar_2link.urdf", &BuildOptions { friction: false, ..Default::default() }).unwrap();
+    let mut sim = Simulator::new(model, &[0.3, -0.2], &[0.0, 0.0], 1e-4, 3, None, None);
+    let e0 = sim.energy();
+    let (mut peak_kinetic, mut worst): (f64, f64) = (0.0, 0.0);
+    for _ in 0..1000 {
+        sim.advance(&[0.0, 0.0], 0.01);
+        peak_kinetic = peak_kinetic.max(sim.kinetic());
+        worst = worst.max((sim.energy() - e0).abs());
+    }
+    assert!(peak_kinetic > 1.0, "the arm must swing");
+    assert!(worst <= 1e-6 * peak_kinetic, "energy drift {worst} J of peak kinetic {peak_kinetic} J");
+}
