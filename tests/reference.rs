@@ -11,7 +11,9 @@ use common::*;
 use nalgebra::DMatrix;
 use sensorless::dynamics::params::base_parameter_counts;
 use sensorless::dynamics::Workspace;
-use sensorless::dynamics::{coriolis_torques, frame_jacobian, gravity_torques, torque_regressor};
+use sensorless::dynamics::{
+    coriolis_torques, frame_jacobian, gravity_torques, momentum_and_beta, torque_regressor,
+};
 use sensorless::model::{BuildOptions, Model};
 use serde_json::Value;
 
@@ -104,6 +106,18 @@ fn check_reference(name: &str) {
         let nle = vec_of(&smp["nle"], "nle");
         let c_ref: Vec<f64> = nle.iter().zip(&g_ref).map(|(a, b)| a - b).collect();
         assert_vec_close(&c, &c_ref, TOL, &w("coriolis = nle - g"));
+
+        // the momentum form: p = M v, β = Cᵀv − g with Pinocchio's C (Ṁ = C + Cᵀ)
+        let (mut p, mut beta) = (vec![0.0; n], vec![0.0; n]);
+        momentum_and_beta(&model, &mut ws, &q, &v, &mut p, &mut beta);
+        let c_mat = mat_of(&smp["C"], "C");
+        let ctv = c_mat.transpose() * dvec(&v);
+        let beta_ref: Vec<f64> = (0..n).map(|k| ctv[k] - g_ref[k]).collect();
+        assert_vec_close(&beta, &beta_ref, TOL, &w("beta = Cᵀv − g"));
+        let mv = &m * dvec(&v);
+        assert_vec_close(&p, mv.as_slice(), TOL, &w("p = M v"));
+        let cv = &c_mat * dvec(&v);
+        assert_vec_close(cv.as_slice(), &c_ref, TOL, &w("reference C v = nle − g"));
 
         let tau_r = vec_of(&smp["tau_random"], "tau_random");
         let ddq = fd(&model, &mut ws, &q, &v, &tau_r);

@@ -254,7 +254,7 @@ fn masses_map_reproduces_tau_on_the_paper_arm() {
             assert_close(b.inertia.mass, m, 1e-15, "scaled mass");
         }
         assert_vec_close(
-            &scaled.bodies[1].inertia.com().as_slice().to_vec(),
+            scaled.bodies[1].inertia.com().as_slice(),
             model.bodies[1].inertia.com().as_slice(),
             1e-14,
             "shape fixed: COM unchanged",
@@ -283,7 +283,7 @@ fn check_map(model: &Model, map: &ParamMap, what: &str, seed: u64) {
     assert_eq!(map.kind.len(), map.len(), "{what}");
     assert_eq!(map.nominal.len(), map.len(), "{what}");
     assert_eq!(map.offset.len(), np, "{what}");
-    assert_eq!(map.is_empty(), map.len() == 0, "{what}");
+    assert_eq!(map.is_empty(), map.names.is_empty(), "{what}");
     let a = dense_a(map, np);
     let mut ws = Workspace::new(model);
     let mut rng = rng(seed);
