@@ -48,11 +48,11 @@ pub enum ThetaKind {
     Base,
 }
 
+/// One entry of θ while a map is built: its name, its column of A, its kind.
+type Entry = (String, Vec<(usize, f64)>, ThetaKind);
+
 impl ParamMap {
-    fn from_selection(
-        model: &Model,
-        entries: Vec<(String, Vec<(usize, f64)>, ThetaKind)>,
-    ) -> ParamMap {
+    fn from_selection(model: &Model, entries: Vec<Entry>) -> ParamMap {
         let pi = model.params();
         let mut offset = pi.clone();
         for (_, col, _) in &entries {

@@ -416,12 +416,12 @@ impl Scenario {
                     "needs at least one [time, force] step",
                 );
             }
-            if !(h.stiffness > 0.0) {
+            if h.stiffness.is_nan() || h.stiffness <= 0.0 {
                 return bad("hybrid.stiffness", "must be positive");
             }
         }
         if let Some(c) = &self.contact {
-            if !(c.stiffness > 0.0) {
+            if c.stiffness.is_nan() || c.stiffness <= 0.0 {
                 return bad("contact.stiffness", "must be positive");
             }
         }

@@ -323,8 +323,8 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             let f_ref = h
                 .force_steps
                 .iter()
-                .filter(|s| s[0] <= t)
-                .last()
+                .rev()
+                .find(|s| s[0] <= t)
                 .map(|s| s[1])
                 .unwrap_or(0.0);
             let (p, v) = path(t);
