@@ -21,7 +21,11 @@ fn simulate(args: &[&str], dir: &PathBuf) {
         .arg(dir)
         .output()
         .expect("run sensorless");
-    assert!(out.status.success(), "simulate failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "simulate failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 fn summary(dir: &PathBuf) -> Value {
@@ -38,9 +42,16 @@ fn paper_scenarios_meet_the_papers_figures() {
     let truth = [0.8, 2.3];
     for (p, t) in s["params"].as_array().unwrap().iter().zip(truth) {
         let f = p["final"].as_f64().unwrap();
-        assert!((f - t).abs() <= 0.01 * t, "{}: final {f}, true {t}", p["name"]);
+        assert!(
+            (f - t).abs() <= 0.01 * t,
+            "{}: final {f}, true {t}",
+            p["name"]
+        );
         assert_eq!(p["true"].as_f64().unwrap(), t);
-        assert!(p["initial"].as_f64().unwrap() != t, "must start away from the truth");
+        assert!(
+            p["initial"].as_f64().unwrap() != t,
+            "must start away from the truth"
+        );
     }
     let settle = s["param_settle_time_s"].as_f64().expect("settles");
     assert!(settle <= 4.0, "settle time {settle}");
@@ -62,7 +73,12 @@ fn paper_scenarios_meet_the_papers_figures() {
     assert!(st <= 1.0, "steady error {st} % of the step");
     assert!(pos <= 1e-3, "position rmse {pos} m");
     for name in ["paper-mass", "paper-force", "paper-hybrid"] {
-        for f in ["log.csv", "timeseries.csv", "estimator.toml", "summary.json"] {
+        for f in [
+            "log.csv",
+            "timeseries.csv",
+            "estimator.toml",
+            "summary.json",
+        ] {
             assert!(dir.join(name).join(f).is_file(), "{name}/{f} missing");
         }
     }
@@ -75,7 +91,16 @@ fn paper_scenarios_meet_the_papers_figures() {
 #[test]
 fn rls_settles_within_half_a_second() {
     let dir = out_dir("rls");
-    simulate(&["paper-mass", "--set", "estimator.method=\"rls\"", "--set", "sim.duration=3"], &dir);
+    simulate(
+        &[
+            "paper-mass",
+            "--set",
+            "estimator.method=\"rls\"",
+            "--set",
+            "sim.duration=3",
+        ],
+        &dir,
+    );
     let s = summary(&dir);
     let settle = s["param_settle_time_s"].as_f64().expect("settles");
     assert!(settle <= 0.5, "RLS settle time {settle}");
@@ -101,7 +126,14 @@ fn bad_scenario_input_exits_2() {
 #[test]
 fn passive_arm_conserves_energy() {
     // No control, no friction: T + V must stay constant; RK4 at 0.1 ms over 10 s.
-    let model = Model::from_urdf_file("robots/planar_2link.urdf", &BuildOptions { friction: false, ..Default::default() }).unwrap();
+    let model = Model::from_urdf_file(
+        "robots/planar_2link.urdf",
+        &BuildOptions {
+            friction: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let mut sim = Simulator::new(model, &[0.3, -0.2], &[0.0, 0.0], 1e-4, 3, None, None);
     let e0 = sim.energy();
     let (mut peak_kinetic, mut worst): (f64, f64) = (0.0, 0.0);
@@ -111,5 +143,38 @@ fn passive_arm_conserves_energy() {
         worst = worst.max((sim.energy() - e0).abs());
     }
     assert!(peak_kinetic > 1.0, "the arm must swing");
-    assert!(worst <= 1e-6 * peak_kinetic, "energy drift {worst} J of peak kinetic {peak_kinetic} J");
+    assert!(
+        worst <= 1e-6 * peak_kinetic,
+        "energy drift {worst} J of peak kinetic {peak_kinetic} J"
+    );
+}
+
+#[test]
+fn noisy_scenarios_stay_within_their_bounds() {
+    // 2^20-count encoders, 1e-3 rad/s velocity noise, bandwidth chosen from the data.
+    let dir = out_dir("noisy");
+    for f in ["paper_mass", "paper_force", "paper_hybrid"] {
+        simulate(&[&format!("examples/noisy/{f}.toml")], &dir.join(f));
+    }
+    let s = summary(&dir.join("paper_mass"));
+    for p in s["params"].as_array().unwrap() {
+        let (f, t) = (p["final"].as_f64().unwrap(), p["true"].as_f64().unwrap());
+        assert!((f - t).abs() <= 0.02 * t, "{}: final {f}, true {t}", p["name"]);
+    }
+    let rmse = summary(&dir.join("paper_force"))["force"]["rmse_n"].as_f64().unwrap();
+    assert!(rmse <= 0.1, "noisy paper-force rmse {rmse} N");
+    let h = &summary(&dir.join("paper_hybrid"))["hybrid"];
+    assert!(h["overshoot_pct"].as_f64().unwrap() <= 20.0, "{h}");
+    assert!(h["steady_error_pct"].as_f64().unwrap() <= 3.0, "{h}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ur5_force_estimate_within_two_percent() {
+    let dir = out_dir("ur5");
+    simulate(&["examples/ur5_force.toml"], &dir);
+    let f = &summary(&dir)["force"];
+    let rel = f["relative_rmse"].as_f64().unwrap();
+    assert!(rel <= 0.02, "UR5 force relative rmse {rel}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
