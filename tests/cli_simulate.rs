@@ -159,9 +159,15 @@ fn noisy_scenarios_stay_within_their_bounds() {
     let s = summary(&dir.join("paper_mass"));
     for p in s["params"].as_array().unwrap() {
         let (f, t) = (p["final"].as_f64().unwrap(), p["true"].as_f64().unwrap());
-        assert!((f - t).abs() <= 0.02 * t, "{}: final {f}, true {t}", p["name"]);
+        assert!(
+            (f - t).abs() <= 0.02 * t,
+            "{}: final {f}, true {t}",
+            p["name"]
+        );
     }
-    let rmse = summary(&dir.join("paper_force"))["force"]["rmse_n"].as_f64().unwrap();
+    let rmse = summary(&dir.join("paper_force"))["force"]["rmse_n"]
+        .as_f64()
+        .unwrap();
     assert!(rmse <= 0.1, "noisy paper-force rmse {rmse} N");
     let h = &summary(&dir.join("paper_hybrid"))["hybrid"];
     assert!(h["overshoot_pct"].as_f64().unwrap() <= 20.0, "{h}");
@@ -176,5 +182,44 @@ fn ur5_force_estimate_within_two_percent() {
     let f = &summary(&dir)["force"];
     let rel = f["relative_rmse"].as_f64().unwrap();
     assert!(rel <= 0.02, "UR5 force relative rmse {rel}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn auto_gating_learns_wrong_masses_then_holds_them_through_contact() {
+    // Masses off by 20 %, learning from the start, a force that starts smoothly at t = 6 s:
+    // the detector (on the residual of a delayed snapshot) must stop learning and undo what the
+    // fast RLS absorbed of the contact's onset.
+    let dir = out_dir("auto");
+    simulate(
+        &[
+            "paper-force",
+            "--set",
+            "estimator.learn_until=\"auto\"",
+            "--set",
+            "estimator.method=\"rls\"",
+            "--set",
+            "force.phase=-6.0",
+            "--set",
+            "estimator.initial={\"link1.mass\"=0.96,\"link2.mass\"=2.76}",
+        ],
+        &dir,
+    );
+    let s = summary(&dir);
+    for p in s["params"].as_array().unwrap() {
+        let (f, t, i) = (
+            p["final"].as_f64().unwrap(),
+            p["true"].as_f64().unwrap(),
+            p["initial"].as_f64().unwrap(),
+        );
+        assert!((i - 1.2 * t).abs() < 1e-9, "starts 20 % off");
+        assert!(
+            (f - t).abs() <= 0.02 * t,
+            "{}: final {f}, true {t}",
+            p["name"]
+        );
+    }
+    let rel = s["force"]["relative_rmse"].as_f64().unwrap();
+    assert!(rel <= 0.05, "force relative rmse {rel}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -254,6 +254,10 @@ pub struct ContactDetector {
     pub floor: f64,
     /// Time the residual must stay low before contact is released (s).
     pub release_s: f64,
+    /// Learning time before the detector is armed (s): with wrong initial parameters the
+    /// residual first shows the model error, which must be learnt before a rise can mean contact.
+    pub arm_after_s: f64,
+    elapsed: f64,
     fast: f64,
     baseline: f64,
     in_contact: bool,
@@ -263,11 +267,13 @@ pub struct ContactDetector {
 
 impl ContactDetector {
     /// A detector with the given ratio and floor.
-    pub fn new(ratio: f64, floor: f64) -> Self {
+    pub fn new(ratio: f64, floor: f64, arm_after_s: f64) -> Self {
         Self {
             ratio,
             floor,
             release_s: 0.2,
+            arm_after_s,
+            elapsed: 0.0,
             fast: 0.0,
             baseline: 0.0,
             in_contact: false,
@@ -286,6 +292,13 @@ impl ContactDetector {
         // fast envelope: 10 ms
         let af = (-h / 0.01).exp();
         self.fast = af * self.fast + (1.0 - af) * residual_norm;
+        self.elapsed += h;
+        if self.elapsed < self.arm_after_s {
+            // not armed yet: the level follows the residual both ways while the model is learnt
+            let ab = (-h / 0.05).exp();
+            self.baseline = ab * self.baseline + (1.0 - ab) * self.fast;
+            return false;
+        }
         let threshold = self.ratio * self.baseline + self.floor;
         if self.in_contact {
             if self.fast < 0.5 * threshold {

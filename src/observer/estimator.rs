@@ -85,6 +85,9 @@ pub struct EstimatorConfig {
     pub contact_ratio: f64,
     /// Contact detector: absolute floor of the threshold (N m).
     pub contact_floor: f64,
+    /// Contact detector: learning time before it is armed (s); absent: 1 s with RLS, 5 s with
+    /// the gradient law (which learns more slowly).
+    pub contact_arm_s: Option<f64>,
     /// Samples over which the automatic cutoff is chosen.
     pub warmup_samples: usize,
 }
@@ -108,6 +111,7 @@ impl Default for EstimatorConfig {
             sigma_damping: 0.02,
             contact_ratio: 4.0,
             contact_floor: 0.05,
+            contact_arm_s: None,
             warmup_samples: 200,
         }
     }
@@ -422,7 +426,14 @@ impl Estimator {
             resid: vec![0.0; n],
             phat: vec![0.0; n],
             bhat: vec![0.0; n],
-            detector: ContactDetector::new(cfg.contact_ratio, cfg.contact_floor),
+            detector: ContactDetector::new(
+                cfg.contact_ratio,
+                cfg.contact_floor,
+                cfg.contact_arm_s.unwrap_or(match cfg.method {
+                    Method::Rls => 1.0,
+                    Method::Gradient => 5.0,
+                }),
+            ),
             snap_theta: vec![theta0.clone(); SNAPSHOTS],
             snap_p: vec![adapter.covariance().clone(); SNAPSHOTS],
             snap_head: 0,
