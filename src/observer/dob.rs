@@ -108,53 +108,74 @@ impl DisturbanceObserver {
 
 /// The generalized-momentum observer (De Luca et al.): `r = K_O·(p − p₀ − ∫(τ + β + r) dt)`, so
 /// that `r = K_O/(s + K_O)·τ_ext`: a first-order filter of the external torque, needing no `q̈`.
-/// The integral is exact for the held `τ` and trapezoidal for `β` and `r`.
+///
+/// Discretised exactly: with `w = p − p₀ − ∫(τ + β + r) − p` the state obeys
+/// `ẇ = K_O·(u − w)`, `u = −(τ + β)/K_O − p`, a first-order low-pass of `u` — integrated exactly
+/// for the held `τ` and for `β`, `p` linear between samples — and `r = K_O·(w + p)`.
 #[derive(Debug, Clone)]
 pub struct MomentumObserver {
     gain: f64,
-    p0: Vec<f64>,
-    integral: Vec<f64>,
-    prev_beta: Vec<f64>,
+    held: LowPass,
+    ramp: LowPass,
+    u_prev: Vec<f64>,
+    u_next: Vec<f64>,
+    tau_u: Vec<f64>,
     r: Vec<f64>,
 }
 
 impl MomentumObserver {
     /// An observer of `n` joints with gain `K_O = 2π·cutoff_hz` (rad/s).
+    ///
+    /// # Panics
+    /// If the cutoff is not a positive finite frequency (checked by callers that take it from
+    /// users).
     pub fn new(n: usize, cutoff_hz: f64) -> Self {
+        let lp = LowPass::new(n, cutoff_hz, FilterOrder::First).expect("positive finite cutoff");
         Self {
             gain: 2.0 * std::f64::consts::PI * cutoff_hz,
-            p0: vec![0.0; n],
-            integral: vec![0.0; n],
-            prev_beta: vec![0.0; n],
+            held: lp.clone(),
+            ramp: lp,
+            u_prev: vec![0.0; n],
+            u_next: vec![0.0; n],
+            tau_u: vec![0.0; n],
             r: vec![0.0; n],
         }
     }
 
     /// Changes the gain, keeping the state.
     pub fn set_cutoff_hz(&mut self, cutoff_hz: f64) {
-        self.gain = 2.0 * std::f64::consts::PI * cutoff_hz;
+        if self.held.set_cutoff_hz(cutoff_hz).is_ok() && self.ramp.set_cutoff_hz(cutoff_hz).is_ok()
+        {
+            self.gain = 2.0 * std::f64::consts::PI * cutoff_hz;
+        }
     }
 }
 
 impl TorqueObserver for MomentumObserver {
     fn reset(&mut self, _tau: &[f64], p: &[f64], beta: &[f64]) {
-        self.p0.copy_from_slice(p);
-        self.integral.fill(0.0);
-        self.prev_beta.copy_from_slice(beta);
+        // r = 0 at the start: w = −p; split between the held-τ part and the β, p part
+        for j in 0..self.r.len() {
+            self.u_prev[j] = -beta[j] / self.gain - p[j];
+            self.tau_u[j] = beta[j] / self.gain;
+        }
+        self.held.reset_to(&self.tau_u);
+        self.ramp.reset_to(&self.u_prev);
         self.r.fill(0.0);
     }
 
     fn update(&mut self, h: f64, tau_held: &[f64], p: &[f64], beta: &[f64]) {
-        // r is implicit in the trapezoid: solve r_new = K(p − p0 − I − h/2·(r_old + r_new)).
-        let k = self.gain;
+        // The filter is linear: the held torque and the (linear) β, p parts are filtered
+        // separately, each exactly, and their outputs add up to w.
         for j in 0..self.r.len() {
-            let i_known = self.integral[j]
-                + h * (tau_held[j] + 0.5 * (self.prev_beta[j] + beta[j]) + 0.5 * self.r[j]);
-            let r_new = k * (p[j] - self.p0[j] - i_known) / (1.0 + 0.5 * k * h);
-            self.integral[j] = i_known + 0.5 * h * r_new;
-            self.r[j] = r_new;
-            self.prev_beta[j] = beta[j];
+            self.tau_u[j] = -tau_held[j] / self.gain;
+            self.u_next[j] = -beta[j] / self.gain - p[j];
         }
+        self.held.step_zoh(h, &self.tau_u);
+        self.ramp.step_foh(h, &self.u_prev, &self.u_next);
+        for j in 0..self.r.len() {
+            self.r[j] = self.gain * (self.held.output()[j] + self.ramp.output()[j] + p[j]);
+        }
+        std::mem::swap(&mut self.u_prev, &mut self.u_next);
     }
 
     fn tau_ext(&self) -> &[f64] {

@@ -212,6 +212,7 @@ impl Simulator {
     pub fn advance(&mut self, tau: &[f64], duration: f64) -> &StepReport {
         let steps = (duration / self.dt).round().max(1.0) as usize;
         let h = duration / steps as f64;
+        let t_end = self.t + duration;
         for _ in 0..steps {
             let t0 = self.t;
             self.qs.copy_from(&self.q);
@@ -231,6 +232,9 @@ impl Simulator {
             }
             self.t = t0 + h;
         }
+        // land exactly on the tick (no drift of the sum of substeps), so that profiles starting
+        // on a tick start on it
+        self.t = t_end;
         self.external(self.t, true);
         &self.report
     }
