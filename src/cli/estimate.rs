@@ -1,16 +1,442 @@
-//! `sensorless estimate` (being written).
+//! `sensorless estimate`: the sensorless force estimator ([`crate::observer::Estimator`]) run
+//! causally over a joint log, one output row per input row, as interfaces.md fixes it.
+//!
+//! Settings come from, in increasing precedence: the estimator's defaults, `--config FILE` (its
+//! `[estimator]` table), `--fit FILE` (values fitted by `identify --json`), and the flags.
+//! With `--log -` the log is read from stdin and every output row is written and flushed as soon
+//! as it is computed; the bytes are the same as in file mode.
+//!
+//! Output columns: `t`, `fx, fy, fz` (`mx, my, mz` with `--wrench`), `tau_ext.<joint>` per
+//! coordinate, `param.<name>` per adapted parameter, `sigma_min` (smallest singular value of the
+//! frame Jacobian used), `contact` and `learning` (0/1), `cutoff_hz`.
 
-use super::{CliError, CliResult, ModelArgs};
-use clap::Args;
+use super::{parse_vector, CliError, CliResult, ModelArgs};
+use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
+use crate::model::Model;
+use crate::observer::adapt::Method;
+use crate::observer::estimator::build_param_map;
+use crate::observer::identify::FitFile;
+use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
+use clap::{Args, ValueEnum};
+use std::fmt::Write as _;
+use std::io::{BufWriter, Read, Write};
+
+/// `--observer`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ObserverArg {
+    /// The paper's disturbance observer + observer estimator.
+    Dob,
+    /// The generalized-momentum observer.
+    Momentum,
+}
+
+/// `--method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// Recursive least squares.
+    Rls,
+    /// The paper's gradient law (eq. 17).
+    Gradient,
+}
 
 /// Arguments of `estimate`.
 #[derive(Args, Debug)]
 pub struct EstimateArgs {
+    /// The URDF file (the nominal model).
+    #[arg(long)]
+    pub urdf: String,
+    /// The joint log (CSV); `-` reads stdin row by row and writes each row as it is computed.
+    #[arg(long)]
+    pub log: String,
+    /// Frame (URDF link) of the force estimate (default: the deepest link).
+    #[arg(long)]
+    pub frame: Option<String>,
+    /// Output CSV (default: stdout).
+    #[arg(long)]
+    pub out: Option<String>,
+    /// `dob` (default): disturbance observer + observer estimator; `momentum`: the
+    /// generalized-momentum observer.
+    #[arg(long, value_enum)]
+    pub observer: Option<ObserverArg>,
+    /// Parameters to adapt: masses, inertial, friction, base or parameter names, comma-separated.
+    #[arg(long, value_name = "MAP[,MAP]", value_delimiter = ',')]
+    pub adapt: Vec<String>,
+    /// Adaptation law: `rls` (default) or `gradient` (the paper's eq. 17).
+    #[arg(long, value_enum)]
+    pub method: Option<MethodArg>,
+    /// Adapt for t < T, frozen after; `auto`: while no contact is detected.
+    #[arg(long, value_name = "T|auto", allow_hyphen_values = true)]
+    pub learn_until: Option<String>,
+    /// Cutoff of the observers' low-pass (Hz); default: chosen from the data.
+    #[arg(long, value_name = "HZ")]
+    pub cutoff_hz: Option<f64>,
+    /// Order of the observers' low-pass: 1 or 2.
+    #[arg(long, value_name = "1|2")]
+    pub filter_order: Option<u32>,
+    /// Estimate the 6-D wrench (fx, fy, fz, mx, my, mz) instead of the point force.
+    #[arg(long)]
+    pub wrench: bool,
+    /// A known load rigidly attached at the frame: MASS or MASS,CX,CY,CZ (COM in frame axes).
+    #[arg(long, value_name = "MASS[,CX,CY,CZ]", allow_hyphen_values = true)]
+    pub payload: Option<String>,
+    /// Start from parameters fitted by `identify --json`.
+    #[arg(long, value_name = "FILE")]
+    pub fit: Option<String>,
+    /// Estimator settings from a TOML file's `[estimator]` table (flags override it).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<String>,
+    /// Gain γ of the gradient law (1/s).
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    /// RLS forgetting factor per millisecond (1 = none).
+    #[arg(long)]
+    pub forgetting: Option<f64>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
 
+/// Reads `--config FILE`: its `[estimator]` table (or, without one, the whole file) as an
+/// [`EstimatorConfig`].
+fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("{path}: cannot read: {e}")))?;
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e| CliError::Input(format!("{path}: invalid TOML: {e}")))?;
+    let (value, what) = match table.get("estimator") {
+        Some(v) => (v.clone(), "[estimator]"),
+        None => (toml::Value::Table(table.clone()), "the file"),
+    };
+    let learn_until_set = value
+        .as_table()
+        .is_some_and(|t| t.contains_key("learn_until"));
+    let cfg: EstimatorConfig = value.try_into().map_err(|e| {
+        CliError::Input(format!(
+            "{path}: {what}: {} (expected the estimator settings, as `simulate` writes them in estimator.toml)",
+            e.to_string().trim()
+        ))
+    })?;
+    Ok((cfg, learn_until_set))
+}
+
+/// Applies `--fit FILE`: fitted values of adapted parameters become their initial values; the
+/// others correct the model. Base-parameter fits (no URDF can hold them) are adapted from their
+/// fitted values with learning frozen, unless `--adapt`/`--learn-until` say otherwise.
+fn apply_fit(
+    model: Model,
+    cfg: &mut EstimatorConfig,
+    path: &str,
+    learn_until_set: bool,
+) -> Result<Model, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
+    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
+        CliError::Input(format!(
+            "--fit {path}: {e} (expected the JSON of `identify --json`)"
+        ))
+    })?;
+    let is_base = |name: &str| name.starts_with("base.");
+    let has_base =
+        fit.map.iter().any(|m| m == "base") || fit.params.iter().any(|p| is_base(&p.name));
+    if has_base && cfg.adapt.is_empty() {
+        cfg.adapt = fit.map.clone();
+        if !learn_until_set {
+            cfg.learn_until = Some(LearnUntil::Time(0.0));
+        }
+    }
+    let bad = |e: EstimateError| CliError::Input(format!("--fit {path}: {e}"));
+    let adapted = build_param_map(&model, &cfg.adapt).map_err(bad)?;
+    let mut rest = Vec::new();
+    for p in &fit.params {
+        if !p.value.is_finite() {
+            return Err(CliError::Input(format!(
+                "--fit {path}: parameter '{}' = {} is not finite",
+                p.name, p.value
+            )));
+        }
+        if let Some(j) = adapted.names.iter().position(|n| *n == p.name) {
+            let now = adapted.nominal[j];
+            if is_base(&p.name) && (now - p.nominal).abs() > 1e-6 * now.abs().max(1.0) {
+                eprintln!(
+                    "warning: --fit {path}: '{}' has nominal {} in the fit but {} with this URDF: the fit was made on another model",
+                    p.name, p.nominal, now
+                );
+            }
+            cfg.initial.insert(p.name.clone(), p.value);
+        } else if is_base(&p.name) {
+            return Err(CliError::Input(format!(
+                "--fit {path}: '{}' is a base-parameter combination, which only the estimator can hold: adapt it (`--adapt base`, or no --adapt)",
+                p.name
+            )));
+        } else {
+            rest.push(p);
+        }
+    }
+    if rest.is_empty() {
+        return Ok(model);
+    }
+    let maps: Vec<String> = fit.map.iter().filter(|m| *m != "base").cloned().collect();
+    let map = build_param_map(&model, &maps).map_err(bad)?;
+    let mut theta = map.nominal.clone();
+    for p in rest {
+        let j = map.names.iter().position(|n| *n == p.name).ok_or_else(|| {
+            CliError::Input(format!(
+                "--fit {path}: '{}' is not a parameter of {} (its map {} has {})",
+                p.name,
+                model.file,
+                maps.join(","),
+                map.names.join(", ")
+            ))
+        })?;
+        theta[j] = p.value;
+    }
+    let mut pi = model.params();
+    map.to_full(theta.as_slice(), &mut pi);
+    Ok(model.with_params(&pi))
+}
+
+/// Parses `--learn-until T|auto`.
+fn parse_learn_until(text: &str) -> Result<LearnUntil, CliError> {
+    let t = text.trim();
+    if t.eq_ignore_ascii_case("auto") {
+        return Ok(LearnUntil::Keyword("auto".into()));
+    }
+    t.parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .map(LearnUntil::Time)
+        .ok_or_else(|| {
+            CliError::Input(format!(
+                "--learn-until {text}: expected a time in s or 'auto'"
+            ))
+        })
+}
+
+/// Where the rows go.
+enum Sink {
+    File(BufWriter<std::fs::File>),
+    Stdout(BufWriter<std::io::StdoutLock<'static>>),
+}
+
+impl Sink {
+    fn writer(&mut self) -> &mut dyn Write {
+        match self {
+            Sink::File(w) => w,
+            Sink::Stdout(w) => w,
+        }
+    }
+}
+
+/// A write error: a closed pipe ends the run quietly, anything else is a failure.
+enum WriteEnd {
+    Closed,
+    Failed(CliError),
+}
+
+fn write_err(e: std::io::Error, out: &str) -> WriteEnd {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        WriteEnd::Closed
+    } else {
+        WriteEnd::Failed(CliError::Failure(format!("{out}: cannot write: {e}")))
+    }
+}
+
 /// Runs `estimate`.
-pub fn run(_a: &EstimateArgs) -> CliResult {
-    Err(CliError::Failure("estimate: not implemented yet".into()))
+pub fn run(a: &EstimateArgs) -> CliResult {
+    let model = a.model.load(&a.urdf)?;
+    let (mut cfg, mut learn_until_set) = match &a.config {
+        Some(p) => read_config(p)?,
+        None => (EstimatorConfig::default(), false),
+    };
+    if let Some(f) = &a.frame {
+        cfg.frame = Some(f.clone());
+    }
+    if let Some(o) = a.observer {
+        cfg.observer = match o {
+            ObserverArg::Dob => ObserverKind::Dob,
+            ObserverArg::Momentum => ObserverKind::Momentum,
+        };
+    }
+    let adapt: Vec<String> = a
+        .adapt
+        .iter()
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect();
+    if !adapt.is_empty() {
+        cfg.adapt = adapt;
+    }
+    if let Some(m) = a.method {
+        cfg.method = match m {
+            MethodArg::Rls => Method::Rls,
+            MethodArg::Gradient => Method::Gradient,
+        };
+    }
+    if let Some(l) = &a.learn_until {
+        cfg.learn_until = Some(parse_learn_until(l)?);
+        learn_until_set = true;
+    }
+    if let Some(c) = a.cutoff_hz {
+        if !(c.is_finite() && c > 0.0) {
+            return Err(CliError::Input(format!(
+                "--cutoff-hz {c}: expected a positive frequency"
+            )));
+        }
+        cfg.cutoff_hz = Some(c);
+    }
+    if let Some(o) = a.filter_order {
+        if !(o == 1 || o == 2) {
+            return Err(CliError::Input(format!(
+                "--filter-order {o}: expected 1 or 2"
+            )));
+        }
+        cfg.filter_order = Some(o);
+    }
+    if a.wrench {
+        cfg.wrench = true;
+    }
+    if let Some(p) = &a.payload {
+        let v = parse_vector(p, "--payload")?;
+        if !(v.len() == 1 || v.len() == 4) || v[0] < 0.0 {
+            return Err(CliError::Input(format!(
+                "--payload {p}: expected MASS or MASS,CX,CY,CZ with MASS >= 0"
+            )));
+        }
+        cfg.payload = Some(v);
+    }
+    if let Some(g) = a.gamma {
+        cfg.gamma = g;
+    }
+    if let Some(f) = a.forgetting {
+        cfg.forgetting = f;
+    }
+    let model = match &a.fit {
+        Some(path) => apply_fit(model, &mut cfg, path, learn_until_set)?,
+        None => model,
+    };
+    let mut est = Estimator::new(&model, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
+    let joints = model.coord_names();
+    if a.log == "-" {
+        let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
+            .map_err(CliError::input)?;
+        run_loop(a, &mut est, &cfg, reader, true)
+    } else {
+        let reader =
+            JointLogReader::open(std::path::Path::new(&a.log), &joints).map_err(CliError::input)?;
+        run_loop(a, &mut est, &cfg, reader, false)
+    }
+}
+
+/// The header of the output CSV.
+fn header(est: &Estimator, wrench: bool) -> String {
+    let mut h = String::from("t,fx,fy,fz");
+    if wrench {
+        h.push_str(",mx,my,mz");
+    }
+    for c in &est.model().coords {
+        h.push_str(",tau_ext.");
+        h.push_str(&c.name);
+    }
+    for p in est.param_names() {
+        h.push_str(",param.");
+        h.push_str(p);
+    }
+    h.push_str(",sigma_min,contact,learning,cutoff_hz\n");
+    h
+}
+
+fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
+    let (hz, order, sigma) = est.bandwidth();
+    eprintln!(
+        "estimate: cutoff {hz:.4} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
+        order.number(),
+        samples.min(cfg.warmup_samples as u64)
+    );
+}
+
+fn run_loop<R: Read>(
+    a: &EstimateArgs,
+    est: &mut Estimator,
+    cfg: &EstimatorConfig,
+    mut reader: JointLogReader<R>,
+    streaming: bool,
+) -> CliResult {
+    let out_name = a.out.as_deref().unwrap_or("<stdout>").to_string();
+    let mut sink = match &a.out {
+        Some(p) => Sink::File(BufWriter::with_capacity(
+            1 << 16,
+            std::fs::File::create(p)
+                .map_err(|e| CliError::Input(format!("{p}: cannot create: {e}")))?,
+        )),
+        None => Sink::Stdout(BufWriter::with_capacity(1 << 16, std::io::stdout().lock())),
+    };
+    let log_name = if a.log == "-" { "<stdin>" } else { &a.log };
+    let auto_cutoff = cfg.cutoff_hz.is_none();
+    let mut reported = !auto_cutoff;
+    let wrench = cfg.wrench;
+    let n = est.model().dof();
+    let mut sample = Sample::new(n);
+    let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
+    let result = (|| -> Result<(), WriteEnd> {
+        let w = sink.writer();
+        w.write_all(header(est, wrench).as_bytes())
+            .map_err(|e| write_err(e, &out_name))?;
+        if streaming {
+            w.flush().map_err(|e| write_err(e, &out_name))?;
+        }
+        let mut k: u64 = 0;
+        loop {
+            let more = reader
+                .next_into(&mut sample)
+                .map_err(|e| WriteEnd::Failed(CliError::input(e)))?;
+            if !more {
+                break;
+            }
+            let dq = sample.has_dq.then(|| sample.dq.as_slice());
+            let e = est
+                .step(sample.t, sample.q.as_slice(), dq, sample.tau.as_slice())
+                .map_err(|e| {
+                    WriteEnd::Failed(CliError::Input(format!(
+                        "{log_name}: data row {} (t = {}): {e}",
+                        reader.rows_read(),
+                        sample.t
+                    )))
+                })?;
+            line.clear();
+            let _ = write!(line, "{}", RoundTrip(e.t));
+            let nw = if wrench { 6 } else { 3 };
+            for v in &e.wrench[..nw] {
+                let _ = write!(line, ",{}", RoundTrip(*v));
+            }
+            for v in e.tau_ext.iter().chain(e.theta.iter()) {
+                let _ = write!(line, ",{}", RoundTrip(*v));
+            }
+            let _ = writeln!(
+                line,
+                ",{},{},{},{}",
+                RoundTrip(e.sigma_min),
+                u8::from(e.contact),
+                u8::from(e.learning),
+                RoundTrip(e.cutoff_hz)
+            );
+            w.write_all(line.as_bytes())
+                .map_err(|e| write_err(e, &out_name))?;
+            if streaming {
+                w.flush().map_err(|e| write_err(e, &out_name))?;
+            }
+            k += 1;
+            if !reported && !est.choosing_cutoff() {
+                report_cutoff(est, cfg, k);
+                reported = true;
+            }
+        }
+        if !reported {
+            report_cutoff(est, cfg, k);
+        }
+        w.flush().map_err(|e| write_err(e, &out_name))
+    })();
+    match result {
+        Ok(()) | Err(WriteEnd::Closed) => Ok(()),
+        Err(WriteEnd::Failed(e)) => Err(e),
+    }
 }

@@ -279,7 +279,7 @@ pub(crate) fn fitted_urdf(
         };
         set_dynamics(&work, joint, fv, fc, &mut edits)?;
     }
-    edits.sort_by(|a, b| b.0.start.cmp(&a.0.start));
+    edits.sort_by_key(|e| std::cmp::Reverse(e.0.start));
     for w in edits.windows(2) {
         if w[1].0.end > w[0].0.start {
             return Err(CliError::Failure(format!(
@@ -368,8 +368,7 @@ fn set_dynamics(
     // indent like the joint's last child element, or two spaces deeper than the joint
     let indent = joint
         .children()
-        .filter(|n| n.is_element())
-        .last()
+        .rfind(|n| n.is_element())
         .map(|c| line_indent(text, c.range().start))
         .unwrap_or_else(|| format!("{}  ", line_indent(text, range.start)));
     let at = range.start + close;
