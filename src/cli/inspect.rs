@@ -51,8 +51,8 @@ pub fn run(a: &InspectArgs) -> CliResult {
             "parent": parent,
             "child": b.name,
             "axis": [b.axis.x, b.axis.y, b.axis.z],
-            "lower": if is_leader { json!(c.lower) } else { serde_json::Value::Null },
-            "upper": if is_leader { json!(c.upper) } else { serde_json::Value::Null },
+            "lower": if is_leader { json!(c.lower) } else { json!(c.lower.map(|l| b.multiplier * l + b.offset)) },
+            "upper": if is_leader { json!(c.upper) } else { json!(c.upper.map(|u| b.multiplier * u + b.offset)) },
             "mimic": mimic,
             "coordinate": b.coord,
             "damping": if is_leader { json!(c.viscous) } else { serde_json::Value::Null },
@@ -115,7 +115,13 @@ pub fn run(a: &InspectArgs) -> CliResult {
                 .unwrap_or_default()
         );
     }
-    for b in model.bodies.iter().filter(|b| b.is_mimic()) {
+    for b in model
+        .bodies
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| model.is_follower(*i))
+        .map(|(_, b)| b)
+    {
         let _ = writeln!(
             out,
             "    mimic: {} = {}·{} + {}",

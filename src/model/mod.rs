@@ -96,7 +96,9 @@ impl Body {
         }
     }
 
-    /// Whether this body is a mimic follower.
+    /// Whether its coupling to its coordinate is not the identity (`multiplier ≠ 1` or
+    /// `offset ≠ 0`). A follower with multiplier 1 and offset 0 is not caught by this: use
+    /// [`Model::is_follower`] to know whether a body is a mimic follower.
     pub fn is_mimic(&self) -> bool {
         self.multiplier != 1.0 || self.offset != 0.0
     }
@@ -366,6 +368,11 @@ impl Model {
             }
         }
         best
+    }
+
+    /// Whether body `i` is a `<mimic>` follower (driven by another joint's coordinate).
+    pub fn is_follower(&self, i: usize) -> bool {
+        self.coords[self.bodies[i].coord].body != i
     }
 
     /// Names of the coordinates, in order.
