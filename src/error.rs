@@ -23,13 +23,54 @@ pub enum ModelError {
         /// What the XML parser said (with line and column).
         reason: String,
     },
-    /// urdf-rs refused the document.
+    /// The document is XML but not a URDF the model can be built from (wrong root element, a
+    /// xacro file, conflicting attributes).
     #[error("{file}: invalid URDF: {reason}")]
     Urdf {
         /// Path of the file.
         file: String,
-        /// What urdf-rs said.
+        /// What is wrong, naming the element.
         reason: String,
+    },
+    /// The `<robot>` has no `<link>` at all.
+    #[error(
+        "{file}: no <link> in <robot>: a URDF needs at least a root link and one moving joint"
+    )]
+    NoLinks {
+        /// Path of the file.
+        file: String,
+    },
+    /// A required attribute is absent or empty.
+    #[error("{file}: {element}: missing attribute `{attribute}`")]
+    MissingAttribute {
+        /// Path of the file.
+        file: String,
+        /// The element, e.g. `joint 'elbow' <parent> (line 12)`.
+        element: String,
+        /// The attribute expected.
+        attribute: String,
+    },
+    /// A required child element is absent.
+    #[error("{file}: {element}: missing <{child}>")]
+    MissingElement {
+        /// Path of the file.
+        file: String,
+        /// The element that lacks it, e.g. `link 'arm' <inertial> (line 7)`.
+        element: String,
+        /// The child element expected.
+        child: String,
+    },
+    /// A child element that may appear once appears again (which one counts is ambiguous).
+    #[error("{file}: {element}: <{child}> appears more than once (again at line {line}); which one holds is ambiguous")]
+    DuplicateElement {
+        /// Path of the file.
+        file: String,
+        /// The parent element.
+        element: String,
+        /// The repeated child element.
+        child: String,
+        /// Line of the second occurrence.
+        line: u32,
     },
     /// A numeric attribute does not hold the expected count of finite numbers.
     #[error("{file}: {element}: attribute `{attribute}` = \"{value}\": expected {expected}")]
@@ -80,12 +121,17 @@ pub enum ModelError {
         second: String,
     },
     /// The joints form a closed loop.
-    #[error("{file}: kinematic loop through joint '{joint}' (URDF describes trees only)")]
+    #[error(
+        "{file}: kinematic loop {} through joint '{joint}': URDF describes trees only",
+        loop_path(links)
+    )]
     KinematicLoop {
         /// Path of the file.
         file: String,
         /// A joint on the loop.
         joint: String,
+        /// The links of the loop, each the parent of the next (and the last of the first).
+        links: Vec<String>,
     },
     /// There is not exactly one root link.
     #[error("{file}: expected exactly one root link, found {}: {}", links.len(), links.join(", "))]
@@ -162,6 +208,25 @@ pub enum ModelError {
         /// Joint name.
         joint: String,
     },
+    /// A moving joint whose motion is a combination of the joints before it at every
+    /// configuration (e.g. an axis coinciding with an earlier one, nothing massive between):
+    /// M(q) would be singular although every subtree has inertia about its own axis.
+    #[error("{file}: joint '{joint}': its motion repeats that of the joints before it (e.g. the same axis with no mass between them): the mass matrix would be singular at every configuration")]
+    DependentJoint {
+        /// Path of the file.
+        file: String,
+        /// Joint name.
+        joint: String,
+    },
+    /// A build option given by a program (not a file) is out of range: non-finite gravity,
+    /// negative Coulomb smoothing.
+    #[error("{file}: {reason}")]
+    BadOption {
+        /// Path of the file being built.
+        file: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// `--lock JOINT=VALUE` names a joint that does not exist or is not a moving joint.
     #[error("{file}: --lock {joint}: {reason}")]
     BadLock {
@@ -172,6 +237,14 @@ pub enum ModelError {
         /// Why.
         reason: String,
     },
+}
+
+/// `a -> b -> a` for a loop of links.
+fn loop_path(links: &[String]) -> String {
+    match links.first() {
+        None => "(links unknown)".to_string(),
+        Some(first) => format!("{} -> {first}", links.join(" -> ")),
+    }
 }
 
 /// A lookup by name that failed (frame, joint, parameter).
