@@ -389,31 +389,58 @@ impl SpatialInertia {
     pub fn physical_check(&self, tol: f64) -> Result<(), String> {
         physical_check_com(self.mass, &self.inertia_about_com(), tol)
     }
+
+    /// Whether [`SpatialInertia::physical_check`] passes, without allocating its message.
+    pub fn is_physical(&self, tol: f64) -> bool {
+        is_physical_com(self.mass, &self.inertia_about_com(), tol)
+    }
 }
 
 /// The physical-consistency check of a body given by its mass and inertia about the COM.
 /// `tol` is a relative tolerance on the principal moments.
 pub fn physical_check_com(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> Result<(), String> {
+    match physical_violation(mass, i_com, tol) {
+        None => Ok(()),
+        Some(Violation::Mass) => Err(format!("mass {mass} is not positive")),
+        Some(Violation::NotPsd(a, b, c)) => Err(format!(
+            "inertia about the COM is not positive semi-definite (principal moments {a:.6e}, {b:.6e}, {c:.6e})"
+        )),
+        Some(Violation::Triangle(a, b, c)) => Err(format!(
+            "principal moments {a:.6e}, {b:.6e}, {c:.6e} break the triangle inequality"
+        )),
+    }
+}
+
+/// Whether a body given by its mass and inertia about the COM is physical (the test of
+/// [`physical_check_com`] without building a message: no allocation, for control loops).
+pub fn is_physical_com(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> bool {
+    physical_violation(mass, i_com, tol).is_none()
+}
+
+/// What makes a body non-physical (principal moments where they matter).
+enum Violation {
+    Mass,
+    NotPsd(f64, f64, f64),
+    Triangle(f64, f64, f64),
+}
+
+fn physical_violation(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> Option<Violation> {
     if !mass.is_finite() || mass <= 0.0 {
-        return Err(format!("mass {mass} is not positive"));
+        return Some(Violation::Mass);
     }
     let sym = (i_com + i_com.transpose()) * 0.5;
     let eig = sym.symmetric_eigenvalues();
     let scale = eig.iter().fold(0.0f64, |a, &b| a.max(b.abs())).max(1e-12);
     let (a, b, c) = (eig[0], eig[1], eig[2]);
     if a.min(b).min(c) < -tol * scale {
-        return Err(format!(
-            "inertia about the COM is not positive semi-definite (principal moments {a:.6e}, {b:.6e}, {c:.6e})"
-        ));
+        return Some(Violation::NotPsd(a, b, c));
     }
     for (x, y, z) in [(a, b, c), (b, c, a), (c, a, b)] {
         if x + y < z - tol * scale {
-            return Err(format!(
-                "principal moments {a:.6e}, {b:.6e}, {c:.6e} break the triangle inequality"
-            ));
+            return Some(Violation::Triangle(a, b, c));
         }
     }
-    Ok(())
+    None
 }
 
 #[cfg(test)]

@@ -400,7 +400,7 @@ pub fn base_parameter_counts(model: &Model, seed: u64) -> (usize, usize) {
 /// Returns whether it changed.
 pub fn project_physical(p: &mut [f64], min_mass: f64) -> bool {
     let body = SpatialInertia::from_params(p);
-    if body.physical_check(1e-9).is_ok() && body.mass >= min_mass {
+    if body.is_physical(1e-9) && body.mass >= min_mass {
         return false;
     }
     let m = body.mass.max(min_mass);

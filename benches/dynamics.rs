@@ -1,0 +1,397 @@
+//! Criterion benches of the hot paths on the UR5 and the 7-DOF Panda (fingers locked), and a peer
+//! group running dynibo on the same URDFs in the same process.
+//!
+//! `cargo bench --bench dynamics` runs criterion (2 s per path, 20 samples), then prints the
+//! ratio `sensorless / dynibo` per path, from interleaved timed batches (median of 31).
+//!
+//! The models are built without friction (`--no-friction`): the rigid-body terms alone, what the
+//! peers compute. The Panda's fingers are locked at 0 (`--lock panda_finger_joint1=0`) for
+//! sensorless, and turned into fixed joints in a temporary copy of the URDF for dynibo, which
+//! refuses `<mimic>` joints.
+
+use criterion::{BenchmarkId, Criterion};
+use nalgebra::DMatrix;
+use sensorless::dynamics::{
+    forward_dynamics, frame_jacobian, inverse_dynamics, mass_matrix, momentum_regressors,
+    torque_regressor, Workspace,
+};
+use sensorless::model::{BuildOptions, Model};
+use sensorless::observer::adapt::Method;
+use sensorless::observer::{Estimator, EstimatorConfig};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// One robot: our model, dynibo's robot, the state, and the frame of the Jacobian.
+struct Case {
+    name: &'static str,
+    model: Model,
+    peer: dynibo::Robot,
+    peer_target: dynibo::LinkId,
+    frame: usize,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    tau: Vec<f64>,
+}
+
+fn repo(rel: &str) -> String {
+    format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A state strictly within the joint limits (dynibo's own bench recipe).
+fn state(model: &Model) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = model.dof();
+    let q = model
+        .coords
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let (lo, hi) = match (c.lower, c.upper) {
+                (Some(l), Some(u)) if u > l => (l, u),
+                _ => (-std::f64::consts::PI, std::f64::consts::PI),
+            };
+            (lo + hi) * 0.5 + (hi - lo) * 0.1 * (0.37 * (i + 1) as f64).sin()
+        })
+        .collect();
+    let qd = (0..n)
+        .map(|i| (0.23 * (i + 1) as f64).cos() * 0.4)
+        .collect();
+    let qdd = (0..n)
+        .map(|i| (0.41 * (i + 1) as f64).sin() * 0.3)
+        .collect();
+    (q, qd, qdd)
+}
+
+fn case(name: &'static str, urdf: &str, locks: &[(&str, f64)]) -> Case {
+    let opts = BuildOptions {
+        friction: false,
+        // dynibo's standard gravity
+        gravity: nalgebra::Vector3::new(0.0, 0.0, -9.80665),
+        locks: locks.iter().map(|(j, v)| (j.to_string(), *v)).collect(),
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(urdf, &opts).expect("bench URDF");
+    // dynibo: the locked joints become fixed ones (at 0, where they are locked), no mimic
+    let mut text = std::fs::read_to_string(urdf).expect("bench URDF");
+    for (j, v) in locks {
+        assert_eq!(*v, 0.0, "dynibo copy: locks at 0 only");
+        text = fix_joint(&text, &format!("<joint name=\"{j}\""));
+    }
+    // mimic followers of a locked leader: every remaining joint with a <mimic> is fixed too
+    while let Some(pos) = text.find("<mimic") {
+        let start = text[..pos].rfind("<joint ").expect("mimic inside a joint");
+        let head_end = start + text[start..].find('>').unwrap();
+        let head = text[start..head_end].to_string();
+        let name_at = head.find("name=\"").unwrap() + 6;
+        let name = &head[name_at..name_at + head[name_at..].find('"').unwrap()];
+        text = fix_joint(&text, &format!("<joint name=\"{name}\""));
+        let pos = text.find("<mimic").unwrap();
+        let end = pos + text[pos..].find("/>").unwrap() + 2;
+        text.replace_range(pos..end, "");
+    }
+    let tmp = std::env::temp_dir().join(format!(
+        "sensorless-bench-{}-{name}.urdf",
+        std::process::id()
+    ));
+    std::fs::write(&tmp, text).expect("temporary URDF");
+    let peer = dynibo::Robot::from_urdf(&tmp).expect("dynibo loads the URDF");
+    let _ = std::fs::remove_file(&tmp);
+    assert_eq!(peer.joint_count(), model.dof(), "{name}: dof");
+    let frame = model.default_frame();
+    let peer_target = peer
+        .link_id(&model.frames[frame].name)
+        .expect("frame in dynibo");
+    let (q, qd, qdd) = state(&model);
+    let mut ws = Workspace::new(&model);
+    let mut tau = vec![0.0; model.dof()];
+    inverse_dynamics(&model, &mut ws, &q, &qd, &qdd, None, &mut tau);
+    let mut c = Case {
+        name,
+        model,
+        peer,
+        peer_target,
+        frame,
+        q,
+        qd,
+        qdd,
+        tau,
+    };
+    // the two libraries agree on the dynamics (same model, same joint order)
+    let mut t2 = vec![0.0; c.model.dof()];
+    c.peer
+        .inverse_dynamics(&c.q, &c.qd, &c.qdd, &[], &mut t2)
+        .expect("dynibo rnea");
+    for (a, b) in c.tau.iter().zip(&t2) {
+        assert!(
+            (a - b).abs() <= 1e-8 * (1.0 + b.abs()),
+            "{name}: τ {a} vs {b}"
+        );
+    }
+    c
+}
+
+/// Turns the joint whose tag starts with `head` into a fixed joint.
+fn fix_joint(text: &str, head: &str) -> String {
+    let start = text.find(head).unwrap_or_else(|| panic!("{head} in URDF"));
+    let end = start + text[start..].find('>').unwrap();
+    let tag = &text[start..end];
+    let ty = tag.find("type=\"").expect("joint type") + 6;
+    let ty_end = ty + tag[ty..].find('"').unwrap();
+    let mut out = text.to_string();
+    out.replace_range(start + ty..start + ty_end, "fixed");
+    out
+}
+
+fn cases() -> Vec<Case> {
+    vec![
+        case("ur5", &repo("tests/fixtures/reference/urdf/ur5.urdf"), &[]),
+        case(
+            "panda",
+            &repo("tests/fixtures/reference/urdf/panda.urdf"),
+            &[("panda_finger_joint1", 0.0)],
+        ),
+    ]
+}
+
+const PATHS: [&str; 5] = ["rnea", "crba", "aba", "regressor", "jacobian"];
+
+/// Buffers of one library for the paths.
+struct Buffers {
+    ws: Workspace,
+    out: Vec<f64>,
+    m: DMatrix<f64>,
+    y: DMatrix<f64>,
+    y2: DMatrix<f64>,
+    j: DMatrix<f64>,
+    peer_out: Vec<f64>,
+    peer_m: Vec<f64>,
+    peer_j: Vec<f64>,
+}
+
+impl Buffers {
+    fn new(c: &Case) -> Self {
+        let n = c.model.dof();
+        Self {
+            ws: Workspace::new(&c.model),
+            out: vec![0.0; n],
+            m: DMatrix::zeros(n, n),
+            y: DMatrix::zeros(n, c.model.nparams()),
+            y2: DMatrix::zeros(n, c.model.nparams()),
+            j: DMatrix::zeros(6, n),
+            peer_out: vec![0.0; n],
+            peer_m: vec![0.0; n * n],
+            peer_j: vec![0.0; 6 * n],
+        }
+    }
+}
+
+/// One call of `path` with sensorless.
+#[inline]
+fn ours(c: &Case, b: &mut Buffers, path: &str) {
+    let m = &c.model;
+    let (q, qd, qdd) = (
+        black_box(&c.q[..]),
+        black_box(&c.qd[..]),
+        black_box(&c.qdd[..]),
+    );
+    match path {
+        "rnea" => inverse_dynamics(m, &mut b.ws, q, qd, qdd, None, &mut b.out),
+        "crba" => mass_matrix(m, &mut b.ws, q, &mut b.m),
+        "aba" => forward_dynamics(m, &mut b.ws, q, qd, black_box(&c.tau), None, &mut b.out),
+        "regressor" => torque_regressor(m, &mut b.ws, q, qd, qdd, &mut b.y),
+        "momentum_regressors" => momentum_regressors(m, &mut b.ws, q, qd, &mut b.y, &mut b.y2),
+        "jacobian" => {
+            black_box(frame_jacobian(m, &mut b.ws, q, c.frame, &mut b.j));
+        }
+        _ => unreachable!(),
+    }
+    black_box(&b.out);
+}
+
+/// One call of `path` with dynibo (`false` where dynibo has no such path).
+#[inline]
+fn peer(c: &mut Case, b: &mut Buffers, path: &str) -> bool {
+    let (q, qd, qdd) = (
+        black_box(&c.q[..]),
+        black_box(&c.qd[..]),
+        black_box(&c.qdd[..]),
+    );
+    let r = match path {
+        "rnea" => c.peer.inverse_dynamics(q, qd, qdd, &[], &mut b.peer_out),
+        "crba" => c.peer.mass_matrix(q, &mut b.peer_m),
+        "aba" => c
+            .peer
+            .forward_dynamics(q, qd, black_box(&c.tau), &[], &mut b.peer_out),
+        "jacobian" => c.peer.jacobian(q, c.peer_target, &mut b.peer_j),
+        _ => return false,
+    };
+    r.expect("dynibo call");
+    black_box(&b.peer_out);
+    true
+}
+
+fn estimator(c: &Case, adapt: &str, method: Method) -> (Estimator, Vec<[Vec<f64>; 3]>) {
+    let cfg = EstimatorConfig {
+        adapt: vec![adapt.to_string()],
+        method,
+        ..Default::default()
+    };
+    let mut est = Estimator::new(&c.model, &cfg).expect("estimator");
+    // a periodic contact-free trajectory (1 kHz, 2 s) with its exact torques
+    let n = c.model.dof();
+    let len = 2000;
+    let w = std::f64::consts::TAU / (len as f64 * 1e-3);
+    let mut ws = Workspace::new(&c.model);
+    let traj: Vec<[Vec<f64>; 3]> = (0..len)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            let mut s = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+            let mut qdd = vec![0.0; n];
+            for j in 0..n {
+                let a = 0.3;
+                let (sn, cs) = (w * t + 0.7 * j as f64).sin_cos();
+                s[0][j] = c.q[j] + a * sn;
+                s[1][j] = a * w * cs;
+                qdd[j] = -a * w * w * sn;
+            }
+            let [q, qd, tau] = &mut s;
+            inverse_dynamics(&c.model, &mut ws, q, qd, &qdd, None, tau);
+            s
+        })
+        .collect();
+    for k in 0..500 {
+        let [q, qd, tau] = &traj[k];
+        est.step(k as f64 * 1e-3, q, Some(qd), tau).expect("tick");
+    }
+    (est, traj)
+}
+
+fn criterion_benches(c: &mut Criterion, cases: &mut [Case]) {
+    for case in cases.iter_mut() {
+        let mut b = Buffers::new(case);
+        for path in PATHS.iter().chain(["momentum_regressors"].iter()) {
+            let mut g = c.benchmark_group(format!("{}/{path}", case.name));
+            g.bench_function(BenchmarkId::new("sensorless", case.name), |bn| {
+                bn.iter(|| ours(case, &mut b, path))
+            });
+            if peer(case, &mut b, path) {
+                g.bench_function(BenchmarkId::new("dynibo", case.name), |bn| {
+                    bn.iter(|| peer(case, &mut b, path))
+                });
+            }
+            g.finish();
+        }
+        for (label, adapt, method) in [
+            ("observer_step", "masses", Method::Rls),
+            ("observer_step_gradient_masses", "masses", Method::Gradient),
+            (
+                "observer_step_gradient_inertial",
+                "inertial",
+                Method::Gradient,
+            ),
+        ] {
+            let (mut est, traj) = estimator(case, adapt, method);
+            let mut k = 500usize;
+            let mut g = c.benchmark_group(format!("{}/{label}", case.name));
+            g.bench_function(BenchmarkId::new("sensorless", case.name), |bn| {
+                bn.iter(|| {
+                    let [q, qd, tau] = &traj[k % traj.len()];
+                    let r = est
+                        .step(k as f64 * 1e-3, q, Some(qd), tau)
+                        .map(|e| e.wrench[0]);
+                    k += 1;
+                    black_box(r.ok())
+                })
+            });
+            g.finish();
+        }
+    }
+}
+
+/// Median ns per call of each of `f` and `g`, their batches interleaved so that both see the same
+/// machine load.
+fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
+    let size = |h: &mut dyn FnMut()| {
+        let mut n = 1usize;
+        loop {
+            let t0 = Instant::now();
+            for _ in 0..n {
+                h();
+            }
+            let dt = t0.elapsed();
+            if dt >= Duration::from_micros(500) {
+                return ((2e-3 / (dt.as_secs_f64() / n as f64)) as usize).max(1);
+            }
+            n *= 2;
+        }
+    };
+    let (nf, ng) = (size(&mut f), size(&mut g));
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for _ in 0..31 {
+        let t0 = Instant::now();
+        for _ in 0..nf {
+            f();
+        }
+        a.push(t0.elapsed().as_secs_f64() * 1e9 / nf as f64);
+        let t0 = Instant::now();
+        for _ in 0..ng {
+            g();
+        }
+        b.push(t0.elapsed().as_secs_f64() * 1e9 / ng as f64);
+    }
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    (a[15], b[15])
+}
+
+fn print_ratios(cases: &mut [Case]) {
+    println!("\nsensorless vs dynibo 0.5.3, same process, interleaved batches, median ns/call:");
+    println!(
+        "{:<8} {:<10} {:>11} {:>9} {:>7}",
+        "robot", "path", "sensorless", "dynibo", "ratio"
+    );
+    for case in cases.iter_mut() {
+        let mut b1 = Buffers::new(case);
+        let mut b2 = Buffers::new(case);
+        for path in PATHS {
+            if !peer(case, &mut b2, path) {
+                let (ns, _) = paired(|| ours(case, &mut b1, path), || {});
+                println!(
+                    "{:<8} {:<10} {:>11.0} {:>9} {:>7}",
+                    case.name, path, ns, "-", "-"
+                );
+                continue;
+            }
+            let cell = std::cell::RefCell::new(&mut *case);
+            let (ns, np) = paired(
+                || ours(&cell.borrow(), &mut b1, path),
+                || {
+                    peer(&mut cell.borrow_mut(), &mut b2, path);
+                },
+            );
+            println!(
+                "{:<8} {:<10} {:>11.0} {:>9.0} {:>7.2}",
+                case.name,
+                path,
+                ns,
+                np,
+                ns / np
+            );
+        }
+    }
+}
+
+fn main() {
+    let mut cases = cases();
+    let bench_mode = std::env::args().any(|a| a == "--bench");
+    let mut c = Criterion::default()
+        .measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500))
+        .sample_size(20)
+        .configure_from_args();
+    criterion_benches(&mut c, &mut cases);
+    c.final_summary();
+    if bench_mode {
+        print_ratios(&mut cases);
+    }
+}

@@ -1,0 +1,337 @@
+//! The hot paths allocate nothing after construction (RigidBodyDynamics.jl's `@allocated == 0`,
+//! made a test): a counting global allocator wraps the system one and counts, per thread, the
+//! allocations made while a closure runs.
+//!
+//! Covered: RNEA (with and without external wrenches), the gravity, Coriolis and momentum
+//! variants, CRBA, ABA on the UR5 and the dense mimic path on the free Panda, the torque
+//! regressor and its momentum form, frame Jacobian, velocity and `J̇q̇`; one `Estimator::step`
+//! tick after warm-up (masses map with RLS, the full inertial map with the gradient law, no
+//! adaptation, the momentum observer); `Simulator::advance` with a force profile and with a wall.
+
+use nalgebra::DMatrix;
+use sensorless::dynamics::{
+    coriolis_torques, forward_dynamics, frame_jacobian, frame_jdot_qd, frame_velocity,
+    gravity_torques, inverse_dynamics, mass_matrix, momentum_and_beta, momentum_regressors,
+    torque_regressor, Workspace,
+};
+use sensorless::model::{BuildOptions, Model};
+use sensorless::observer::adapt::Method;
+use sensorless::observer::{Estimator, EstimatorConfig, ObserverKind};
+use sensorless::sim::contact::{ContactParams, EnvShape, Environment, ToolShape};
+use sensorless::sim::{ForceProfile, Simulator};
+use sensorless::spatial::Force;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ACTIVE: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note() {
+    // `try_with`: the thread-locals may be gone while a thread shuts down
+    let _ = ACTIVE.try_with(|a| {
+        if a.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations (alloc, alloc_zeroed, realloc) made on this thread while `f` runs.
+fn allocations(f: impl FnOnce()) -> usize {
+    COUNT.with(|c| c.set(0));
+    ACTIVE.with(|a| a.set(true));
+    f();
+    ACTIVE.with(|a| a.set(false));
+    COUNT.with(|c| c.get())
+}
+
+fn assert_no_alloc(what: &str, f: impl FnOnce()) {
+    let n = allocations(f);
+    assert_eq!(n, 0, "{what}: {n} allocation(s)");
+}
+
+fn repo(rel: &str) -> String {
+    format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn ur5() -> Model {
+    Model::from_urdf_file(&repo("robots/ur5.urdf"), &BuildOptions::default()).unwrap()
+}
+
+fn panda(locked: bool) -> Model {
+    let opts = BuildOptions {
+        locks: if locked {
+            vec![("panda_finger_joint1".to_string(), 0.0)]
+        } else {
+            Vec::new()
+        },
+        ..Default::default()
+    };
+    Model::from_urdf_file(&repo("tests/fixtures/reference/urdf/panda.urdf"), &opts).unwrap()
+}
+
+fn state(n: usize, k: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let q = (0..n).map(|i| 0.3 * (0.7 * i as f64 + k).sin()).collect();
+    let qd = (0..n).map(|i| 0.5 * (0.3 * i as f64 + k).cos()).collect();
+    let qdd = (0..n).map(|i| 0.4 * (0.9 * i as f64 - k).sin()).collect();
+    (q, qd, qdd)
+}
+
+#[test]
+fn the_counter_counts() {
+    assert!(allocations(|| drop(std::hint::black_box(vec![1u8; 16]))) >= 1);
+    assert_eq!(allocations(|| ()), 0);
+}
+
+fn dynamics_allocate_nothing(name: &str, model: &Model) {
+    let n = model.dof();
+    let mut ws = Workspace::new(model);
+    let (q, qd, qdd) = state(n, 0.4);
+    let mut out = vec![0.0; n];
+    let mut out2 = vec![0.0; n];
+    let mut m = DMatrix::zeros(n, n);
+    let mut y = DMatrix::zeros(n, model.nparams());
+    let mut y2 = DMatrix::zeros(n, model.nparams());
+    let mut j = DMatrix::zeros(6, n);
+    let f_ext = vec![Force::ZERO; model.nbodies()];
+    let frame = model.default_frame();
+    let tau: Vec<f64> = qdd.iter().map(|a| 3.0 * a).collect();
+    // once before counting, so that nothing lazy (e.g. stdout locks) lands in the count
+    inverse_dynamics(model, &mut ws, &q, &qd, &qdd, None, &mut out);
+    for k in 0..3 {
+        let (q, qd, qdd) = state(n, 0.4 + k as f64);
+        assert_no_alloc(&format!("{name}: inverse_dynamics"), || {
+            inverse_dynamics(model, &mut ws, &q, &qd, &qdd, None, &mut out)
+        });
+        assert_no_alloc(&format!("{name}: inverse_dynamics with f_ext"), || {
+            inverse_dynamics(model, &mut ws, &q, &qd, &qdd, Some(&f_ext), &mut out)
+        });
+        assert_no_alloc(&format!("{name}: gravity_torques"), || {
+            gravity_torques(model, &mut ws, &q, &mut out)
+        });
+        assert_no_alloc(&format!("{name}: coriolis_torques"), || {
+            coriolis_torques(model, &mut ws, &q, &qd, &mut out)
+        });
+        assert_no_alloc(&format!("{name}: momentum_and_beta"), || {
+            momentum_and_beta(model, &mut ws, &q, &qd, &mut out, &mut out2)
+        });
+        assert_no_alloc(&format!("{name}: mass_matrix"), || {
+            mass_matrix(model, &mut ws, &q, &mut m)
+        });
+        assert_no_alloc(&format!("{name}: forward_dynamics"), || {
+            forward_dynamics(model, &mut ws, &q, &qd, &tau, None, &mut out)
+        });
+        assert_no_alloc(&format!("{name}: forward_dynamics with f_ext"), || {
+            forward_dynamics(model, &mut ws, &q, &qd, &tau, Some(&f_ext), &mut out)
+        });
+        assert_no_alloc(&format!("{name}: torque_regressor"), || {
+            torque_regressor(model, &mut ws, &q, &qd, &qdd, &mut y)
+        });
+        assert_no_alloc(&format!("{name}: momentum_regressors"), || {
+            momentum_regressors(model, &mut ws, &q, &qd, &mut y, &mut y2)
+        });
+        assert_no_alloc(&format!("{name}: frame_jacobian"), || {
+            frame_jacobian(model, &mut ws, &q, frame, &mut j);
+        });
+        assert_no_alloc(&format!("{name}: frame_velocity"), || {
+            frame_velocity(model, &mut ws, &q, &qd, frame);
+        });
+        assert_no_alloc(&format!("{name}: frame_jdot_qd"), || {
+            frame_jdot_qd(model, &mut ws, &q, &qd, frame);
+        });
+    }
+}
+
+#[test]
+fn dynamics_on_the_ur5_allocate_nothing() {
+    // ABA path
+    dynamics_allocate_nothing("ur5", &ur5());
+}
+
+#[test]
+fn dynamics_on_the_panda_allocate_nothing() {
+    // free fingers: one mimic follower (a body driven by another joint's coordinate), so forward
+    // dynamics takes the dense (CRBA + Cholesky) path
+    let free = panda(false);
+    assert!(free.nbodies() > free.dof());
+    dynamics_allocate_nothing("panda (mimic)", &free);
+    dynamics_allocate_nothing("panda (locked)", &panda(true));
+}
+
+/// A periodic contact-free trajectory sample with its exact torques.
+fn sample(model: &Model, ws: &mut Workspace, k: usize) -> (f64, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = model.dof();
+    let t = k as f64 * 1e-3;
+    let q: Vec<f64> = (0..n)
+        .map(|j| 0.3 * (2.0 * t + 0.7 * j as f64).sin())
+        .collect();
+    let qd: Vec<f64> = (0..n)
+        .map(|j| 0.6 * (2.0 * t + 0.7 * j as f64).cos())
+        .collect();
+    let qdd: Vec<f64> = (0..n).map(|j| -4.0 * q[j]).collect();
+    let mut tau = vec![0.0; n];
+    inverse_dynamics(model, ws, &q, &qd, &qdd, None, &mut tau);
+    (t, q, qd, tau)
+}
+
+fn estimator_allocates_nothing(what: &str, model: &Model, cfg: &EstimatorConfig) {
+    let mut est = Estimator::new(model, cfg).unwrap();
+    let mut ws = Workspace::new(model);
+    let samples: Vec<_> = (0..400).map(|k| sample(model, &mut ws, k)).collect();
+    for (t, q, qd, tau) in &samples[..50] {
+        est.step(*t, q, Some(qd), tau).unwrap();
+    }
+    // past the automatic-bandwidth window (200 samples) and several parameter snapshots
+    for (k, (t, q, qd, tau)) in samples[50..].iter().enumerate() {
+        assert_no_alloc(
+            &format!("{what}: Estimator::step (tick {})", 50 + k),
+            || {
+                est.step(*t, q, Some(qd), tau).unwrap();
+            },
+        );
+    }
+    // q̇ differentiated from q
+    let (t, q, _, tau) = sample(model, &mut ws, 400);
+    assert_no_alloc(&format!("{what}: Estimator::step without q̇"), || {
+        est.step(t, &q, None, &tau).unwrap();
+    });
+}
+
+fn configs() -> Vec<(&'static str, EstimatorConfig)> {
+    let cfg = |adapt: &[&str], method, observer| EstimatorConfig {
+        adapt: adapt.iter().map(|s| s.to_string()).collect(),
+        method,
+        observer,
+        ..Default::default()
+    };
+    vec![
+        (
+            "masses, rls",
+            cfg(&["masses"], Method::Rls, ObserverKind::Dob),
+        ),
+        (
+            "inertial, gradient",
+            cfg(&["inertial"], Method::Gradient, ObserverKind::Dob),
+        ),
+        ("no adaptation", cfg(&[], Method::Rls, ObserverKind::Dob)),
+        (
+            "momentum observer, masses, rls",
+            cfg(&["masses"], Method::Rls, ObserverKind::Momentum),
+        ),
+        (
+            "fixed cutoff, masses, gradient, wrench",
+            EstimatorConfig {
+                cutoff_hz: Some(20.0),
+                wrench: true,
+                ..cfg(&["masses"], Method::Gradient, ObserverKind::Dob)
+            },
+        ),
+    ]
+}
+
+#[test]
+fn estimator_tick_allocates_nothing_on_the_panda() {
+    let model = panda(true);
+    for (what, cfg) in configs() {
+        estimator_allocates_nothing(&format!("panda, {what}"), &model, &cfg);
+    }
+}
+
+#[test]
+fn estimator_tick_allocates_nothing_on_the_ur5() {
+    let model = ur5();
+    for (what, cfg) in configs() {
+        estimator_allocates_nothing(&format!("ur5, {what}"), &model, &cfg);
+    }
+}
+
+#[test]
+fn simulator_advance_allocates_nothing() {
+    let model = ur5();
+    let n = model.dof();
+    let frame = model.default_frame();
+    let (q0, qd0, _) = state(n, 0.2);
+    let profile = ForceProfile {
+        start: 0.0,
+        end: 1.0,
+        offset: [1.0, 0.0, -2.0],
+        amplitude: [0.5, 0.5, 0.0],
+        omega: 3.0,
+        phase: 0.0,
+    };
+    let mut sim = Simulator::new(model.clone(), &q0, &qd0, 2.5e-4, frame, Some(profile), None);
+    let tau = vec![0.5; n];
+    sim.advance(&tau, 1e-3);
+    for k in 0..20 {
+        assert_no_alloc(
+            &format!("Simulator::advance with a force (tick {k})"),
+            || {
+                sim.advance(&tau, 1e-3);
+            },
+        );
+    }
+    // a wall the tool touches: the contact query runs every RK4 stage
+    let mut ws = Workspace::new(&model);
+    let pose = sensorless::dynamics::frame_pose(&model, &mut ws, &q0, frame);
+    let env = Environment::new(
+        &[EnvShape::HalfSpace {
+            point: [pose.trans.x, pose.trans.y, pose.trans.z + 0.001],
+            normal: [0.0, 0.0, 1.0],
+        }],
+        ContactParams {
+            stiffness: 1e4,
+            damping: 10.0,
+            friction: 0.3,
+            friction_smoothing: 0.01,
+        },
+    )
+    .unwrap();
+    let mut sim = Simulator::new(
+        model,
+        &q0,
+        &vec![0.0; n],
+        2.5e-4,
+        frame,
+        None,
+        Some((env, ToolShape::Ball { radius: 0.01 })),
+    );
+    sim.advance(&tau, 1e-3);
+    assert!(
+        sim.report().contact.in_contact,
+        "the tool should touch the wall"
+    );
+    for k in 0..20 {
+        assert_no_alloc(&format!("Simulator::advance in contact (tick {k})"), || {
+            sim.advance(&tau, 1e-3);
+        });
+    }
+}
