@@ -297,7 +297,7 @@ impl Ctx<'_, '_> {
                     });
                 }
                 let q = Quaternion::new(q[3], q[0], q[1], q[2]);
-                if !(q.norm() > 1e-9) {
+                if q.norm().is_nan() || q.norm() <= 1e-9 {
                     return Err(ModelError::BadNumber {
                         file: self.file.into(),
                         element: self.describe(o),
@@ -804,7 +804,7 @@ fn dependent_coordinate(bodies: &[Body], coords: &[Coordinate]) -> Option<usize>
         for k in 0..n {
             let diag = m[k * n + k];
             let d = diag - (0..k).map(|j| m[k * n + j].powi(2)).sum::<f64>();
-            if !(d > 1e-9 * diag.abs()) || !(d > 0.0) {
+            if d.is_nan() || d <= 1e-9 * diag.abs() || d <= 0.0 {
                 return Some(k);
             }
             let s = d.sqrt();
@@ -817,7 +817,7 @@ fn dependent_coordinate(bodies: &[Body], coords: &[Coordinate]) -> Option<usize>
         None
     };
     let first = at(0.618_033_988_749_895)?;
-    at(1.414_213_562_373_095).map(|_| first)
+    at(1.324_717_957_244_746).map(|_| first)
 }
 
 pub(super) fn build(text: &str, file: &str, opts: &BuildOptions) -> Result<Model, ModelError> {
@@ -1010,7 +1010,7 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
         };
         let axis = if kind.is_some() {
             let n = j.axis.norm();
-            if !(n >= 1e-12) {
+            if n.is_nan() || n < 1e-12 {
                 return Err(ModelError::ZeroAxis {
                     file: file.into(),
                     joint: j.name.clone(),
@@ -1223,7 +1223,9 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
         } else {
             coords[bodies[i].coord].armature
         };
-        if !(about_axis > 1e-12 * (1.0 + ic.mass)) && !(arm.unwrap_or(0.0) > 0.0) {
+        if (about_axis.is_nan() || about_axis <= 1e-12 * (1.0 + ic.mass))
+            && arm.unwrap_or(0.0) <= 0.0
+        {
             return Err(ModelError::SingularSubtree {
                 file: file.into(),
                 joint: bodies[i].joint_name.clone(),
