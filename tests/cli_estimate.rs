@@ -976,6 +976,124 @@ fn friction_adapted_on_a_log_that_starts_in_motion() {
     assert!(adapted < 2.0 * exact, "{adapted} vs {exact}");
 }
 
+/// `--adapt base` started from the URDF (learning frozen) must reproduce the estimate of the
+/// URDF itself. Measured on the planar log (exact URDF, q_d = [sin t, cos t], f = [sin t, 0,
+/// sin t]): relative RMS error of f̂ 1.36 % without adaptation, 565 % with `--adapt base
+/// --learn-until 0` (RMS of f̂ 0.952 N → 5.254 N, of τ̂_ext 1.134 → 1.886 N m). Cause (src/dynamics/params.rs): `ParamMap::combine`, which
+/// `build_param_map` applies to every map list, rebuilds the offset `b` from the model's π and
+/// so restores the dependent inertial parameters that `ParamMap::base` had zeroed (they are
+/// folded into the base combinations): the model side counts them twice. `identify
+/// --params base` and `estimate --fit` stay consistent with each other (both use the same map,
+/// the fit absorbs the offset), but the `nominal` values the JSON reports for `base.*` and the
+/// start of `--adapt base` are off.
+#[test]
+#[ignore = "library: ParamMap::combine restores the dependent parameters of the base map"]
+fn adapting_base_parameters_from_the_urdf_changes_nothing() {
+    let l = planar_force_log();
+    let log = l.path();
+    let (plain, _) = estimate(&["--urdf", &planar_urdf(), "--log", s(&log)]);
+    let (base, _) = estimate(&[
+        "--urdf",
+        &planar_urdf(),
+        "--log",
+        s(&log),
+        "--adapt",
+        "base",
+        "--learn-until",
+        "0",
+    ]);
+    let a = score(&plain, &l.log, 0.5, 12.0);
+    let b = score(&base, &l.log, 0.5, 12.0);
+    assert!(
+        (a.force_rel - b.force_rel).abs() < 1e-3,
+        "force error {} without, {} with --adapt base",
+        a.force_rel,
+        b.force_rel
+    );
+}
+
+/// Issue 6 on a real robot (`../shared/realdata/panda_gaz2019`, GPL-3.0 data that never enters
+/// the project; skipped when absent): `identify --params masses,friction --until 14.68`, then
+/// `estimate` with the URDF it wrote, scored over the last 30 % (free motion: every estimated
+/// torque is model error). Measured: τ̂_ext RMS 0.241 N m (target ≤ 0.3), f̂ at panda_link8
+/// 1.316 N RMS (target ≤ 2.0); the URDF as shipped: 0.445 N m, 3.507 N. Going further,
+/// `identify --params base,friction` + `estimate --fit`: 0.158 N m, 0.991 N (floor ≈ 0.135 N m,
+/// 0.74 N). Fitting masses this way drives panda_link1 and panda_link2 to their lower bound
+/// (0.1 % of the URDF's): their mass shows only weakly, and the fit uses them to absorb model
+/// error.
+#[test]
+#[ignore = "reads ../shared/realdata (not part of the project)"]
+fn panda_real_log_identify_then_estimate() {
+    let dir = format!(
+        "{}/../shared/realdata/panda_gaz2019",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let (urdf, log) = (format!("{dir}/panda_arm.urdf"), format!("{dir}/log.csv"));
+    if !Path::new(&log).exists() {
+        eprintln!("skipped: {log} not found");
+        return;
+    }
+    let tmp = temp_dir("panda");
+    let fitted = tmp.join("fitted.urdf");
+    let o = run(&[
+        "identify",
+        "--urdf",
+        &urdf,
+        "--log",
+        &log,
+        "--params",
+        "masses,friction",
+        "--until",
+        "14.68",
+        "--out",
+        s(&fitted),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let held_out = |t: &Table| {
+        let tc = t.col("t");
+        let sc = t.col("sigma_min");
+        let taus: Vec<usize> = (0..t.header.len())
+            .filter(|&i| t.header[i].starts_with("tau_ext."))
+            .collect();
+        let f = [t.col("fx"), t.col("fy"), t.col("fz")];
+        let (mut st, mut nt, mut sf, mut nf) = (0.0, 0, 0.0, 0);
+        for r in t.rows.iter().filter(|r| r[tc] >= 14.68) {
+            for &i in &taus {
+                st += r[i] * r[i];
+                nt += 1;
+            }
+            if r[sc] >= 0.1 {
+                sf += f.iter().map(|&i| r[i] * r[i]).sum::<f64>();
+                nf += 1;
+            }
+        }
+        ((st / nt as f64).sqrt(), (sf / nf as f64).sqrt())
+    };
+    let (tau, force) = held_out(&estimate(&["--urdf", s(&fitted), "--log", &log]).0);
+    let o = run(&[
+        "identify",
+        "--urdf",
+        &urdf,
+        "--log",
+        &log,
+        "--params",
+        "base,friction",
+        "--until",
+        "14.68",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fit = tmp.join("fit.json");
+    std::fs::write(&fit, &o.stdout).unwrap();
+    let (tau_b, force_b) =
+        held_out(&estimate(&["--urdf", &urdf, "--log", &log, "--fit", s(&fit)]).0);
+    eprintln!(
+        "panda, last 30 %: masses+friction URDF: tau_ext RMS {tau:.3} N m, force RMS {force:.3} N; base+friction --fit: {tau_b:.3} N m, {force_b:.3} N"
+    );
+    assert!(tau <= 0.3 && force <= 2.0, "{tau} N m, {force} N");
+    assert!(tau_b <= 0.3 && force_b <= 2.0, "{tau_b} N m, {force_b} N");
+}
+
 /// Issue 6: a 6-DOF, 60 s log at 1 kHz (60 000 rows) in under 0.5 s. Timing needs the release
 /// binary: `cargo build --release` and `cargo test --release --test cli_estimate -- --ignored`.
 #[test]
