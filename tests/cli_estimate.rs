@@ -977,17 +977,9 @@ fn friction_adapted_on_a_log_that_starts_in_motion() {
 }
 
 /// `--adapt base` started from the URDF (learning frozen) must reproduce the estimate of the
-/// URDF itself. Measured on the planar log (exact URDF, q_d = [sin t, cos t], f = [sin t, 0,
-/// sin t]): relative RMS error of f̂ 1.36 % without adaptation, 565 % with `--adapt base
-/// --learn-until 0` (RMS of f̂ 0.952 N → 5.254 N, of τ̂_ext 1.134 → 1.886 N m). Cause (src/dynamics/params.rs): `ParamMap::combine`, which
-/// `build_param_map` applies to every map list, rebuilds the offset `b` from the model's π and
-/// so restores the dependent inertial parameters that `ParamMap::base` had zeroed (they are
-/// folded into the base combinations): the model side counts them twice. `identify
-/// --params base` and `estimate --fit` stay consistent with each other (both use the same map,
-/// the fit absorbs the offset), but the `nominal` values the JSON reports for `base.*` and the
-/// start of `--adapt base` are off.
+/// URDF itself: the base map folds the dependent inertial parameters into the base ones, and
+/// `ParamMap::combine` must keep them out of the offset (it once restored them: 565 % error).
 #[test]
-#[ignore = "library: ParamMap::combine restores the dependent parameters of the base map"]
 fn adapting_base_parameters_from_the_urdf_changes_nothing() {
     let l = planar_force_log();
     let log = l.path();

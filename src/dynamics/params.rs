@@ -177,7 +177,15 @@ impl ParamMap {
             descriptions: Vec::new(),
         };
         let mut nominal = Vec::new();
+        let pi = model.params();
         for m in maps {
+            // keep what a map fixed differently from the model (the base map folds its dependent
+            // parameters into the base ones and zeroes them)
+            for (i, (&o, &p)) in m.offset.iter().zip(pi.iter()).enumerate() {
+                if o != p {
+                    offset[i] = o;
+                }
+            }
             for (j, col) in m.columns.iter().enumerate() {
                 for &(i, _) in col {
                     assert!(!used[i], "ParamMap::combine: parameter {i} adapted twice");
