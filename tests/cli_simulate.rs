@@ -4,7 +4,7 @@
 use sensorless::model::{BuildOptions, Model};
 use sensorless::sim::Simulator;
 use serde_json::Value;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn out_dir(name: &str) -> PathBuf {
@@ -13,7 +13,7 @@ fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-fn simulate(args: &[&str], dir: &PathBuf) {
+fn simulate(args: &[&str], dir: &Path) {
     let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
         .arg("simulate")
         .args(args)
@@ -28,7 +28,7 @@ fn simulate(args: &[&str], dir: &PathBuf) {
     );
 }
 
-fn summary(dir: &PathBuf) -> Value {
+fn summary(dir: &Path) -> Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
     serde_json::from_str(&text).expect("valid JSON")
 }
@@ -221,5 +221,58 @@ fn auto_gating_learns_wrong_masses_then_holds_them_through_contact() {
     }
     let rel = s["force"]["relative_rmse"].as_f64().unwrap();
     assert!(rel <= 0.05, "force relative rmse {rel}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn estimate_replays_the_simulation_from_its_log_and_estimator_toml() {
+    let dir = out_dir("roundtrip");
+    simulate(&["paper-force"], &dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(["estimate", "--urdf", "robots/planar_2link.urdf", "--log"])
+        .arg(dir.join("log.csv"))
+        .arg("--config")
+        .arg(dir.join("estimator.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let est = String::from_utf8(out.stdout).unwrap();
+    let ts = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+    let table = |text: &str| -> (Vec<String>, Vec<Vec<f64>>) {
+        let mut lines = text.lines();
+        let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let rows = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        (head, rows)
+    };
+    let (he, re) = table(&est);
+    let (ht, rt) = table(&ts);
+    assert_eq!(re.len(), rt.len());
+    let col = |h: &[String], n: &str| {
+        h.iter()
+            .position(|x| x == n)
+            .unwrap_or_else(|| panic!("no column {n}"))
+    };
+    let pairs = [
+        ("fx", "f_hat.x"),
+        ("fz", "f_hat.z"),
+        ("tau_ext.joint1", "tau_ext_hat.joint1"),
+        ("tau_ext.joint2", "tau_ext_hat.joint2"),
+        ("param.link1.mass", "param.link1.mass"),
+    ];
+    for (a, b) in pairs {
+        let (ia, ib) = (col(&he, a), col(&ht, b));
+        let worst = re
+            .iter()
+            .zip(&rt)
+            .map(|(x, y)| (x[ia] - y[ib]).abs())
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-9, "{a} vs {b}: worst difference {worst}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
