@@ -181,3 +181,32 @@ fn inertial_adaptation_on_a_6dof_arm_stays_bounded_and_physical() {
             .unwrap_or_else(|e| panic!("body {b} not physical: {e}"));
     }
 }
+
+#[test]
+fn default_bandwidth_serves_clean_and_noisy_logs() {
+    // Issue #6: the same defaults (bandwidth chosen from the measured velocity noise) keep the
+    // clean log within 1 % and a noisy one (q noise 1e-5 rad, q̇ noise 1e-3 rad/s) within 6 %.
+    let text = std::fs::read_to_string("examples/noisy/paper_force.toml")
+        .unwrap()
+        .replace("../../robots", "robots");
+    let base = [
+        "estimator.adapt=[]".to_string(),
+        "estimator.initial={}".to_string(),
+        "sensor.encoder_counts=0".to_string(),
+    ];
+    let rel = |extra: &[&str]| {
+        let mut sets = base.to_vec();
+        sets.extend(extra.iter().map(|s| s.to_string()));
+        let tr = run_toml(&text, &sets);
+        let m = sensorless::scenario::output::force_metrics(&tr, [6.0, 12.0]);
+        m.tau_ext_rmse_nm / m.tau_ext_rms_nm
+    };
+    let clean = rel(&["sensor.velocity_noise=0.0"]);
+    assert!(clean < 0.01, "clean log: τ̂_ext relative RMS error {clean}");
+    let noisy = rel(&[
+        "sensor.velocity_noise=1e-3",
+        "sensor.position_noise=1e-5",
+        "sensor.seed=3",
+    ]);
+    assert!(noisy < 0.06, "noisy log: τ̂_ext relative RMS error {noisy}");
+}

@@ -212,9 +212,10 @@ const CALIBRATION_HZ: f64 = 10.0;
 const CALIBRATION_SIGMA2_DT: f64 = 1e-9;
 /// Lower clamp, Hz: below it the filter lag (error ≈ ω/g) ruins even slow contact forces.
 pub const MIN_CUTOFF_HZ: f64 = 2.0;
-/// Upper clamp, Hz: above it the lag error is already < 1 % for 1 rad/s forces, while model
+/// Upper clamp, Hz: there the lag of the second-order filter is 0.4 % on 1 rad/s forces (at
+/// 1 kHz, g·h = 0.5: still well inside the exact discretisation), while model
 /// errors and unmodelled dynamics would pass the filter unattenuated.
-pub const MAX_CUTOFF_HZ: f64 = 40.0;
+pub const MAX_CUTOFF_HZ: f64 = 80.0;
 
 /// The observers' default low-pass for a measured-velocity noise `sigma_v` (rad/s or m/s) at a
 /// sampling step `dt` (s): returns `(cutoff in Hz, order)`.
@@ -222,7 +223,7 @@ pub const MAX_CUTOFF_HZ: f64 = 40.0;
 /// Rule: a second-order binomial filter with
 ///
 /// ```text
-/// f = 10 Hz · (σ_v²·dt / 1e-9 rad²/s)^(−1/5),   clamped to [2 Hz, 40 Hz]
+/// f = 10 Hz · (σ_v²·dt / 1e-9 rad²/s)^(−1/5),   clamped to [2 Hz, 80 Hz]
 /// ```
 ///
 /// (g = 2π·f ≈ 62.8 rad/s at the calibration point σ_v = 1e-3 rad/s, dt = 1 ms).
@@ -235,7 +236,7 @@ pub const MAX_CUTOFF_HZ: f64 = 40.0;
 /// best. The second order is chosen because at the same lag it rolls the noise off faster than the
 /// first (4.6 % against 9 % for the best first-order filter in those measurements).
 ///
-/// A zero noise (or zero step) gives the 40 Hz cap; a non-finite input gives the cap too, a
+/// A zero noise (or zero step) gives the 80 Hz cap; a non-finite input gives the cap too, a
 /// choice the caller should avoid by passing a real measurement.
 pub fn default_cutoff(sigma_v: f64, dt: f64) -> (f64, super::filter::FilterOrder) {
     let x = sigma_v * sigma_v * dt.abs() / CALIBRATION_SIGMA2_DT;
@@ -412,7 +413,7 @@ mod tests {
         // Ten times more noise: 10^(−0.4)·10 = 3.98 Hz.
         let (hz, _) = default_cutoff(1e-2, 1e-3);
         assert!((hz - 10.0 * 10f64.powf(-0.4)).abs() < 1e-9, "{hz}");
-        // Clamps: very clean data gets the 40 Hz cap, very noisy data the 2 Hz floor.
+        // Clamps: very clean data gets the 80 Hz cap, very noisy data the 2 Hz floor.
         assert_eq!(default_cutoff(1e-6, 1e-3).0, MAX_CUTOFF_HZ);
         assert_eq!(default_cutoff(0.0, 1e-3).0, MAX_CUTOFF_HZ);
         assert_eq!(default_cutoff(1.0, 1e-3).0, MIN_CUTOFF_HZ);
