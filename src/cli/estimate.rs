@@ -91,6 +91,13 @@ pub struct EstimateArgs {
     /// RLS forgetting factor per millisecond (1 = none).
     #[arg(long)]
     pub forgetting: Option<f64>,
+    /// Also plot τ̂_ext per joint and the force over time into this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<String>,
+    /// Print on stderr the RMS of τ̂_ext (all joints) and of ‖f̂‖ (where σ_min ≥ 0.1 m) over
+    /// t ≥ T: in free motion, the estimator's error.
+    #[arg(long, value_name = "T", allow_hyphen_values = true)]
+    pub rms_from: Option<f64>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -377,6 +384,7 @@ fn run_loop<R: Read>(
     let n = est.model().dof();
     let mut sample = Sample::new(n);
     let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
+    let mut rec = Record::default();
     let result = (|| -> Result<(), WriteEnd> {
         let w = sink.writer();
         w.write_all(header(est, wrench).as_bytes())
@@ -424,6 +432,7 @@ fn run_loop<R: Read>(
             if streaming {
                 w.flush().map_err(|e| write_err(e, &out_name))?;
             }
+            rec.push(a, e);
             k += 1;
             if !reported && !est.choosing_cutoff() {
                 report_cutoff(est, cfg, k);
@@ -436,7 +445,107 @@ fn run_loop<R: Read>(
         w.flush().map_err(|e| write_err(e, &out_name))
     })();
     match result {
-        Ok(()) | Err(WriteEnd::Closed) => Ok(()),
+        Ok(()) | Err(WriteEnd::Closed) => rec.finish(a, est),
         Err(WriteEnd::Failed(e)) => Err(e),
+    }
+}
+
+/// What `--plot` and `--rms-from` need of every row (kept only when asked for).
+#[derive(Default)]
+struct Record {
+    t: Vec<f64>,
+    tau: Vec<f64>,
+    force: Vec<[f64; 3]>,
+    sigma: Vec<f64>,
+}
+
+impl Record {
+    fn push(&mut self, a: &EstimateArgs, e: &crate::observer::Estimates) {
+        if a.plot.is_none() && a.rms_from.is_none() {
+            return;
+        }
+        self.t.push(e.t);
+        self.tau.extend_from_slice(e.tau_ext.as_slice());
+        self.force.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
+        self.sigma.push(e.sigma_min);
+    }
+
+    fn finish(&self, a: &EstimateArgs, est: &Estimator) -> CliResult {
+        let n = est.model().dof();
+        if let Some(t0) = a.rms_from {
+            let (mut st, mut nt, mut sf, mut nf, mut total) = (0.0, 0usize, 0.0, 0usize, 0usize);
+            for (k, &t) in self.t.iter().enumerate() {
+                if t < t0 {
+                    continue;
+                }
+                total += 1;
+                for j in 0..n {
+                    st += self.tau[k * n + j].powi(2);
+                    nt += 1;
+                }
+                if self.sigma[k] >= 0.1 {
+                    sf += self.force[k].iter().map(|v| v * v).sum::<f64>();
+                    nf += 1;
+                }
+            }
+            eprintln!(
+                "estimate: over t >= {t0} ({total} rows): RMS of tau_ext over all joints {:.4} N m; RMS of |f| {:.4} N over the {nf} rows with sigma_min >= 0.1 m",
+                (st / nt.max(1) as f64).sqrt(),
+                (sf / nf.max(1) as f64).sqrt()
+            );
+        }
+        if let Some(path) = &a.plot {
+            use crate::plot::{plot_panels, LineStyle, Panel, Series};
+            let joints = est.model().coord_names();
+            let taus: Vec<Vec<f64>> = (0..n)
+                .map(|j| (0..self.t.len()).map(|k| self.tau[k * n + j]).collect())
+                .collect();
+            let forces: Vec<Vec<f64>> = (0..3)
+                .map(|i| self.force.iter().map(|f| f[i]).collect())
+                .collect();
+            let tau_series = (0..n)
+                .map(|j| Series {
+                    label: format!("tau_ext.{}", joints[j]),
+                    x: &self.t,
+                    y: &taus[j],
+                    style: LineStyle::Solid,
+                    color_index: j,
+                })
+                .collect();
+            let force_series = ["fx", "fy", "fz"]
+                .iter()
+                .enumerate()
+                .map(|(i, l)| Series {
+                    label: l.to_string(),
+                    x: &self.t,
+                    y: &forces[i],
+                    style: LineStyle::Solid,
+                    color_index: i,
+                })
+                .collect();
+            let panels = [
+                Panel {
+                    title: "estimated external torque per joint".into(),
+                    y_label: "tau_ext [N m]".into(),
+                    series: tau_series,
+                },
+                Panel {
+                    title: format!(
+                        "estimated force at {}",
+                        est.model().frames[est.frame()].name
+                    ),
+                    y_label: "force [N]".into(),
+                    series: force_series,
+                },
+            ];
+            plot_panels(
+                std::path::Path::new(path),
+                &format!("sensorless estimate: {}", a.log),
+                "time t [s]",
+                &panels,
+            )
+            .map_err(CliError::failure)?;
+        }
+        Ok(())
     }
 }
