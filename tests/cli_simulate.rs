@@ -276,3 +276,32 @@ fn estimate_replays_the_simulation_from_its_log_and_estimator_toml() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn cutoff_sweep_finds_the_noise_optimum() {
+    // Noisy log (1e-3 rad/s): the best second-order cutoff lies near 10 Hz and beats the best
+    // first-order one (design.md measured 4.6 % against 9 %).
+    let dir = out_dir("sweep");
+    simulate(
+        &[
+            "examples/noisy/paper_force.toml",
+            "--set",
+            "estimator.adapt=[]",
+            "--set",
+            "estimator.initial={}",
+            "--cutoff-sweep",
+        ],
+        &dir,
+    );
+    let best = &summary(&dir)["cutoff_sweep_best"];
+    let hz = best["cutoff_hz"].as_f64().unwrap();
+    assert_eq!(best["filter_order"].as_u64(), Some(2), "{best}");
+    assert!((5.0..=20.0).contains(&hz), "best cutoff {hz} Hz");
+    assert!(
+        best["tau_ext_relative_rmse"].as_f64().unwrap() < 0.06,
+        "{best}"
+    );
+    let csv = std::fs::read_to_string(dir.join("cutoff_sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 24);
+    let _ = std::fs::remove_dir_all(&dir);
+}

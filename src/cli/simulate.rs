@@ -22,10 +22,14 @@ pub struct SimulateArgs {
     /// Override a scenario key, e.g. `--set sim.duration=5` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE", allow_hyphen_values = true)]
     pub set: Vec<String>,
+    /// Also replay the run's log at cutoffs from 2 to 80 Hz (both filter orders) and write
+    /// `cutoff_sweep.csv` and `cutoff_sweep.svg`: error against bandwidth, the truth known.
+    #[arg(long)]
+    pub cutoff_sweep: bool,
 }
 
 /// Runs one scenario into `dir`, returning a one-line summary.
-fn run_one(sc: &Scenario, dir: &Path) -> Result<String, CliError> {
+fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let bar = indicatif::ProgressBar::with_draw_target(
@@ -51,6 +55,26 @@ fn run_one(sc: &Scenario, dir: &Path) -> Result<String, CliError> {
     let plots = write_plots(&tr, dir).map_err(CliError::failure)?;
     let mut sum = sum;
     sum["plots"] = serde_json::json!(plots);
+    if sweep {
+        let model = crate::model::Model::from_urdf_file(
+            &sc.urdf_path().display().to_string(),
+            &Default::default(),
+        )
+        .map_err(CliError::input)?;
+        let window = tr
+            .force_window
+            .or(contact_window)
+            .unwrap_or([0.0, sc.sim.duration]);
+        let points =
+            crate::scenario::sweep::cutoff_sweep(&tr, &model, window).map_err(CliError::input)?;
+        crate::scenario::sweep::write_sweep(&points, &sc.name, dir).map_err(CliError::failure)?;
+        let best = points
+            .iter()
+            .min_by(|a, b| a.relative_error.total_cmp(&b.relative_error));
+        if let Some(b) = best {
+            sum["cutoff_sweep_best"] = serde_json::json!({"cutoff_hz": b.cutoff_hz, "filter_order": b.order, "tau_ext_relative_rmse": b.relative_error});
+        }
+    }
     let text = serde_json::to_string_pretty(&sum).map_err(CliError::failure)?;
     std::fs::write(dir.join("summary.json"), text + "\n")
         .map_err(|e| CliError::Failure(e.to_string()))?;
@@ -112,7 +136,7 @@ pub fn run_cmd(a: &SimulateArgs) -> CliResult {
             let sc = Scenario::builtin(name, &a.set)
                 .expect("built-in exists")
                 .map_err(CliError::input)?;
-            report.push_str(&run_one(&sc, &base.join(name))?);
+            report.push_str(&run_one(&sc, &base.join(name), a.cutoff_sweep)?);
             report.push('\n');
         }
     } else {
@@ -134,7 +158,7 @@ pub fn run_cmd(a: &SimulateArgs) -> CliResult {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("out").join(&sc.name));
-        report.push_str(&run_one(&sc, &dir)?);
+        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep)?);
         report.push('\n');
     }
     report.push_str(&format!(

@@ -10,6 +10,7 @@
 
 pub mod output;
 pub mod run;
+pub mod sweep;
 
 use crate::observer::EstimatorConfig;
 use crate::sim::ForceProfile;
