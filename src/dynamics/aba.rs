@@ -2,7 +2,7 @@
 
 use super::rnea::{rnea, Terms};
 use super::{
-    check_len, coulomb_sign, expand, mass_matrix, update_poses, ArticulatedInertia, Workspace,
+    check_len, coulomb_sign, expand, mass_matrix, update_local_poses, ArticulatedInertia, Workspace,
 };
 use crate::model::Model;
 use crate::spatial::{skew, Force, Motion, SpatialInertia, Transform};
@@ -77,7 +77,7 @@ pub fn forward_dynamics(
     {
         return forward_dynamics_dense(model, ws, q, qd, tau, f_ext, qdd);
     }
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
         let s = b.subspace();
@@ -150,7 +150,7 @@ fn forward_dynamics_dense(
     let mut m = std::mem::replace(&mut ws.mass, DMatrix::zeros(0, 0));
     mass_matrix(model, ws, q, &mut m);
     let mut zeros = std::mem::take(&mut ws.tmp);
-    zeros.fill(0.0);
+    zeros.as_mut_slice().fill(0.0);
     let mut bias = std::mem::take(&mut ws.tmp2);
     rnea(
         model,

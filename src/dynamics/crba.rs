@@ -1,6 +1,6 @@
 //! Composite-rigid-body algorithm: the joint-space mass matrix; energies.
 
-use super::{check_len, expand, update_poses, Workspace};
+use super::{check_len, expand, update_local_poses, update_poses, Workspace};
 use crate::model::Model;
 use crate::spatial::Motion;
 use nalgebra::DMatrix;
@@ -17,7 +17,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         m.nrows() == n && m.ncols() == n,
         "mass_matrix: output must be {n}x{n}"
     );
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     for (i, b) in model.bodies.iter().enumerate() {
         ws.ic[i] = b.inertia;
     }
@@ -27,7 +27,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
             ws.ic[p] = ws.ic[p].add(&moved);
         }
     }
-    m.fill(0.0);
+    m.as_mut_slice().fill(0.0);
     for i in 0..model.nbodies() {
         let bi = &model.bodies[i];
         let mut f = ws.ic[i].mul_motion(&bi.subspace().scale(bi.multiplier));
@@ -54,7 +54,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
 pub fn kinetic_energy(model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64]) -> f64 {
     check_len(model, q, "kinetic_energy q");
     check_len(model, qd, "kinetic_energy qd");
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     let mut t = 0.0;
     for (i, b) in model.bodies.iter().enumerate() {

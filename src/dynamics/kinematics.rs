@@ -48,7 +48,7 @@ pub fn frame_jacobian(
     );
     forward_kinematics(model, ws, q);
     let pose = frame_world(model, ws, frame);
-    j.fill(0.0);
+    j.as_mut_slice().fill(0.0);
     let mut body = model.frames[frame].body;
     while let Some(i) = body {
         let b = &model.bodies[i];

@@ -35,8 +35,8 @@ pub use rnea::{
     coriolis_torques, friction_torques, gravity_torques, inverse_dynamics, momentum_and_beta,
 };
 
-use crate::model::{JointKind, Model};
-use crate::spatial::{Force, Motion, SpatialInertia, Transform, PARAMS_PER_BODY};
+use crate::model::{AxisKind, Body, JointKind, Model};
+use crate::spatial::{Force, Motion, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// The smoothed Coulomb sign `tanh(q̇/ε)` used by the friction model and its regressor column:
@@ -58,6 +58,17 @@ pub(crate) struct ArticulatedInertia {
     pub m: Matrix3<f64>,
     pub h: Matrix3<f64>,
     pub i: Matrix3<f64>,
+}
+
+/// What a body's regressor rows need (body axes): angular velocity `w`, linear velocity `vl`,
+/// angular acceleration `dw`, and `alpha = a.lin + w × v.lin` (the classical acceleration of the
+/// origin).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct BodyKin {
+    pub w: Vector3<f64>,
+    pub vl: Vector3<f64>,
+    pub dw: Vector3<f64>,
+    pub alpha: Vector3<f64>,
 }
 
 /// Preallocated scratch for one model. Build once with [`Workspace::new`]; every algorithm takes
@@ -82,10 +93,14 @@ pub struct Workspace {
     pub(crate) d: Vec<f64>,
     pub(crate) uu: Vec<f64>,
     pub(crate) c: Vec<Motion>,
-    /// Regressor scratch: per body 10 force columns (body regressor), and two more sets for the
-    /// momentum form.
-    pub(crate) yb: Vec<[Force; PARAMS_PER_BODY]>,
-    pub(crate) yb2: Vec<[Force; PARAMS_PER_BODY]>,
+    /// Per body: gravity in body axes.
+    pub(crate) gb: Vec<Vector3<f64>>,
+    /// Regressor scratch: per body its kinematics, a joint axis (and its rate) carried out to it,
+    /// and which joint's axis that is.
+    pub(crate) kin: Vec<BodyKin>,
+    pub(crate) sm: Vec<Motion>,
+    pub(crate) sm2: Vec<Motion>,
+    pub(crate) mark: Vec<usize>,
     /// Joint-space scratch.
     pub(crate) mass: DMatrix<f64>,
     pub(crate) tmp: DVector<f64>,
@@ -113,8 +128,11 @@ impl Workspace {
             d: vec![0.0; nb],
             uu: vec![0.0; nb],
             c: vec![Motion::ZERO; nb],
-            yb: vec![[Force::ZERO; PARAMS_PER_BODY]; nb],
-            yb2: vec![[Force::ZERO; PARAMS_PER_BODY]; nb],
+            gb: vec![Vector3::zeros(); nb],
+            kin: vec![BodyKin::default(); nb],
+            sm: vec![Motion::ZERO; nb],
+            sm2: vec![Motion::ZERO; nb],
+            mark: vec![usize::MAX; nb],
             mass: DMatrix::zeros(n, n),
             tmp: DVector::zeros(n),
             tmp2: DVector::zeros(n),
@@ -139,57 +157,68 @@ pub(crate) fn check_len(model: &Model, v: &[f64], what: &str) {
     );
 }
 
-/// The joint's rigid motion by `q` for a body (axis-specialised rotations).
+/// Pose of a body in its parent at joint value `q`: `parent_from_joint · joint(q)`, with the
+/// joint's rotation applied analytically for an axis-aligned revolute joint (a rotation about
+/// ±x, ±y or ±z only mixes two columns of `parent_from_joint.rot`: 12 flops instead of a 3×3
+/// product), and a prismatic joint only moving the origin.
 #[inline]
-pub(crate) fn joint_rotation(
-    kind: JointKind,
-    axis_kind: crate::model::AxisKind,
-    axis: &Vector3<f64>,
-    q: f64,
-) -> Transform {
-    use crate::model::AxisKind;
-    match kind {
-        JointKind::Prismatic => Transform::new(Matrix3::identity(), axis * q),
+pub(crate) fn local_pose(b: &Body, q: f64) -> Transform {
+    let f = &b.parent_from_joint;
+    match b.kind {
+        JointKind::Prismatic => Transform::new(f.rot, f.trans + f.rot * (b.axis * q)),
         JointKind::Revolute => {
             let (s0, c) = q.sin_cos();
-            let rot = match axis_kind {
+            let r = &f.rot;
+            let (c0, c1, c2) = (r.column(0), r.column(1), r.column(2));
+            let rot = match b.axis_kind {
                 AxisKind::X => {
-                    let s = s0 * axis.x.signum();
-                    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+                    // R·Rx(q): columns (F0, c F1 + s F2, −s F1 + c F2)
+                    let s = s0 * b.axis.x.signum();
+                    Matrix3::from_columns(&[c0.into_owned(), c1 * c + c2 * s, c2 * c - c1 * s])
                 }
                 AxisKind::Y => {
-                    let s = s0 * axis.y.signum();
-                    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+                    // R·Ry(q): columns (c F0 − s F2, F1, s F0 + c F2)
+                    let s = s0 * b.axis.y.signum();
+                    Matrix3::from_columns(&[c0 * c - c2 * s, c1.into_owned(), c0 * s + c2 * c])
                 }
                 AxisKind::Z => {
-                    let s = s0 * axis.z.signum();
-                    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+                    // R·Rz(q): columns (c F0 + s F1, −s F0 + c F1, F2)
+                    let s = s0 * b.axis.z.signum();
+                    Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, c2.into_owned()])
                 }
                 AxisKind::General => {
-                    let k = crate::spatial::skew(axis);
-                    Matrix3::identity() + k * s0 + k * k * (1.0 - c)
+                    let k = crate::spatial::skew(&b.axis);
+                    r * (Matrix3::identity() + k * s0 + k * k * (1.0 - c))
                 }
             };
-            Transform::new(rot, Vector3::zeros())
+            Transform::new(rot, f.trans)
         }
     }
 }
 
 /// Expands coordinates into per-body joint values and computes each body's pose in its parent
-/// and in the world. Shared by every algorithm (code, not state).
-pub(crate) fn update_poses(model: &Model, ws: &mut Workspace, q: &[f64]) {
-    for (i, b) in model.bodies.iter().enumerate() {
+/// (`xp`) only: what the recursive algorithms need. Shared code, not state.
+#[inline]
+pub(crate) fn update_local_poses(model: &Model, ws: &mut Workspace, q: &[f64]) {
+    for ((b, qb), xp) in model
+        .bodies
+        .iter()
+        .zip(ws.qb.iter_mut())
+        .zip(ws.xp.iter_mut())
+    {
         let qi = b.multiplier * q[b.coord] + b.offset;
-        ws.qb[i] = qi;
-        let jm = joint_rotation(b.kind, b.axis_kind, &b.axis, qi);
-        let xp = Transform {
-            rot: b.parent_from_joint.rot * jm.rot,
-            trans: b.parent_from_joint.trans + b.parent_from_joint.rot * jm.trans,
-        };
-        ws.xp[i] = xp;
+        *qb = qi;
+        *xp = local_pose(b, qi);
+    }
+}
+
+/// [`update_local_poses`], then each body's pose in the world (`xw`), for the kinematics.
+pub(crate) fn update_poses(model: &Model, ws: &mut Workspace, q: &[f64]) {
+    update_local_poses(model, ws, q);
+    for (i, b) in model.bodies.iter().enumerate() {
         ws.xw[i] = match b.parent {
-            Some(p) => ws.xw[p].compose(&xp),
-            None => xp,
+            Some(p) => ws.xw[p].compose(&ws.xp[i]),
+            None => ws.xp[i],
         };
     }
 }
@@ -197,7 +226,7 @@ pub(crate) fn update_poses(model: &Model, ws: &mut Workspace, q: &[f64]) {
 /// Expands joint velocities (and accelerations) per body.
 #[inline]
 pub(crate) fn expand(model: &Model, src: &[f64], dst: &mut [f64]) {
-    for (i, b) in model.bodies.iter().enumerate() {
-        dst[i] = b.multiplier * src[b.coord];
+    for (b, d) in model.bodies.iter().zip(dst.iter_mut()) {
+        *d = b.multiplier * src[b.coord];
     }
 }

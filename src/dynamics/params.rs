@@ -228,21 +228,30 @@ impl ParamMap {
     /// No allocation.
     pub fn apply(&self, y: &DMatrix<f64>, y_theta: &mut DMatrix<f64>, y_b: &mut [f64]) {
         let n = y.nrows();
-        y_theta.fill(0.0);
-        for (j, col) in self.columns.iter().enumerate() {
+        assert!(
+            y_theta.nrows() == n && y_theta.ncols() == self.columns.len() && y_b.len() >= n,
+            "ParamMap::apply: outputs must be {n}x{} and {n}",
+            self.columns.len()
+        );
+        // column slices of the column-major matrices: no per-entry index arithmetic
+        let ys = y.as_slice();
+        let yt = y_theta.as_mut_slice();
+        yt.fill(0.0);
+        for (col, dst) in self.columns.iter().zip(yt.chunks_exact_mut(n.max(1))) {
             for &(i, c) in col {
-                let src = y.column(i);
-                let mut dst = y_theta.column_mut(j);
-                dst.axpy(c, &src, 1.0);
+                let src = &ys[i * n..(i + 1) * n];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += c * s;
+                }
             }
         }
-        for r in 0..n {
-            y_b[r] = 0.0;
-        }
+        let yb = &mut y_b[..n];
+        yb.fill(0.0);
         for (i, &b) in self.offset.iter().enumerate() {
             if b != 0.0 {
-                for r in 0..n {
-                    y_b[r] += y[(r, i)] * b;
+                let src = &ys[i * n..(i + 1) * n];
+                for (d, s) in yb.iter_mut().zip(src) {
+                    *d += s * b;
                 }
             }
         }

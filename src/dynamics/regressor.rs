@@ -10,69 +10,69 @@
 //! iyz, izz` (about the body frame origin, body axes), then `fv, fc` per coordinate when friction
 //! is on, then `ia` per coordinate with armature.
 
-use super::{check_len, coulomb_sign, expand, update_poses, Workspace};
+use super::{check_len, coulomb_sign, expand, update_local_poses, BodyKin, Workspace};
 use crate::model::Model;
-use crate::spatial::{skew, Force, Motion, PARAMS_PER_BODY};
+use crate::spatial::{Motion, PARAMS_PER_BODY};
 use nalgebra::{DMatrix, Vector3};
 
-/// Columns of `I·x` as a linear function of `(ixx, ixy, iyy, ixz, iyz, izz)`.
+/// `uᵀ·L(x)`, `L(x)` the 3×6 matrix with `I·x = L(x)·(ixx, ixy, iyy, ixz, iyz, izz)`.
 #[inline]
-fn inertia_columns(x: &Vector3<f64>) -> [Vector3<f64>; 6] {
+fn inertia_row(u: &Vector3<f64>, x: &Vector3<f64>) -> [f64; 6] {
     [
-        Vector3::new(x.x, 0.0, 0.0),
-        Vector3::new(x.y, x.x, 0.0),
-        Vector3::new(0.0, x.y, 0.0),
-        Vector3::new(x.z, 0.0, x.x),
-        Vector3::new(0.0, x.z, x.y),
-        Vector3::new(0.0, 0.0, x.z),
+        u.x * x.x,
+        u.x * x.y + u.y * x.x,
+        u.y * x.y,
+        u.x * x.z + u.z * x.x,
+        u.y * x.z + u.z * x.y,
+        u.z * x.z,
     ]
 }
 
-/// Body regressor: `I·a + v ×* (I·v)` as 10 force columns.
+/// `u · f_k` for the body's 10 regressor wrenches `f_k = ∂(I·a + v ×* (I·v))/∂π_k`, for a motion
+/// `u` in body axes (a joint axis carried out to the body): the row of the torque regressor,
+/// without forming the wrenches (Pinocchio walks the 10 wrenches down to each joint; carrying the
+/// one axis up to the body is 10× fewer transforms).
 #[inline]
-fn body_dynamics_columns(v: &Motion, a: &Motion, out: &mut [Force; PARAMS_PER_BODY]) {
-    let w = &v.ang;
-    let alpha = a.lin + w.cross(&v.lin);
-    out[0] = Force::new(alpha, Vector3::zeros());
-    let sw = skew(w);
-    let kh = skew(&a.ang) + sw * sw;
-    let sa = skew(&alpha);
-    for k in 0..3 {
-        out[1 + k] = Force::new(kh.column(k).into_owned(), -sa.column(k));
-    }
-    let la = inertia_columns(&a.ang);
-    let lw = inertia_columns(w);
-    for k in 0..6 {
-        out[4 + k] = Force::new(Vector3::zeros(), la[k] + w.cross(&lw[k]));
+fn dynamics_row(u: &Motion, k: &BodyKin, out: &mut [f64; PARAMS_PER_BODY]) {
+    let (ul, ua) = (&u.lin, &u.ang);
+    out[0] = ul.dot(&k.alpha);
+    // (S(dw) + S(w)²)ᵀ·ul + alpha × ua
+    let h = ul.cross(&k.dw) + k.w * k.w.dot(ul) - ul * k.w.norm_squared() + k.alpha.cross(ua);
+    out[1] = h.x;
+    out[2] = h.y;
+    out[3] = h.z;
+    // uaᵀ·L(dw) + (ua × w)ᵀ·L(w)
+    let r1 = inertia_row(ua, &k.dw);
+    let r2 = inertia_row(&ua.cross(&k.w), &k.w);
+    for c in 0..6 {
+        out[4 + c] = r1[c] + r2[c];
     }
 }
 
-/// Body momentum regressor: `I·v` as 10 force columns.
+/// `u · f_k` and `u' · f_k + u · g_k` for the body's 10 momentum wrenches `f_k = ∂(I·v)/∂π_k`
+/// and gravity wrenches `g_k = ∂(I·(g, 0))/∂π_k` (g in body axes): rows of `Y_p` and `Y_β`.
 #[inline]
-fn body_momentum_columns(v: &Motion, out: &mut [Force; PARAMS_PER_BODY]) {
-    out[0] = Force::new(v.lin, Vector3::zeros());
-    let sw = skew(&v.ang);
-    let sv = skew(&v.lin);
-    for k in 0..3 {
-        out[1 + k] = Force::new(sw.column(k).into_owned(), -sv.column(k));
+fn momentum_rows(
+    u: &Motion,
+    ud: &Motion,
+    w: &Vector3<f64>,
+    vl: &Vector3<f64>,
+    g: &Vector3<f64>,
+    yp: &mut [f64; PARAMS_PER_BODY],
+    yb: &mut [f64; PARAMS_PER_BODY],
+) {
+    yp[0] = u.lin.dot(vl);
+    yb[0] = ud.lin.dot(vl) + u.lin.dot(g);
+    let hp = u.lin.cross(w) + vl.cross(&u.ang);
+    let hb = ud.lin.cross(w) + vl.cross(&ud.ang) + g.cross(&u.ang);
+    for c in 0..3 {
+        yp[1 + c] = hp[c];
+        yb[1 + c] = hb[c];
     }
-    let lw = inertia_columns(&v.ang);
-    for k in 0..6 {
-        out[4 + k] = Force::new(Vector3::zeros(), lw[k]);
-    }
-}
-
-/// Body gravity-wrench regressor: `I·(g_body, 0)` as 10 force columns.
-#[inline]
-fn body_gravity_columns(g: &Vector3<f64>, out: &mut [Force; PARAMS_PER_BODY]) {
-    out[0] = Force::new(*g, Vector3::zeros());
-    let sg = skew(g);
-    for k in 0..3 {
-        out[1 + k] = Force::new(Vector3::zeros(), -sg.column(k));
-    }
-    for col in out.iter_mut().skip(4) {
-        *col = Force::ZERO;
-    }
+    let rp = inertia_row(&u.ang, w);
+    let rb = inertia_row(&ud.ang, w);
+    yp[4..].copy_from_slice(&rp);
+    yb[4..].copy_from_slice(&rb);
 }
 
 fn check_out(model: &Model, y: &DMatrix<f64>, what: &str) {
@@ -115,7 +115,7 @@ pub fn torque_regressor(
     check_len(model, qd, "torque_regressor qd");
     check_len(model, qdd, "torque_regressor qdd");
     check_out(model, y, "torque_regressor");
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     expand(model, qdd, &mut ws.qddb);
     let a0 = Motion::new(-model.gravity, Vector3::zeros());
@@ -133,31 +133,99 @@ pub fn torque_regressor(
             .add(&v.cross_motion(&vj));
         ws.v[i] = v;
         ws.a[i] = a;
-        body_dynamics_columns(&v, &a, &mut ws.yb[i]);
+        ws.kin[i] = BodyKin {
+            w: v.ang,
+            vl: v.lin,
+            dw: a.ang,
+            alpha: a.lin + v.ang.cross(&v.lin),
+        };
     }
-    y.fill(0.0);
-    for i in 0..model.nbodies() {
-        let col0 = PARAMS_PER_BODY * i;
-        let mut cols = ws.yb[i];
-        let mut j = i;
-        loop {
-            let bj = &model.bodies[j];
-            let s = bj.subspace();
-            for (k, f) in cols.iter().enumerate() {
-                y[(bj.coord, col0 + k)] += bj.multiplier * s.dot(f);
-            }
-            match bj.parent {
-                Some(p) => {
-                    for f in cols.iter_mut() {
-                        *f = ws.xp[j].act_force(f);
+    y.as_mut_slice().fill(0.0);
+    let n = model.dof();
+    let ys = y.as_mut_slice();
+    let nb = model.nbodies();
+    ws.mark.iter_mut().for_each(|m| *m = usize::MAX);
+    let mut row = [0.0; PARAMS_PER_BODY];
+    // for each joint j, its axis carried out to every body k it supports
+    for j in 0..nb {
+        let bj = &model.bodies[j];
+        let (r, mult) = (bj.coord, bj.multiplier);
+        for k in j..nb {
+            if k == j {
+                ws.sm[j] = bj.subspace();
+            } else {
+                match model.bodies[k].parent {
+                    Some(p) if ws.mark[p] == j => {
+                        ws.sm[k] = ws.xp[k].inv_act_motion(&ws.sm[p]);
                     }
-                    j = p;
+                    _ => continue,
                 }
-                None => break,
+            }
+            ws.mark[k] = j;
+            dynamics_row(&ws.sm[k], &ws.kin[k], &mut row);
+            let base = PARAMS_PER_BODY * k * n + r;
+            for (c, v) in row.iter().enumerate() {
+                ys[base + c * n] += mult * v;
             }
         }
     }
     joint_columns(model, qd, Some(qdd), 1.0, y);
+}
+
+/// The velocity pass of the momentum form: per body `w`, `vl` and the gravity (body axes, in
+/// `kin[i].alpha`) and velocity `v` (in `ws.v`).
+fn momentum_pass(model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64]) {
+    update_local_poses(model, ws, q);
+    expand(model, qd, &mut ws.qdb);
+    for (i, b) in model.bodies.iter().enumerate() {
+        let vj = b.subspace().scale(ws.qdb[i]);
+        let (vp, gp) = match b.parent {
+            Some(p) => (ws.v[p], ws.kin[p].alpha),
+            None => (Motion::ZERO, model.gravity),
+        };
+        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
+        ws.v[i] = v;
+        // gravity in body axes, carried down the tree (no world poses needed)
+        let g = ws.xp[i].rot.tr_mul(&gp);
+        ws.kin[i] = BodyKin {
+            w: v.ang,
+            vl: v.lin,
+            dw: Vector3::zeros(),
+            alpha: g,
+        };
+    }
+}
+
+/// Calls `f(j, k, ws)` for every body `k` and every joint `j` that supports it (`k` itself
+/// included), with `ws.sm[k]` = joint `j`'s axis `S_j` and `ws.sm2[k]` = its rate
+/// `Ṡ_j = v_j ×ₘ S_j` (the axis turns with its body), both carried out to body `k`'s frame. One
+/// pass per joint over the bodies after it: O(n²) motion transforms.
+#[inline]
+fn for_each_support_pair(
+    model: &Model,
+    ws: &mut Workspace,
+    mut f: impl FnMut(usize, usize, &Workspace),
+) {
+    let nb = model.nbodies();
+    ws.mark.iter_mut().for_each(|m| *m = usize::MAX);
+    for j in 0..nb {
+        let s = model.bodies[j].subspace();
+        ws.sm[j] = s;
+        ws.sm2[j] = ws.v[j].cross_motion(&s);
+        ws.mark[j] = j;
+        f(j, j, ws);
+        for k in (j + 1)..nb {
+            match model.bodies[k].parent {
+                Some(p) if ws.mark[p] == j => {
+                    ws.sm[k] = ws.xp[k].inv_act_motion(&ws.sm[p]);
+                    ws.sm2[k] = ws.xp[k].inv_act_motion(&ws.sm2[p]);
+                    ws.mark[k] = j;
+                    f(j, k, ws);
+                }
+                _ => {}
+            }
+        }
+    }
 }
 
 /// Friction and armature columns: `Y[k, fv] = sign·q̇`, `Y[k, fc] = sign·tanh(q̇/ε)`,
@@ -207,46 +275,24 @@ pub fn momentum_regressors(
     check_len(model, qd, "momentum_regressors qd");
     check_out(model, yp, "momentum_regressors yp");
     check_out(model, ybeta, "momentum_regressors ybeta");
-    update_poses(model, ws, q);
-    expand(model, qd, &mut ws.qdb);
-    for (i, b) in model.bodies.iter().enumerate() {
-        let vj = b.subspace().scale(ws.qdb[i]);
-        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
-        ws.v[i] = v;
-        body_momentum_columns(&v, &mut ws.yb[i]);
-        let g_body = ws.xw[i].rot.transpose() * model.gravity;
-        body_gravity_columns(&g_body, &mut ws.yb2[i]);
-    }
-    yp.fill(0.0);
-    ybeta.fill(0.0);
-    for i in 0..model.nbodies() {
-        let col0 = PARAMS_PER_BODY * i;
-        let mut hcols = ws.yb[i];
-        let mut gcols = ws.yb2[i];
-        let mut j = i;
-        loop {
-            let bj = &model.bodies[j];
-            let s = bj.subspace();
-            // the joint axis turns with its body: dS/dt = v_j ×ₘ S_j
-            let sdot = ws.v[j].cross_motion(&s);
-            for k in 0..PARAMS_PER_BODY {
-                yp[(bj.coord, col0 + k)] += bj.multiplier * s.dot(&hcols[k]);
-                ybeta[(bj.coord, col0 + k)] +=
-                    bj.multiplier * (sdot.dot(&hcols[k]) + s.dot(&gcols[k]));
-            }
-            match bj.parent {
-                Some(p) => {
-                    for k in 0..PARAMS_PER_BODY {
-                        hcols[k] = ws.xp[j].act_force(&hcols[k]);
-                        gcols[k] = ws.xp[j].act_force(&gcols[k]);
-                    }
-                    j = p;
-                }
-                None => break,
-            }
+    momentum_pass(model, ws, q, qd);
+    yp.as_mut_slice().fill(0.0);
+    ybeta.as_mut_slice().fill(0.0);
+    let n = model.dof();
+    let (yps, ybs) = (yp.as_mut_slice(), ybeta.as_mut_slice());
+    let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
+    for_each_support_pair(model, ws, |j, k, ws| {
+        let (bj, kin) = (&model.bodies[j], &ws.kin[k]);
+        // kin.alpha holds the body's gravity (body axes) in the momentum pass
+        momentum_rows(
+            &ws.sm[k], &ws.sm2[k], &kin.w, &kin.vl, &kin.alpha, &mut rp, &mut rb,
+        );
+        let base = PARAMS_PER_BODY * k * n + bj.coord;
+        for c in 0..PARAMS_PER_BODY {
+            yps[base + c * n] += bj.multiplier * rp[c];
+            ybs[base + c * n] += bj.multiplier * rb[c];
         }
-    }
+    });
     joint_columns(model, qd, None, 0.0, yp);
     joint_columns(model, qd, None, -1.0, ybeta);
 }

@@ -1,6 +1,6 @@
 //! Recursive Newton–Euler inverse dynamics and the torques derived from it.
 
-use super::{check_len, coulomb_sign, expand, update_poses, Workspace};
+use super::{check_len, coulomb_sign, expand, update_local_poses, Workspace};
 use crate::model::Model;
 use crate::spatial::{Force, Motion};
 use nalgebra::Vector3;
@@ -24,7 +24,7 @@ pub(crate) fn rnea(
     terms: Terms,
     tau: &mut [f64],
 ) {
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     expand(model, qdd, &mut ws.qddb);
     let a0 = Motion::new(
@@ -149,7 +149,7 @@ pub fn gravity_torques(model: &Model, ws: &mut Workspace, q: &[f64], g: &mut [f6
     check_len(model, q, "gravity_torques q");
     let n = model.dof();
     let mut zeros = std::mem::take(&mut ws.tmp);
-    zeros.fill(0.0);
+    zeros.as_mut_slice().fill(0.0);
     rnea(
         model,
         ws,
@@ -171,7 +171,7 @@ pub fn gravity_torques(model: &Model, ws: &mut Workspace, q: &[f64], g: &mut [f6
 pub fn coriolis_torques(model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64], c: &mut [f64]) {
     check_len(model, q, "coriolis_torques q");
     let mut zeros = std::mem::take(&mut ws.tmp);
-    zeros.fill(0.0);
+    zeros.as_mut_slice().fill(0.0);
     rnea(
         model,
         ws,
@@ -216,7 +216,7 @@ pub fn momentum_and_beta(
 ) {
     check_len(model, q, "momentum_and_beta q");
     check_len(model, qd, "momentum_and_beta qd");
-    update_poses(model, ws, q);
+    update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
         let vj = b.subspace().scale(ws.qdb[i]);
@@ -224,7 +224,12 @@ pub fn momentum_and_beta(
         ws.v[i] = ws.xp[i].inv_act_motion(&vp).add(&vj);
         // momentum in f, gravity wrench (gravity in body axes) in pa
         ws.f[i] = b.inertia.mul_motion(&ws.v[i]);
-        let g_body = ws.xw[i].rot.transpose() * model.gravity;
+        // gravity in body axes, carried down the tree (no world poses needed)
+        let g_body = ws.xp[i].rot.tr_mul(&match b.parent {
+            Some(p) => ws.gb[p],
+            None => model.gravity,
+        });
+        ws.gb[i] = g_body;
         ws.pa[i] = b.inertia.mul_motion(&Motion::new(g_body, Vector3::zeros()));
     }
     p.iter_mut().for_each(|x| *x = 0.0);

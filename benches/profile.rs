@@ -1,0 +1,105 @@
+//! A driver for profilers: runs one hot path `ITERS` times on one robot, nothing else.
+//!
+//! ```text
+//! cargo bench --bench profile --no-run
+//! valgrind --tool=callgrind target/release/deps/profile-HASH PATH ROBOT ITERS
+//! ```
+//! PATH: `rnea`, `crba`, `aba`, `regressor`, `momentum_regressors`, `jacobian`, `momentum`
+//! (`momentum_and_beta`), `observer_step` (masses, RLS), `observer_gradient_inertial`,
+//! `observer_fixed`; ROBOT: `ur5` or `panda` (fingers locked) or a URDF path. Instruction counts
+//! per call are `(Ir(ITERS) − Ir(0)) / ITERS`: deterministic where wall time on a shared machine
+//! is not.
+
+use nalgebra::DMatrix;
+use sensorless::dynamics::{
+    forward_dynamics, frame_jacobian, inverse_dynamics, mass_matrix, momentum_and_beta,
+    momentum_regressors, torque_regressor, Workspace,
+};
+use sensorless::model::{BuildOptions, Model};
+use sensorless::observer::adapt::Method;
+use sensorless::observer::{Estimator, EstimatorConfig};
+use std::hint::black_box;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() < 4 || args.iter().any(|a| a == "--bench") {
+        // `cargo bench` runs every bench target: nothing to do without arguments
+        return;
+    }
+    let (path, robot, iters) = (&args[1], &args[2], args[3].parse::<usize>().unwrap());
+    let root = env!("CARGO_MANIFEST_DIR");
+    let (file, locks) = match robot.as_str() {
+        "ur5" => (format!("{root}/robots/ur5.urdf"), vec![]),
+        "panda" => (
+            format!("{root}/tests/fixtures/reference/urdf/panda.urdf"),
+            vec![("panda_finger_joint1".to_string(), 0.0)],
+        ),
+        other => (other.to_string(), vec![]),
+    };
+    let opts = BuildOptions {
+        locks,
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(&file, &opts).unwrap();
+    let n = model.dof();
+    let q: Vec<f64> = (0..n).map(|i| 0.3 * (0.7 * i as f64 + 0.4).sin()).collect();
+    let qd: Vec<f64> = (0..n).map(|i| 0.5 * (0.3 * i as f64).cos()).collect();
+    let qdd: Vec<f64> = (0..n).map(|i| 0.4 * (0.9 * i as f64).sin()).collect();
+    let mut ws = Workspace::new(&model);
+    let mut out = vec![0.0; n];
+    let mut out2 = vec![0.0; n];
+    let mut m = DMatrix::zeros(n, n);
+    let mut y = DMatrix::zeros(n, model.nparams());
+    let mut y2 = DMatrix::zeros(n, model.nparams());
+    let mut j = DMatrix::zeros(6, n);
+    let frame = model.default_frame();
+    let observer = |adapt: &[&str], method| {
+        let cfg = EstimatorConfig {
+            adapt: adapt.iter().map(|s| s.to_string()).collect(),
+            method,
+            ..Default::default()
+        };
+        Estimator::new(&model, &cfg).unwrap()
+    };
+    let mut est = match path.as_str() {
+        "observer_step" => Some(observer(&["masses"], Method::Rls)),
+        "observer_gradient_inertial" => Some(observer(&["inertial"], Method::Gradient)),
+        "observer_fixed" => Some(observer(&[], Method::Rls)),
+        _ => None,
+    };
+    if let Some(e) = est.as_mut() {
+        // samples first, so that only the ticks run in the loop below
+        let mut ws2 = Workspace::new(&model);
+        let samples: Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)> = (0..(1000 + iters))
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let qk: Vec<f64> = q.iter().map(|x| x + 0.2 * (2.0 * t).sin()).collect();
+                let qdk: Vec<f64> = qd.iter().map(|_| 0.4 * (2.0 * t).cos()).collect();
+                let qddk: Vec<f64> = qdd.iter().map(|_| -0.8 * (2.0 * t).sin()).collect();
+                let mut tau = vec![0.0; n];
+                inverse_dynamics(&model, &mut ws2, &qk, &qdk, &qddk, None, &mut tau);
+                (t, qk, qdk, tau)
+            })
+            .collect();
+        for (t, qk, qdk, tau) in &samples {
+            black_box(e.step(*t, qk, Some(qdk), tau).unwrap());
+        }
+        return;
+    }
+    for _ in 0..iters {
+        let (q, qd, qdd) = (black_box(&q[..]), black_box(&qd[..]), black_box(&qdd[..]));
+        match path.as_str() {
+            "rnea" => inverse_dynamics(&model, &mut ws, q, qd, qdd, None, &mut out),
+            "crba" => mass_matrix(&model, &mut ws, q, &mut m),
+            "aba" => forward_dynamics(&model, &mut ws, q, qd, qdd, None, &mut out),
+            "regressor" => torque_regressor(&model, &mut ws, q, qd, qdd, &mut y),
+            "momentum_regressors" => momentum_regressors(&model, &mut ws, q, qd, &mut y, &mut y2),
+            "momentum" => momentum_and_beta(&model, &mut ws, q, qd, &mut out, &mut out2),
+            "jacobian" => {
+                black_box(frame_jacobian(&model, &mut ws, q, frame, &mut j));
+            }
+            other => panic!("unknown path {other}"),
+        }
+        black_box((&out, &m, &y, &j));
+    }
+}
