@@ -20,6 +20,9 @@ use sensorless::observer::adapt::Method;
 use sensorless::observer::{Estimator, EstimatorConfig};
 use std::hint::black_box;
 
+/// One estimator input: `(t, q, q̇, τ)`.
+type Sample = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 4 || args.iter().any(|a| a == "--bench") {
@@ -70,7 +73,7 @@ fn main() {
     if let Some(e) = est.as_mut() {
         // samples first, so that only the ticks run in the loop below
         let mut ws2 = Workspace::new(&model);
-        let samples: Vec<(f64, Vec<f64>, Vec<f64>, Vec<f64>)> = (0..(1000 + iters))
+        let samples: Vec<Sample> = (0..(1000 + iters))
             .map(|k| {
                 let t = k as f64 * 1e-3;
                 let qk: Vec<f64> = q.iter().map(|x| x + 0.2 * (2.0 * t).sin()).collect();
