@@ -67,6 +67,9 @@ impl Default for BuildOptions {
 /// Largest magnitude accepted for a number that enters the dynamics.
 const MAX_MAGNITUDE: f64 = 1e9;
 
+/// Largest coordinate count for which the load checks M(q) at generic configurations.
+const MAX_CHECKED_DOF: usize = 500;
+
 /// Most XML nodes a document may have (a bound on memory for hostile input; real robots have a
 /// few thousand).
 const MAX_NODES: u32 = 5_000_000;
@@ -1236,12 +1239,20 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
             composite[p] = composite[p].add(&moved);
         }
     }
-    // ---- and so does a joint whose motion repeats the joints before it
-    if let Some(k) = dependent_coordinate(&bodies, &coords) {
-        return Err(ModelError::DependentJoint {
-            file: file.into(),
-            joint: coords[k].name.clone(),
-        });
+    // ---- and so does a joint whose motion repeats the joints before it (an O(n³) check on a
+    // dense n×n matrix: skipped, with a warning, beyond any real robot's size)
+    if coords.len() <= MAX_CHECKED_DOF {
+        if let Some(k) = dependent_coordinate(&bodies, &coords) {
+            return Err(ModelError::DependentJoint {
+                file: file.into(),
+                joint: coords[k].name.clone(),
+            });
+        }
+    } else {
+        warnings.push(format!(
+            "{file}: {} coordinates: the mass matrix was not checked for joints that repeat earlier ones (done up to {MAX_CHECKED_DOF})",
+            coords.len()
+        ));
     }
 
     Ok(Model {
@@ -1422,6 +1433,34 @@ mod tests {
             ),
         );
         build(&t, "t.urdf", &BuildOptions::default()).unwrap();
+    }
+
+    #[test]
+    fn very_long_chains_load_and_say_what_was_not_checked() {
+        let chain = |n: usize| {
+            let mut s = String::from(r#"<robot name="c"><link name="l0"/>"#);
+            for k in 1..=n {
+                s.push_str(&format!(
+                    r#"<link name="l{k}"><inertial><origin xyz="0.1 0 0"/><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="j{k}" type="continuous"><parent link="l{}"/><child link="l{k}"/><origin xyz="0.2 0 0"/><axis xyz="0 {} 1"/></joint>"#,
+                    k - 1,
+                    k % 3
+                ));
+            }
+            s + "</robot>"
+        };
+        let m = build(&chain(MAX_CHECKED_DOF), "c.urdf", &BuildOptions::default()).unwrap();
+        assert!(m.warnings.is_empty(), "{:?}", m.warnings);
+        let m = build(
+            &chain(MAX_CHECKED_DOF + 1),
+            "c.urdf",
+            &BuildOptions::default(),
+        )
+        .unwrap();
+        assert!(
+            m.warnings.iter().any(|w| w.contains("not checked")),
+            "{:?}",
+            m.warnings
+        );
     }
 
     #[test]
