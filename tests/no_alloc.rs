@@ -4,7 +4,7 @@
 //!
 //! Covered: RNEA (with and without external wrenches), the gravity, Coriolis and momentum
 //! variants, CRBA, ABA on the UR5 and the dense mimic path on the free Panda, the torque
-//! regressor and its momentum form, frame Jacobian, velocity and `J̇q̇`; one `Estimator::step`
+//! regressor and its momentum form (full, and times a parameter map), frame Jacobian, velocity and `J̇q̇`; one `Estimator::step`
 //! tick after warm-up (masses map with RLS, the full inertial map with the gradient law, no
 //! adaptation, the momentum observer); `Simulator::advance` with a force profile and with a wall.
 
@@ -12,7 +12,7 @@ use nalgebra::DMatrix;
 use sensorless::dynamics::{
     coriolis_torques, forward_dynamics, frame_jacobian, frame_jdot_qd, frame_velocity,
     gravity_torques, inverse_dynamics, mass_matrix, momentum_and_beta, momentum_regressors,
-    torque_regressor, Workspace,
+    torque_regressor, MappedMomentumRegressors, ParamMap, Workspace,
 };
 use sensorless::model::{BuildOptions, Model};
 use sensorless::observer::adapt::Method;
@@ -159,6 +159,23 @@ fn dynamics_allocate_nothing(name: &str, model: &Model) {
         assert_no_alloc(&format!("{name}: momentum_regressors"), || {
             momentum_regressors(model, &mut ws, &q, &qd, &mut y, &mut y2)
         });
+        for map in [ParamMap::masses(model), ParamMap::inertial(model)] {
+            let p = map.len();
+            let mut mapped = MappedMomentumRegressors::new(model, &map);
+            let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+            let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+            assert_no_alloc(
+                &format!("{name}: MappedMomentumRegressors::compute"),
+                || {
+                    mapped.compute(
+                        model, &mut ws, &q, &qd, &mut yp, &mut yp0, &mut yb, &mut yb0,
+                    )
+                },
+            );
+            assert_no_alloc(&format!("{name}: ParamMap::apply"), || {
+                map.apply(&y, &mut yp, &mut yp0)
+            });
+        }
         assert_no_alloc(&format!("{name}: frame_jacobian"), || {
             frame_jacobian(model, &mut ws, &q, frame, &mut j);
         });

@@ -9,12 +9,14 @@
 //! `observer_step` (DOB + observer estimator over the masses-only map with RLS + force
 //! estimator). Extra keys: `observer_step_gradient_masses`, `observer_step_gradient_inertial`
 //! (the full inertial map, gradient law), `observer_step_fixed` (no adaptation),
-//! `observer_step_momentum` (the momentum observer, masses map, RLS), `momentum_regressors`.
+//! `observer_step_momentum` (the momentum observer, masses map, RLS), `momentum_regressors`,
+//! `momentum_regressors_masses` and `momentum_regressors_inertial` (the momentum form times the
+//! masses or inertial map, [`MappedMomentumRegressors`]).
 
 use super::{emit, print_json, CliError, CliResult, ModelArgs};
 use crate::dynamics::{
     forward_dynamics, frame_jacobian, inverse_dynamics, mass_matrix, momentum_regressors,
-    torque_regressor, Workspace,
+    torque_regressor, MappedMomentumRegressors, ParamMap, Workspace,
 };
 use crate::model::{BuildOptions, Model};
 use crate::observer::adapt::Method;
@@ -434,6 +436,31 @@ pub(crate) fn bench_model(model: &Model, timing: Timing) -> Result<Vec<(String, 
             black_box(&y);
         }),
     );
+    for (label, map) in [
+        ("momentum_regressors_masses", ParamMap::masses(model)),
+        ("momentum_regressors_inertial", ParamMap::inertial(model)),
+    ] {
+        let p = map.len();
+        let mut mapped = MappedMomentumRegressors::new(model, &map);
+        let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+        let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+        push(
+            label,
+            time_ns(timing, || {
+                mapped.compute(
+                    model,
+                    &mut ws,
+                    black_box(&q),
+                    black_box(&qd),
+                    &mut yp,
+                    &mut yp0,
+                    &mut yb,
+                    &mut yb0,
+                );
+                black_box(&yp);
+            }),
+        );
+    }
     Ok(res)
 }
 

@@ -9,7 +9,8 @@
 //!   (rnea.rs);
 //! - [`mass_matrix`] (CRBA), [`kinetic_energy`], [`potential_energy`] (crba.rs);
 //! - [`forward_dynamics`] (ABA, O(n)) (aba.rs);
-//! - [`torque_regressor`], [`momentum_regressors`] and parameter maps (regressor.rs, params.rs).
+//! - [`torque_regressor`], [`momentum_regressors`], [`MappedMomentumRegressors`] (the momentum
+//!   form times a parameter map) and parameter maps (regressor.rs, params.rs).
 //!
 //! Notation inside the algorithms (Featherstone's): `s` the joint motion subspace in the body
 //! frame, `v`, `a`, `f` body velocity, acceleration and net force, `xp` the pose of a body in its
@@ -30,7 +31,7 @@ pub use kinematics::{
     forward_kinematics, frame_jacobian, frame_jdot_qd, frame_pose, frame_velocity,
 };
 pub use params::ParamMap;
-pub use regressor::{momentum_regressors, torque_regressor};
+pub use regressor::{momentum_regressors, torque_regressor, MappedMomentumRegressors};
 pub use rnea::{
     coriolis_torques, friction_torques, gravity_torques, inverse_dynamics, momentum_and_beta,
 };

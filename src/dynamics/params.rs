@@ -247,7 +247,7 @@ impl ParamMap {
         }
         let yb = &mut y_b[..n];
         yb.fill(0.0);
-        for (i, &b) in self.offset.iter().enumerate() {
+        for (i, &b) in self.offset.as_slice().iter().enumerate() {
             if b != 0.0 {
                 let src = &ys[i * n..(i + 1) * n];
                 for (d, s) in yb.iter_mut().zip(src) {

@@ -10,9 +10,10 @@
 //! iyz, izz` (about the body frame origin, body axes), then `fv, fc` per coordinate when friction
 //! is on, then `ia` per coordinate with armature.
 
+use super::params::ParamMap;
 use super::{check_len, coulomb_sign, expand, update_local_poses, BodyKin, Workspace};
 use crate::model::Model;
-use crate::spatial::{Motion, PARAMS_PER_BODY};
+use crate::spatial::{Force, Motion, SpatialInertia, PARAMS_PER_BODY};
 use nalgebra::{DMatrix, Vector3};
 
 /// `uᵀ·L(x)`, `L(x)` the 3×6 matrix with `I·x = L(x)·(ixx, ixy, iyy, ixz, iyz, izz)`.
@@ -295,4 +296,400 @@ pub fn momentum_regressors(
     });
     joint_columns(model, qd, None, 0.0, yp);
     joint_columns(model, qd, None, -1.0, ybeta);
+}
+
+/// Which joint parameter a θ entry (or the fixed offset) touches.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum JointParam {
+    Viscous,
+    Coulomb,
+    Armature,
+}
+
+/// The momentum-form regressors already multiplied by a parameter map `π = A·θ + b`:
+/// `Y_p·A`, `Y_p·b`, `Y_β·A`, `Y_β·b` (what [`ParamMap::apply`] makes of
+/// [`momentum_regressors`]), without forming the `dof × nparams` matrices.
+///
+/// Any `A` column's inertial part on a body is one rigid inertia `I_c` (the 10 parameters are
+/// linear in the inertia), so each body contributes one momentum wrench `I_c·v` and one gravity
+/// wrench `I_c·(g, 0)` per θ entry that touches it: the masses map is one column per body instead
+/// of ten, the full inertial map ten. Built once per (model, map) with
+/// [`MappedMomentumRegressors::new`]; [`MappedMomentumRegressors::compute`] allocates nothing.
+///
+/// # Example
+/// ```
+/// use sensorless::model::Model;
+/// use sensorless::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
+/// use nalgebra::DMatrix;
+/// let model = Model::from_urdf_file("robots/ur5.urdf", &Default::default()).unwrap();
+/// let map = ParamMap::masses(&model);
+/// let mut ws = Workspace::new(&model);
+/// let (n, p) = (model.dof(), map.len());
+/// let (q, qd) = ([0.1, -0.4, 0.8, 0.2, -0.3, 0.5], [0.3, 0.2, -0.1, 0.4, 0.5, -0.6]);
+/// let mut mapped = MappedMomentumRegressors::new(&model, &map);
+/// let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+/// let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+/// mapped.compute(&model, &mut ws, &q, &qd, &mut yp, &mut yp0, &mut yb, &mut yb0);
+/// // the same as the full regressors times the map
+/// let (mut fp, mut fb) = (DMatrix::zeros(n, model.nparams()), DMatrix::zeros(n, model.nparams()));
+/// momentum_regressors(&model, &mut ws, &q, &qd, &mut fp, &mut fb);
+/// let (mut ap, mut ap0) = (DMatrix::zeros(n, p), vec![0.0; n]);
+/// map.apply(&fp, &mut ap, &mut ap0);
+/// assert!((&yp - &ap).abs().max() < 1e-12);
+/// ```
+#[derive(Clone, Debug)]
+pub struct MappedMomentumRegressors {
+    ntheta: usize,
+    nparams: usize,
+    /// Inertial parts, grouped by body: `(θ column or None for the offset b, inertia)`.
+    parts: Vec<(Option<usize>, SpatialInertia)>,
+    /// Per body: the range of its parts.
+    ranges: Vec<(usize, usize)>,
+    /// Joint parts: `(θ column or None, coordinate, which, coefficient)`.
+    joints: Vec<(Option<usize>, usize, JointParam, f64)>,
+    /// Per part: its nonzero coefficients `(k, c)` over the body's 10 parameters (a range of
+    /// `coefs`), used where a body has many parts (rows of 10 dots, then combined).
+    coef_ranges: Vec<(usize, usize)>,
+    coefs: Vec<(usize, f64)>,
+    /// Per body: whether its parts are combined from the 10 rows (many parts, e.g. the inertial
+    /// map) rather than from one wrench per part (few parts, e.g. the masses map).
+    by_rows: Vec<bool>,
+    /// Per part: momentum and gravity wrenches at the current state.
+    h: Vec<Force>,
+    g: Vec<Force>,
+}
+
+impl MappedMomentumRegressors {
+    /// Prepares the products for `map` on `model` (the model the map was built from).
+    ///
+    /// # Panics
+    /// If the map's size is not the model's `nparams()` (a programming error).
+    pub fn new(model: &Model, map: &ParamMap) -> Self {
+        let nin = PARAMS_PER_BODY * model.nbodies();
+        let np = model.nparams();
+        assert_eq!(
+            map.offset.len(),
+            np,
+            "MappedMomentumRegressors: the map is for {} parameters, the model has {np}",
+            map.offset.len()
+        );
+        let fo = model.friction_offset();
+        let nf = model.nfriction_params();
+        let arm: Vec<usize> = (0..model.dof())
+            .filter(|&k| model.coords[k].armature.is_some())
+            .collect();
+        let joint_of = |i: usize| -> (usize, JointParam) {
+            if i < fo + nf {
+                let k = (i - fo) / 2;
+                let w = if (i - fo).is_multiple_of(2) {
+                    JointParam::Viscous
+                } else {
+                    JointParam::Coulomb
+                };
+                (k, w)
+            } else {
+                (arm[i - fo - nf], JointParam::Armature)
+            }
+        };
+        let mut per_body: Vec<Vec<(Option<usize>, [f64; PARAMS_PER_BODY])>> =
+            vec![Vec::new(); model.nbodies()];
+        let mut joints = Vec::new();
+        let mut add = |target: Option<usize>, i: usize, c: f64| {
+            if i < nin {
+                let (b, k) = (i / PARAMS_PER_BODY, i % PARAMS_PER_BODY);
+                let list = &mut per_body[b];
+                match list.iter_mut().find(|(t, _)| *t == target) {
+                    Some((_, coef)) => coef[k] += c,
+                    None => {
+                        let mut coef = [0.0; PARAMS_PER_BODY];
+                        coef[k] = c;
+                        list.push((target, coef));
+                    }
+                }
+            } else {
+                let (k, w) = joint_of(i);
+                joints.push((target, k, w, c));
+            }
+        };
+        for (j, col) in map.columns.iter().enumerate() {
+            for &(i, c) in col {
+                add(Some(j), i, c);
+            }
+        }
+        for (i, &b) in map.offset.iter().enumerate() {
+            if b != 0.0 {
+                add(None, i, b);
+            }
+        }
+        let mut parts = Vec::new();
+        let mut ranges = Vec::with_capacity(model.nbodies());
+        let (mut coef_ranges, mut coefs, mut by_rows) = (Vec::new(), Vec::new(), Vec::new());
+        for list in per_body {
+            let start = parts.len();
+            // one wrench per part costs two 6-dots per (joint, body) pair; ten rows cost about
+            // as much as four parts
+            by_rows.push(list.len() > 3);
+            for (t, coef) in list {
+                parts.push((t, SpatialInertia::from_params(&coef)));
+                let c0 = coefs.len();
+                coefs.extend(
+                    coef.iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c != 0.0)
+                        .map(|(k, c)| (k, *c)),
+                );
+                coef_ranges.push((c0, coefs.len()));
+            }
+            ranges.push((start, parts.len()));
+        }
+        let np_parts = parts.len();
+        Self {
+            ntheta: map.len(),
+            nparams: np,
+            parts,
+            ranges,
+            coef_ranges,
+            coefs,
+            by_rows,
+            joints,
+            h: vec![Force::ZERO; np_parts],
+            g: vec![Force::ZERO; np_parts],
+        }
+    }
+
+    /// Number of θ entries (columns of the outputs).
+    pub fn len(&self) -> usize {
+        self.ntheta
+    }
+
+    /// Whether the map adapts nothing.
+    pub fn is_empty(&self) -> bool {
+        self.ntheta == 0
+    }
+
+    /// `Y_p·A` (`dof × len`), `Y_p·b` (`dof`), `Y_β·A`, `Y_β·b` at `(q, q̇)`: the momentum form of
+    /// [`momentum_regressors`] multiplied by the map, so that `p = Y_p·A·θ + Y_p·b` and
+    /// `β = Y_β·A·θ + Y_β·b`. No allocation.
+    ///
+    /// # Panics
+    /// If a size differs from `dof`/`len` or the model is not the one of [`Self::new`]
+    /// (programming errors).
+    pub fn compute(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        yp_theta: &mut DMatrix<f64>,
+        yp_offset: &mut [f64],
+        yb_theta: &mut DMatrix<f64>,
+        yb_offset: &mut [f64],
+    ) {
+        let n = model.dof();
+        check_len(model, q, "MappedMomentumRegressors q");
+        check_len(model, qd, "MappedMomentumRegressors qd");
+        assert!(
+            model.nparams() == self.nparams && self.ranges.len() == model.nbodies(),
+            "MappedMomentumRegressors: built for another model"
+        );
+        for m in [&*yp_theta, &*yb_theta] {
+            assert!(
+                m.nrows() == n && m.ncols() == self.ntheta,
+                "MappedMomentumRegressors: outputs must be {n}x{}",
+                self.ntheta
+            );
+        }
+        assert!(
+            yp_offset.len() == n && yb_offset.len() == n,
+            "MappedMomentumRegressors: offsets must have {n} entries"
+        );
+        momentum_pass(model, ws, q, qd);
+        for (k, &(s, e)) in self.ranges.iter().enumerate() {
+            if self.by_rows[k] {
+                continue;
+            }
+            let v = &ws.v[k];
+            let gk = Motion::new(ws.kin[k].alpha, Vector3::zeros());
+            for p in s..e {
+                let inertia = &self.parts[p].1;
+                self.h[p] = inertia.mul_motion(v);
+                self.g[p] = inertia.mul_motion(&gk);
+            }
+        }
+        let (ypt, ybt) = (yp_theta.as_mut_slice(), yb_theta.as_mut_slice());
+        ypt.fill(0.0);
+        ybt.fill(0.0);
+        yp_offset.fill(0.0);
+        yb_offset.fill(0.0);
+        let (parts, ranges, h, g) = (&self.parts, &self.ranges, &self.h, &self.g);
+        let (coef_ranges, coefs, by_rows) = (&self.coef_ranges, &self.coefs, &self.by_rows);
+        let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
+        for_each_support_pair(model, ws, |j, k, ws| {
+            let bj = &model.bodies[j];
+            let (s, sd) = (&ws.sm[k], &ws.sm2[k]);
+            let (r, mult) = (bj.coord, bj.multiplier);
+            let (start, end) = ranges[k];
+            let rows = by_rows[k];
+            if rows {
+                let kin = &ws.kin[k];
+                momentum_rows(s, sd, &kin.w, &kin.vl, &kin.alpha, &mut rp, &mut rb);
+            }
+            for p in start..end {
+                let (vp, vb) = if rows {
+                    let (c0, c1) = coef_ranges[p];
+                    coefs[c0..c1]
+                        .iter()
+                        .fold((0.0, 0.0), |(a, b), &(c, x)| (a + x * rp[c], b + x * rb[c]))
+                } else {
+                    (s.dot(&h[p]), sd.dot(&h[p]) + s.dot(&g[p]))
+                };
+                let (vp, vb) = (mult * vp, mult * vb);
+                match parts[p].0 {
+                    Some(t) => {
+                        ypt[t * n + r] += vp;
+                        ybt[t * n + r] += vb;
+                    }
+                    None => {
+                        yp_offset[r] += vp;
+                        yb_offset[r] += vb;
+                    }
+                }
+            }
+        });
+        for &(t, k, w, c) in &self.joints {
+            // Y_p: armature·q̇; Y_β: −fv·q̇ − fc·tanh(q̇/ε) (momentum_regressors' joint columns)
+            let (vp, vb) = match w {
+                JointParam::Armature => (qd[k], 0.0),
+                JointParam::Viscous => (0.0, -qd[k]),
+                JointParam::Coulomb => (0.0, -coulomb_sign(qd[k], model.coulomb_smoothing)),
+            };
+            match t {
+                Some(t) => {
+                    ypt[t * n + k] += c * vp;
+                    ybt[t * n + k] += c * vb;
+                }
+                None => {
+                    yp_offset[k] += c * vp;
+                    yb_offset[k] += c * vb;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::BuildOptions;
+
+    const ARMATURE_URDF: &str = r#"<?xml version="1.0"?>
+<robot name="armature_arm" xmlns:drake="http://drake.mit.edu">
+  <link name="base"/>
+  <link name="a"><inertial><origin xyz="0.1 0.02 0.05" rpy="0.2 0.1 -0.3"/><mass value="1.5"/>
+    <inertia ixx="0.02" ixy="0.001" ixz="-0.002" iyy="0.03" iyz="0.0015" izz="0.025"/></inertial></link>
+  <link name="b"><inertial><origin xyz="0.2 -0.01 0.0" rpy="0 0 0"/><mass value="1.1"/>
+    <inertia ixx="0.004" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.021"/></inertial></link>
+  <link name="c"><inertial><origin xyz="0 0 -0.05" rpy="0 0 0"/><mass value="0.4"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.0005"/></inertial></link>
+  <joint name="ja" type="revolute"><parent link="base"/><child link="a"/>
+    <origin xyz="0 0 0.3" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="10" velocity="3"/>
+    <dynamics damping="0.1" friction="0.2"/>
+    <drake:rotor_inertia value="0.0002"/><drake:gear_ratio value="20"/></joint>
+  <joint name="jb" type="revolute"><parent link="a"/><child link="b"/>
+    <origin xyz="0.3 0 0" rpy="0.3 0 0.2"/><axis xyz="0.2 1 0.1"/>
+    <limit lower="-2" upper="2" effort="10" velocity="3"/>
+    <dynamics damping="0.05" friction="0.1"/></joint>
+  <joint name="jc" type="prismatic"><parent link="b"/><child link="c"/>
+    <origin xyz="0.4 0 0" rpy="0 0.5 0"/><axis xyz="0 0 -1"/>
+    <limit lower="0" upper="0.2" effort="10" velocity="1"/>
+    <dynamics damping="0.5" friction="0.3"/>
+    <drake:rotor_inertia value="0.001"/><drake:gear_ratio value="5"/></joint>
+</robot>
+"#;
+
+    fn models() -> Vec<Model> {
+        let root = env!("CARGO_MANIFEST_DIR");
+        let panda = format!("{root}/tests/fixtures/reference/urdf/panda.urdf");
+        let mut v = vec![
+            Model::from_urdf_file(&format!("{root}/robots/ur5.urdf"), &Default::default()).unwrap(),
+            Model::from_urdf_file(
+                &format!("{root}/robots/scara_rrpr.urdf"),
+                &Default::default(),
+            )
+            .unwrap(),
+            // free fingers: a mimic follower
+            Model::from_urdf_file(&panda, &Default::default()).unwrap(),
+        ];
+        for friction in [true, false] {
+            let opts = BuildOptions {
+                friction,
+                ..Default::default()
+            };
+            v.push(Model::from_urdf_str(ARMATURE_URDF, "armature_arm.urdf", &opts).unwrap());
+        }
+        v
+    }
+
+    fn maps(model: &Model) -> Vec<(&'static str, ParamMap)> {
+        let mut v = vec![
+            ("masses", ParamMap::masses(model)),
+            ("inertial", ParamMap::inertial(model)),
+            ("base", ParamMap::base(model, 7)),
+        ];
+        if model.friction {
+            v.push(("friction", ParamMap::friction(model)));
+            v.push((
+                "masses,friction",
+                ParamMap::combine(model, &[ParamMap::masses(model), ParamMap::friction(model)]),
+            ));
+        }
+        let names = model.param_names();
+        let picked: Vec<&str> = names.iter().rev().step_by(3).map(|s| s.as_str()).collect();
+        v.push(("subset", ParamMap::subset(model, &picked).unwrap()));
+        v
+    }
+
+    #[test]
+    fn mapped_momentum_regressors_equal_the_map_applied_to_the_full_ones() {
+        for model in models() {
+            let n = model.dof();
+            let np = model.nparams();
+            let mut ws = Workspace::new(&model);
+            let (mut fp, mut fb) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
+            for (name, map) in maps(&model) {
+                let p = map.len();
+                let mut mapped = MappedMomentumRegressors::new(&model, &map);
+                let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+                let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+                let (mut ap, mut ab) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+                let (mut ap0, mut ab0) = (vec![0.0; n], vec![0.0; n]);
+                for s in 0..4 {
+                    let q: Vec<f64> = (0..n).map(|i| 0.1 * ((i + s) as f64 * 1.3).sin()).collect();
+                    let qd: Vec<f64> = (0..n)
+                        .map(|i| 0.7 * ((i * 2 + s) as f64 * 0.9).cos())
+                        .collect();
+                    mapped.compute(
+                        &model, &mut ws, &q, &qd, &mut yp, &mut yp0, &mut yb, &mut yb0,
+                    );
+                    momentum_regressors(&model, &mut ws, &q, &qd, &mut fp, &mut fb);
+                    map.apply(&fp, &mut ap, &mut ap0);
+                    map.apply(&fb, &mut ab, &mut ab0);
+                    let scale = 1.0 + fp.abs().max().max(fb.abs().max());
+                    let err = (&yp - &ap).abs().max().max((&yb - &ab).abs().max()).max(
+                        yp0.iter()
+                            .zip(&ap0)
+                            .chain(yb0.iter().zip(&ab0))
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0.0, f64::max),
+                    );
+                    assert!(
+                        err <= 1e-12 * scale,
+                        "{} / {name}: mapped regressors differ by {err:e}",
+                        model.name
+                    );
+                }
+            }
+        }
+    }
 }
