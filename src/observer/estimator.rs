@@ -18,7 +18,7 @@ use super::filter::{FilterOrder, LowPass};
 use super::force::{ForceEstimator, ForceKind};
 use super::noise::{default_cutoff, NoiseEstimator};
 use crate::dynamics::params::ParamMap;
-use crate::dynamics::{mass_matrix, momentum_and_beta, momentum_regressors, Workspace};
+use crate::dynamics::{mass_matrix, momentum_and_beta, MappedMomentumRegressors, Workspace};
 use crate::model::Model;
 use crate::spatial::{SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
@@ -188,8 +188,7 @@ pub struct Estimator {
     n: usize,
     np: usize,
     adapter: Adapter,
-    yp_full: DMatrix<f64>,
-    yb_full: DMatrix<f64>,
+    mapped: MappedMomentumRegressors,
     phi_p: DMatrix<f64>,
     phi_b: DMatrix<f64>,
     cur_p: Vec<f64>,
@@ -402,12 +401,10 @@ impl Estimator {
         force.sigma_damping = cfg.sigma_damping;
         let ws = Workspace::new(&model);
         let adapter = Adapter::new(map, theta0.clone(), cfg.method, cfg.gamma, cfg.forgetting);
-        let nparams = model.nparams();
         Ok(Estimator {
             n,
             np,
-            yp_full: DMatrix::zeros(n, if np > 0 { nparams } else { 0 }),
-            yb_full: DMatrix::zeros(n, if np > 0 { nparams } else { 0 }),
+            mapped: MappedMomentumRegressors::new(&model, &adapter.map),
             phi_p: DMatrix::zeros(n, np),
             phi_b: DMatrix::zeros(n, np),
             cur_p: vec![0.0; chan],
@@ -528,20 +525,18 @@ impl Estimator {
             momentum_and_beta(&self.model, &mut self.ws, q, qd, p, b);
             return;
         }
-        momentum_regressors(
+        // Y_p·A, Y_p·b, Y_β·A, Y_β·b straight from the recursion (one wrench per θ per body)
+        let (p0, b0) = (&mut self.cur_p[n * np..], &mut self.cur_b[n * np..]);
+        self.mapped.compute(
             &self.model,
             &mut self.ws,
             q,
             qd,
-            &mut self.yp_full,
-            &mut self.yb_full,
+            &mut self.phi_p,
+            p0,
+            &mut self.phi_b,
+            b0,
         );
-        self.adapter
-            .map
-            .apply(&self.yp_full, &mut self.phi_p, &mut self.cur_p[n * np..]);
-        self.adapter
-            .map
-            .apply(&self.yb_full, &mut self.phi_b, &mut self.cur_b[n * np..]);
         self.cur_p[..n * np].copy_from_slice(self.phi_p.as_slice());
         self.cur_b[..n * np].copy_from_slice(self.phi_b.as_slice());
     }
@@ -612,7 +607,10 @@ impl Estimator {
         }
         let qd_now = std::mem::take(&mut self.qd_buf);
         self.model_side(q, &qd_now);
-        self.noise.push(&qd_now);
+        if self.choosing_cutoff() {
+            // the noise is only needed to choose the bandwidth (a running median: not free)
+            self.noise.push(&qd_now);
+        }
         if k == 0 {
             self.t0 = t;
             let mn = match &self.cfg.nominal_inertia {
