@@ -346,14 +346,27 @@ impl SpatialInertia {
     pub fn transformed(&self, parent_from_self: &Transform) -> SpatialInertia {
         let r = &parent_from_self.rot;
         let p = &parent_from_self.trans;
+        let m = self.mass;
         let h_rot = r * self.h;
-        // m·K(Rc + p) − m·K(Rc), K(x) = (x·x)1 − x xᵀ, written with h = m·c so m = 0 is fine.
-        let shift = Matrix3::from_diagonal_element(2.0 * h_rot.dot(p) + self.mass * p.dot(p))
-            - (h_rot * p.transpose() + p * h_rot.transpose() + p * p.transpose() * self.mass);
+        // R·I·Rᵀ is symmetric: form T = R·I, then only the six entries (T·Rᵀ)_ab = T_a·R_b.
+        let t = r * self.inertia;
+        let rr = |a: usize, b: usize| {
+            t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)]
+        };
+        // m·K(Rc + p) − m·K(Rc), K(x) = (x·x)1 − x xᵀ, written with h = m·c so m = 0 is fine:
+        // δ_ab (2 h·p + m p·p) − (h_a p_b + p_a h_b + m p_a p_b).
+        let d = 2.0 * h_rot.dot(p) + m * p.dot(p);
+        let sh = |a: usize, b: usize| h_rot[a] * p[b] + p[a] * h_rot[b] + m * p[a] * p[b];
+        let xx = rr(0, 0) + d - sh(0, 0);
+        let yy = rr(1, 1) + d - sh(1, 1);
+        let zz = rr(2, 2) + d - sh(2, 2);
+        let xy = rr(0, 1) - sh(0, 1);
+        let xz = rr(0, 2) - sh(0, 2);
+        let yz = rr(1, 2) - sh(1, 2);
         SpatialInertia {
-            mass: self.mass,
-            h: h_rot + p * self.mass,
-            inertia: r * self.inertia * r.transpose() + shift,
+            mass: m,
+            h: h_rot + p * m,
+            inertia: Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz),
         }
     }
 

@@ -1,6 +1,8 @@
 //! Composite-rigid-body algorithm: the joint-space mass matrix; energies.
 
-use super::{check_len, expand, update_local_poses, update_poses, Workspace};
+use super::{
+    check_len, expand, inertia_times_s, s_dot, update_local_poses, update_poses, Workspace,
+};
 use crate::model::Model;
 use crate::spatial::Motion;
 use nalgebra::DMatrix;
@@ -27,20 +29,21 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
             ws.ic[p] = ws.ic[p].add(&moved);
         }
     }
-    m.as_mut_slice().fill(0.0);
+    let ms = m.as_mut_slice();
+    ms.fill(0.0);
     for i in 0..model.nbodies() {
         let bi = &model.bodies[i];
-        let mut f = ws.ic[i].mul_motion(&bi.subspace().scale(bi.multiplier));
+        let mut f = inertia_times_s(&ws.ic[i], bi, bi.multiplier);
         let ci = bi.coord;
-        m[(ci, ci)] += bi.multiplier * bi.subspace().dot(&f);
+        ms[ci * n + ci] += bi.multiplier * s_dot(bi, &f);
         let mut j = i;
         while let Some(pj) = model.bodies[j].parent {
             f = ws.xp[j].act_force(&f);
             j = pj;
             let bj = &model.bodies[j];
-            let val = bj.multiplier * bj.subspace().dot(&f);
-            m[(ci, bj.coord)] += val;
-            m[(bj.coord, ci)] += val;
+            let val = bj.multiplier * s_dot(bj, &f);
+            ms[ci * n + bj.coord] += val;
+            ms[bj.coord * n + ci] += val;
         }
     }
     for (k, c) in model.coords.iter().enumerate() {

@@ -197,6 +197,52 @@ pub(crate) fn local_pose(b: &Body, q: f64) -> Transform {
     }
 }
 
+/// `S·f`: the joint axis of body `b` (its motion subspace) paired with a wrench in body axes,
+/// one product for an axis-aligned joint.
+#[inline]
+pub(crate) fn s_dot(b: &Body, f: &Force) -> f64 {
+    let x = match b.kind {
+        JointKind::Revolute => &f.ang,
+        JointKind::Prismatic => &f.lin,
+    };
+    match b.axis_kind {
+        AxisKind::X => b.axis.x * x.x,
+        AxisKind::Y => b.axis.y * x.y,
+        AxisKind::Z => b.axis.z * x.z,
+        AxisKind::General => b.axis.dot(x),
+    }
+}
+
+/// `I·(S·x)`: the momentum of a rigid body moving along its joint axis at rate `x`
+/// (a revolute `S = (0, a)` gives `(a × h, I·a)·x`, a prismatic `S = (a, 0)` gives
+/// `(m·a, h × a)·x`), with the axis-aligned cases reading one column.
+#[inline]
+pub(crate) fn inertia_times_s(i: &SpatialInertia, b: &Body, x: f64) -> Force {
+    let a = &b.axis;
+    let h = &i.h;
+    match b.kind {
+        JointKind::Revolute => {
+            let (lin, ang) = match b.axis_kind {
+                AxisKind::X => (
+                    Vector3::new(0.0, -a.x * h.z, a.x * h.y),
+                    i.inertia.column(0) * a.x,
+                ),
+                AxisKind::Y => (
+                    Vector3::new(a.y * h.z, 0.0, -a.y * h.x),
+                    i.inertia.column(1) * a.y,
+                ),
+                AxisKind::Z => (
+                    Vector3::new(-a.z * h.y, a.z * h.x, 0.0),
+                    i.inertia.column(2) * a.z,
+                ),
+                AxisKind::General => (a.cross(h), i.inertia * a),
+            };
+            Force::new(lin * x, ang * x)
+        }
+        JointKind::Prismatic => Force::new(a * (i.mass * x), h.cross(a) * x),
+    }
+}
+
 /// Expands coordinates into per-body joint values and computes each body's pose in its parent
 /// (`xp`) only: what the recursive algorithms need. Shared code, not state.
 #[inline]
