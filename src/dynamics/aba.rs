@@ -2,7 +2,8 @@
 
 use super::rnea::{rnea, Terms};
 use super::{
-    check_len, coulomb_sign, expand, mass_matrix, update_local_poses, ArticulatedInertia, Workspace,
+    articulated_times_s, check_len, expand, friction_of, mass_matrix, s_dot, update_local_poses,
+    ArticulatedInertia, Workspace,
 };
 use crate::model::Model;
 use crate::spatial::{skew, Force, Motion, SpatialInertia, Transform};
@@ -97,17 +98,16 @@ pub fn forward_dynamics(
         let b = &model.bodies[i];
         let k = b.coord;
         let c = &model.coords[k];
-        let s = b.subspace();
-        let u = ws.ia[i].mul_motion(&s);
-        let mut d = s.dot(&u);
+        let u = articulated_times_s(&ws.ia[i], b);
+        let mut d = s_dot(b, &u);
         if let Some(a) = c.armature {
             d += a;
         }
         let mut tau_k = tau[k];
         if model.friction {
-            tau_k -= c.viscous * qd[k] + c.coulomb * coulomb_sign(qd[k], model.coulomb_smoothing);
+            tau_k -= friction_of(c, qd[k], model.coulomb_smoothing);
         }
-        let uu = tau_k - s.dot(&ws.pa[i]);
+        let uu = tau_k - s_dot(b, &ws.pa[i]);
         ws.u[i] = u;
         ws.d[i] = d;
         ws.uu[i] = uu;

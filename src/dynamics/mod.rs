@@ -52,6 +52,39 @@ pub fn coulomb_sign(qd: f64, eps: f64) -> f64 {
     }
 }
 
+/// Joint friction `fv·q̇ + fc·tanh(q̇/ε)` of one coordinate (the tanh skipped where `fc = 0`).
+#[inline]
+pub(crate) fn friction_of(c: &crate::model::Coordinate, qd: f64, eps: f64) -> f64 {
+    let viscous = c.viscous * qd;
+    if c.coulomb != 0.0 {
+        viscous + c.coulomb * coulomb_sign(qd, eps)
+    } else {
+        viscous
+    }
+}
+
+/// `IA·S` for an articulated inertia and body `b`'s joint axis: a revolute `S = (0, a)` reads
+/// `(hᵀ·a, i·a)`, a prismatic `S = (a, 0)` reads `(m·a, h·a)`; one row or column each for an
+/// axis-aligned joint.
+#[inline]
+pub(crate) fn articulated_times_s(ia: &ArticulatedInertia, b: &Body) -> Force {
+    let a = &b.axis;
+    let k = match b.axis_kind {
+        AxisKind::X => Some((0, a.x)),
+        AxisKind::Y => Some((1, a.y)),
+        AxisKind::Z => Some((2, a.z)),
+        AxisKind::General => None,
+    };
+    match (b.kind, k) {
+        (JointKind::Revolute, Some((k, x))) => {
+            Force::new(ia.h.row(k).transpose() * x, ia.i.column(k) * x)
+        }
+        (JointKind::Prismatic, Some((k, x))) => Force::new(ia.m.column(k) * x, ia.h.column(k) * x),
+        (JointKind::Revolute, None) => Force::new(ia.h.tr_mul(a), ia.i * a),
+        (JointKind::Prismatic, None) => Force::new(ia.m * a, ia.h * a),
+    }
+}
+
 /// Articulated-body inertia as three 3×3 blocks, `f.lin = m·v.lin + hᵀ·v.ang`,
 /// `f.ang = h·v.lin + i·v.ang` (a rigid inertia has `m = mass·1`, `h = S(m·c)`).
 #[derive(Clone, Copy, Debug, Default)]

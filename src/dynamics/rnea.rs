@@ -1,6 +1,6 @@
 //! Recursive Newton–Euler inverse dynamics and the torques derived from it.
 
-use super::{check_len, coulomb_sign, expand, update_local_poses, Workspace};
+use super::{check_len, expand, friction_of, s_dot, update_local_poses, Workspace};
 use crate::model::Model;
 use crate::spatial::{Force, Motion};
 use nalgebra::Vector3;
@@ -61,7 +61,7 @@ pub(crate) fn rnea(
     tau.iter_mut().for_each(|t| *t = 0.0);
     for i in (0..model.nbodies()).rev() {
         let b = &model.bodies[i];
-        tau[b.coord] += b.multiplier * b.subspace().dot(&ws.f[i]);
+        tau[b.coord] += b.multiplier * s_dot(b, &ws.f[i]);
         if let Some(p) = b.parent {
             let fp = ws.xp[i].act_force(&ws.f[i]);
             ws.f[p] = ws.f[p].add(&fp);
@@ -76,7 +76,7 @@ pub(crate) fn rnea(
 pub(crate) fn add_joint_terms(model: &Model, qd: &[f64], qdd: &[f64], tau: &mut [f64]) {
     for (k, c) in model.coords.iter().enumerate() {
         if model.friction {
-            tau[k] += c.viscous * qd[k] + c.coulomb * coulomb_sign(qd[k], model.coulomb_smoothing);
+            tau[k] += friction_of(c, qd[k], model.coulomb_smoothing);
         }
         if let Some(ia) = c.armature {
             tau[k] += ia * qdd[k];
@@ -193,7 +193,7 @@ pub fn friction_torques(model: &Model, qd: &[f64], tf: &mut [f64]) {
     check_len(model, qd, "friction_torques qd");
     for (k, c) in model.coords.iter().enumerate() {
         tf[k] = if model.friction {
-            c.viscous * qd[k] + c.coulomb * coulomb_sign(qd[k], model.coulomb_smoothing)
+            friction_of(c, qd[k], model.coulomb_smoothing)
         } else {
             0.0
         };
@@ -238,8 +238,8 @@ pub fn momentum_and_beta(
         let b = &model.bodies[i];
         let s = b.subspace();
         let sdot = ws.v[i].cross_motion(&s);
-        p[b.coord] += b.multiplier * s.dot(&ws.f[i]);
-        beta[b.coord] += b.multiplier * (sdot.dot(&ws.f[i]) + s.dot(&ws.pa[i]));
+        p[b.coord] += b.multiplier * s_dot(b, &ws.f[i]);
+        beta[b.coord] += b.multiplier * (sdot.dot(&ws.f[i]) + s_dot(b, &ws.pa[i]));
         if let Some(pi) = b.parent {
             let h = ws.xp[i].act_force(&ws.f[i]);
             let g = ws.xp[i].act_force(&ws.pa[i]);
@@ -249,7 +249,7 @@ pub fn momentum_and_beta(
     }
     for (k, c) in model.coords.iter().enumerate() {
         if model.friction {
-            beta[k] -= c.viscous * qd[k] + c.coulomb * coulomb_sign(qd[k], model.coulomb_smoothing);
+            beta[k] -= friction_of(c, qd[k], model.coulomb_smoothing);
         }
         if let Some(ia) = c.armature {
             p[k] += ia * qd[k];
