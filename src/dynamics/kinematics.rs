@@ -1,7 +1,7 @@
 //! Forward kinematics, frame poses and frame Jacobians.
 
 use super::{check_len, expand, update_poses, Workspace};
-use crate::model::{JointKind, Model};
+use crate::model::{AxisKind, JointKind, Model};
 use crate::spatial::{Motion, Transform};
 use nalgebra::{DMatrix, Vector3};
 
@@ -48,29 +48,38 @@ pub fn frame_jacobian(
     );
     forward_kinematics(model, ws, q);
     let pose = frame_world(model, ws, frame);
-    j.as_mut_slice().fill(0.0);
+    let n = model.dof();
+    let js = j.as_mut_slice();
+    js.fill(0.0);
     let mut body = model.frames[frame].body;
     while let Some(i) = body {
         let b = &model.bodies[i];
         let x = &ws.xw[i];
-        let axis = x.rot * b.axis * b.multiplier;
-        let c = b.coord;
+        // the joint axis in world axes: one column of the body's rotation when axis-aligned
+        let axis = match b.axis_kind {
+            AxisKind::X => x.rot.column(0) * (b.axis.x * b.multiplier),
+            AxisKind::Y => x.rot.column(1) * (b.axis.y * b.multiplier),
+            AxisKind::Z => x.rot.column(2) * (b.axis.z * b.multiplier),
+            AxisKind::General => x.rot * b.axis * b.multiplier,
+        };
+        let col = &mut js[6 * b.coord..6 * b.coord + 6];
         match b.kind {
             JointKind::Revolute => {
                 let lin = axis.cross(&(pose.trans - x.trans));
                 for r in 0..3 {
-                    j[(r, c)] += lin[r];
-                    j[(r + 3, c)] += axis[r];
+                    col[r] += lin[r];
+                    col[r + 3] += axis[r];
                 }
             }
             JointKind::Prismatic => {
                 for r in 0..3 {
-                    j[(r, c)] += axis[r];
+                    col[r] += axis[r];
                 }
             }
         }
         body = b.parent;
     }
+    debug_assert_eq!(js.len(), 6 * n);
     pose
 }
 
