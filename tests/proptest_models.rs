@@ -499,7 +499,9 @@ proptest! {
         for (k, c) in model.coords.iter().enumerate() {
             if c.continuous {
                 prop_assert!(q_wrapped[k] > -std::f64::consts::PI - 1e-12 && q_wrapped[k] <= std::f64::consts::PI + 1e-12);
-                prop_assert!((q_wrapped[k] - q[k]).abs() < 1e-9 || (q_wrapped[k] - q[k]).abs() > 6.28);
+                // the same angle (or its twin across the ±π boundary)
+                let d = (q_wrapped[k] - q[k]).abs();
+                prop_assert!(d < 1e-9 || (d - std::f64::consts::TAU).abs() < 1e-9, "wrapped {} vs {}", q_wrapped[k], q[k]);
             } else {
                 prop_assert_eq!(q_wrapped[k], q_turned[k]);
             }
