@@ -599,7 +599,8 @@ fn a_log_that_overflows_the_estimate_is_refused() {
     );
 }
 
-/// Deeply nested XML (which overflowed the stack of the urdf-rs parser) loads, quickly.
+/// Deeply nested XML outside links and joints (which would overflow the stack of urdf-rs's XML
+/// layer) loads, quickly: urdf-rs only sees the links and joints.
 #[test]
 fn deeply_nested_xml_does_not_overflow() {
     let dir = scratch();

@@ -1,13 +1,15 @@
-//! URDF → [`Model`]: one strict pass over the XML (roxmltree), then the project's own validation
-//! and the fixed-joint merge.
+//! URDF → [`Model`]: a strict pass over the XML (roxmltree), urdf-rs for the typed links and
+//! joints, then the project's own validation and the fixed-joint merge.
 //!
-//! The URDF is read here directly from the XML tree rather than through urdf-rs: urdf-rs 0.10 is
-//! lenient where a wrong number would pass silently (a token that is not a number is dropped, NaN is
-//! accepted, a missing `<inertial>` becomes mass 0, a missing `<limit>` becomes `[0, 0]`), its
-//! messages name no element, and its XML layer recurses on nesting depth (a deeply nested document
-//! overflows the stack, which no `catch_unwind` can contain). roxmltree builds its tree without
-//! recursion and keeps every node's position, so each error here names the file, the element (link
-//! or joint name, and the line) and what was expected.
+//! urdf-rs parses; the project validates. urdf-rs 0.10 is lenient where a wrong number would pass
+//! silently (a token that is not a number is dropped, NaN is accepted, a missing `<inertial>`
+//! becomes mass 0, a missing `<limit>` becomes `[0, 0]`), its messages name no element, and its XML
+//! layer recurses on nesting depth. So the strict pass checks every number, name, element and
+//! count first, with roxmltree (no recursion, every node's position kept), and records what urdf-rs
+//! cannot say (which elements are present, one-sided limits, Drake's extensions, `quat_xyzw`); then
+//! urdf-rs is given the `<link>` and `<joint>` elements only ([`overlay_urdf_rs`]) and its values
+//! are the ones the model is built from. Each error names the file, the element (link or joint
+//! name, and the line) and what was expected.
 //!
 //! # What is read
 //! - `<robot name version>` (version 1.1 adds `<origin quat_xyzw>`, 1.2 makes omitted limits
@@ -832,8 +834,115 @@ pub(super) fn build(text: &str, file: &str, opts: &BuildOptions) -> Result<Model
             reason: xml_reason(&e),
         }
     })?;
-    let robot = read_robot(&Ctx { file, doc: &doc })?;
+    let mut robot = read_robot(&Ctx { file, doc: &doc })?;
+    overlay_urdf_rs(&mut robot, &text, &doc, file)?;
     assemble(robot, file, opts)
+}
+
+/// urdf-rs parses the links and joints, and its typed values are the ones the model is built
+/// from; the strict pass above has already checked every number, name and element it reads
+/// (urdf-rs alone drops bad tokens and accepts NaN). It is given the `<link>` and `<joint>`
+/// elements only: what dynamics ignores (`<gazebo>`, `<transmission>`, ...) cannot reach its
+/// recursive XML layer, and elements nested implausibly deep inside a link or joint are refused.
+pub(crate) fn overlay_urdf_rs(
+    robot: &mut RawRobot,
+    text: &str,
+    doc: &roxmltree::Document,
+    file: &str,
+) -> Result<(), ModelError> {
+    const MAX_DEPTH: usize = 64;
+    let root = doc.root_element();
+    if !root.children().any(|n| n.is_element()) {
+        return Ok(()); // nothing to parse: `assemble` says what is missing
+    }
+    let mut kept = String::with_capacity(text.len());
+    let open_end = root
+        .first_child()
+        .map(|c| c.range().start)
+        .unwrap_or(root.range().end);
+    kept.push_str(&text[root.range().start..open_end]);
+    for node in root.children().filter(|n| n.is_element()) {
+        let tag = node.tag_name().name();
+        if (tag == "link" || tag == "joint")
+            && node.tag_name().namespace() == root.tag_name().namespace()
+        {
+            let deepest = node
+                .descendants()
+                .map(|d| d.ancestors().count())
+                .max()
+                .unwrap_or(0);
+            if deepest > MAX_DEPTH {
+                return Err(ModelError::Urdf {
+                    file: file.into(),
+                    reason: format!(
+                        "{tag} '{}' nests elements more than {MAX_DEPTH} levels deep",
+                        node.attribute("name").unwrap_or("?")
+                    ),
+                });
+            }
+            kept.push_str(&text[node.range()]);
+            kept.push('\n');
+        }
+    }
+    kept.push_str("</robot>\n");
+    let parsed = match std::panic::catch_unwind(|| urdf_rs::read_from_string(&kept)) {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            return Err(ModelError::Urdf {
+                file: file.into(),
+                reason: e.to_string(),
+            })
+        }
+        Err(_) => {
+            return Err(ModelError::Urdf {
+                file: file.into(),
+                reason: "urdf-rs failed on this document".into(),
+            })
+        }
+    };
+    // quat_xyzw (URDF 1.1) is unknown to urdf-rs: poses written that way keep the strict pass's
+    let quaternions = text.contains("quat_xyzw");
+    let pose = |p: &urdf_rs::Pose| Transform::from_xyz_rpy(p.xyz.0, p.rpy.0);
+    let links: HashMap<&str, &urdf_rs::Link> =
+        parsed.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    for l in robot.links.iter_mut() {
+        let (Some(inertial), Some(ul)) = (l.inertial.as_mut(), links.get(l.name.as_str())) else {
+            continue;
+        };
+        let i = &ul.inertial.inertia;
+        inertial.mass = ul.inertial.mass.value;
+        inertial.inertia = [i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz];
+        if !quaternions {
+            inertial.origin = pose(&ul.inertial.origin);
+        }
+    }
+    let joints: HashMap<&str, &urdf_rs::Joint> =
+        parsed.joints.iter().map(|j| (j.name.as_str(), j)).collect();
+    for j in robot.joints.iter_mut() {
+        let Some(uj) = joints.get(j.name.as_str()) else {
+            continue;
+        };
+        if !quaternions {
+            j.origin = pose(&uj.origin);
+        }
+        j.axis = Vector3::from(uj.axis.xyz.0);
+        j.parent = uj.parent.link.trim().to_string();
+        j.child = uj.child.link.trim().to_string();
+        if let Some((lower, upper)) = j.limit.as_mut() {
+            // presence per side comes from the strict pass (URDF 1.2 allows one-sided limits)
+            *lower = lower.map(|_| uj.limit.lower);
+            *upper = upper.map(|_| uj.limit.upper);
+        }
+        if let Some(d) = &uj.dynamics {
+            j.damping = d.damping;
+            j.friction = d.friction;
+        }
+        if let (Some(m), Some(um)) = (j.mimic.as_mut(), &uj.mimic) {
+            m.multiplier = um.multiplier.unwrap_or(1.0);
+            m.offset = um.offset.unwrap_or(0.0);
+        }
+    }
+    Ok(())
 }
 
 /// Tree shape, kinds, mimic, locks, fixed-joint merge, coordinates and the mass-matrix checks.
