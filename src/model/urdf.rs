@@ -7,7 +7,7 @@
 //! layer recurses on nesting depth. So the strict pass checks every number, name, element and
 //! count first, with roxmltree (no recursion, every node's position kept), and records what urdf-rs
 //! cannot say (which elements are present, one-sided limits, Drake's extensions, `quat_xyzw`); then
-//! urdf-rs is given the `<link>` and `<joint>` elements only ([`overlay_urdf_rs`]) and its values
+//! urdf-rs is given the `<link>` and `<joint>` elements only (`overlay_urdf_rs`) and its values
 //! are the ones the model is built from. Each error names the file, the element (link or joint
 //! name, and the line) and what was expected.
 //!
@@ -844,7 +844,7 @@ pub(super) fn build(text: &str, file: &str, opts: &BuildOptions) -> Result<Model
 /// (urdf-rs alone drops bad tokens and accepts NaN). It is given the `<link>` and `<joint>`
 /// elements only: what dynamics ignores (`<gazebo>`, `<transmission>`, ...) cannot reach its
 /// recursive XML layer, and elements nested implausibly deep inside a link or joint are refused.
-pub(crate) fn overlay_urdf_rs(
+fn overlay_urdf_rs(
     robot: &mut RawRobot,
     text: &str,
     doc: &roxmltree::Document,
