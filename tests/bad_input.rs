@@ -571,7 +571,6 @@ fn a_missing_log_or_urdf_is_named() {
 /// A log whose numbers are finite but so large that the estimate overflows must not come out as
 /// NaN with exit code 0 ("never a wrong number quietly").
 #[test]
-#[ignore = "estimate writes NaN rows for finite but huge inputs (reported to the estimate owner)"]
 fn a_log_that_overflows_the_estimate_is_refused() {
     let dir = scratch();
     let mut body = String::from("t,q.joint1,q.joint2,dq.joint1,dq.joint2,tau.joint1,tau.joint2\n");

@@ -45,6 +45,9 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
     })
     .map_err(CliError::input)?;
     bar.finish_and_clear();
+    for w in &tr.warnings {
+        eprintln!("warning: {w}");
+    }
     let contact_window = contact_window(&tr);
     let steps = sc.hybrid.as_ref().map(|h| h.force_steps.as_slice());
     let sum = summary(&tr, sc.sim.duration, steps, contact_window);

@@ -138,6 +138,14 @@ pub enum EstimateError {
         /// Which signal.
         what: &'static str,
     },
+    /// The sample is finite but so large that the estimate overflowed.
+    #[error("sample {sample} (t = {t}): the estimate is not finite (inputs too large for the model: check units)")]
+    Overflow {
+        /// Sample index (0-based).
+        sample: u64,
+        /// Its time.
+        t: f64,
+    },
     /// Time did not increase.
     #[error("sample {sample}: t = {t} does not increase (previous {prev})")]
     Time {
@@ -751,6 +759,14 @@ impl Estimator {
             .estimate(&self.model, &mut self.ws, q, self.out.tau_ext.as_slice());
         self.out.wrench = *w;
         self.out.sigma_min = self.force.sigma_min();
+        // never a wrong number quietly: finite inputs can still overflow (1e200 rad/s)
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(self.out.tau_ext.as_slice())
+            && finite(&self.out.wrench)
+            && finite(self.adapter.theta.as_slice()))
+        {
+            return Err(EstimateError::Overflow { sample: k, t });
+        }
         self.out.theta.copy_from(&self.adapter.theta);
         self.out.contact = contact;
         self.out.learning = learning;

@@ -76,6 +76,8 @@ pub struct Trace {
     pub energy: Vec<f64>,
     /// Wall-clock time of the run (s).
     pub wall_time_s: f64,
+    /// The URDF's warnings (non-physical inertias, missing limits), for the caller to show.
+    pub warnings: Vec<String>,
 }
 
 fn invalid(sc: &Scenario, field: &str, reason: impl Into<String>) -> ScenarioError {
@@ -307,6 +309,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             .as_ref()
             .map(|f| [f.start, f.end.min(sc.sim.duration)]),
         estimator_config: est_cfg.clone(),
+        warnings: nominal.warnings.clone(),
         ..Default::default()
     };
     let mut q_m = vec![0.0; n];
