@@ -19,7 +19,9 @@ use sensorless::model::{BuildOptions, Model};
 use sensorless::observer::adapt::Method;
 use sensorless::observer::{Estimator, EstimatorConfig};
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+use std::time::Instant;
 
 /// One robot: our model, dynibo's robot, the state, and the frame of the Jacobian.
 struct Case {
@@ -308,19 +310,48 @@ fn criterion_benches(c: &mut Criterion, cases: &mut [Case]) {
     }
 }
 
-/// Median ns per call of each of `f` and `g`, their batches interleaved so that both see the same
-/// machine load.
+/// This thread's CPU time (s): what other processes on a busy machine take does not count.
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+fn cpu_seconds() -> f64 {
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clk_id: i32, tp: *mut Timespec) -> i32;
+    }
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec (64-bit Linux layout); 3 = CLOCK_THREAD_CPUTIME_ID.
+    let rc = unsafe { clock_gettime(3, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime");
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Wall time elsewhere.
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+fn cpu_seconds() -> f64 {
+    use std::sync::OnceLock;
+    static T0: OnceLock<Instant> = OnceLock::new();
+    T0.get_or_init(Instant::now).elapsed().as_secs_f64()
+}
+
+/// Median ns per call of each of `f` and `g` (thread CPU time), their batches interleaved so that
+/// both see the same machine state.
 fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
     let size = |h: &mut dyn FnMut()| {
         let mut n = 1usize;
         loop {
-            let t0 = Instant::now();
+            let t0 = cpu_seconds();
             for _ in 0..n {
                 h();
             }
-            let dt = t0.elapsed();
-            if dt >= Duration::from_micros(500) {
-                return ((2e-3 / (dt.as_secs_f64() / n as f64)) as usize).max(1);
+            let dt = cpu_seconds() - t0;
+            if dt >= 5e-4 {
+                return ((2e-3 / (dt / n as f64)) as usize).max(1);
             }
             n *= 2;
         }
@@ -328,16 +359,16 @@ fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
     let (nf, ng) = (size(&mut f), size(&mut g));
     let (mut a, mut b) = (Vec::new(), Vec::new());
     for _ in 0..31 {
-        let t0 = Instant::now();
+        let t0 = cpu_seconds();
         for _ in 0..nf {
             f();
         }
-        a.push(t0.elapsed().as_secs_f64() * 1e9 / nf as f64);
-        let t0 = Instant::now();
+        a.push((cpu_seconds() - t0) * 1e9 / nf as f64);
+        let t0 = cpu_seconds();
         for _ in 0..ng {
             g();
         }
-        b.push(t0.elapsed().as_secs_f64() * 1e9 / ng as f64);
+        b.push((cpu_seconds() - t0) * 1e9 / ng as f64);
     }
     a.sort_by(f64::total_cmp);
     b.sort_by(f64::total_cmp);
@@ -345,7 +376,9 @@ fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
 }
 
 fn print_ratios(cases: &mut [Case]) {
-    println!("\nsensorless vs dynibo 0.5.3, same process, interleaved batches, median ns/call:");
+    println!(
+        "\nsensorless vs dynibo 0.5.3, same process, interleaved batches, median thread-CPU ns/call:"
+    );
     println!(
         "{:<8} {:<10} {:>11} {:>9} {:>7}",
         "robot", "path", "sensorless", "dynibo", "ratio"

@@ -1,10 +1,15 @@
 //! The joint-torque regressor `Y(q, q̇, q̈)` with `τ = Y·π` (the paper's eq. 14, `W·φ`), and its
 //! momentum form `Y_p·π = M(q)q̇`, `Y_β·π = C(q,q̇)ᵀq̇ − g(q) − τ_f(q̇)` that the observers filter.
 //!
-//! One forward pass computes body velocities and accelerations; then each body's 6×10 block
-//! (its wrench as a linear function of its 10 parameters) is carried down to the root, projected
-//! on every joint axis it passes (Pinocchio's "walk up the support path", O(n²), optimal for a
-//! block-triangular n × 10n output).
+//! One forward pass computes body velocities and accelerations. Entry `Y[j, 10k..10k+10]` is
+//! joint j's axis `S_j` paired with body k's 6×10 block (its wrench as a linear function of its
+//! 10 parameters), for every body k that joint j supports. Pinocchio carries the ten wrenches of
+//! each body down to every joint below it; here each joint's axis is carried out to the bodies
+//! it supports instead (one motion transform per (joint, body) pair rather than ten force
+//! transforms), and the ten pairings are written out in closed form from the body's velocity and
+//! acceleration. Still O(n²), optimal for the block-triangular n × 10n output.
+//! [`MappedMomentumRegressors`] does the same for the momentum form already multiplied by a
+//! parameter map (one wrench per adapted entry per body).
 //!
 //! Parameter layout of π (as [`Model::params`]): per body `m, mx, my, mz, ixx, ixy, iyy, ixz,
 //! iyz, izz` (about the body frame origin, body axes), then `fv, fc` per coordinate when friction
