@@ -430,6 +430,34 @@ pub fn is_physical_com(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> bool {
     physical_violation(mass, i_com, tol).is_none()
 }
 
+/// Eigenvalues of a symmetric 3×3 matrix in closed form (the trigonometric solution of the
+/// characteristic cubic): absolute accuracy ~1e-16 of the largest, no iteration, for the checks
+/// that run every control tick. Falls back to nalgebra's iterative solver for non-finite input.
+pub fn symmetric_eigenvalues_3(m: &Matrix3<f64>) -> [f64; 3] {
+    let (a00, a11, a22) = (m[(0, 0)], m[(1, 1)], m[(2, 2)]);
+    let (a01, a02, a12) = (m[(0, 1)], m[(0, 2)], m[(1, 2)]);
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = (a00 + a11 + a22) / 3.0;
+    let (d0, d1, d2) = (a00 - q, a11 - q, a22 - q);
+    let p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1;
+    if !(p2.is_finite() && q.is_finite()) {
+        let e = m.symmetric_eigenvalues();
+        return [e[0], e[1], e[2]];
+    }
+    if p2 == 0.0 {
+        return [a00, a11, a22];
+    }
+    let p = (p2 / 6.0).sqrt();
+    // det((A − qI)/p) / 2, in [−1, 1] up to rounding
+    let det =
+        d0 * (d1 * d2 - a12 * a12) - a01 * (a01 * d2 - a12 * a02) + a02 * (a01 * a12 - d1 * a02);
+    let r = (det / (2.0 * p * p * p)).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let e1 = q + 2.0 * p * phi.cos();
+    let e3 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    [e1, 3.0 * q - e1 - e3, e3]
+}
+
 /// What makes a body non-physical (principal moments where they matter).
 enum Violation {
     Mass,
@@ -442,9 +470,8 @@ fn physical_violation(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> Option<Viola
         return Some(Violation::Mass);
     }
     let sym = (i_com + i_com.transpose()) * 0.5;
-    let eig = sym.symmetric_eigenvalues();
-    let scale = eig.iter().fold(0.0f64, |a, &b| a.max(b.abs())).max(1e-12);
-    let (a, b, c) = (eig[0], eig[1], eig[2]);
+    let [a, b, c] = symmetric_eigenvalues_3(&sym);
+    let scale = a.abs().max(b.abs()).max(c.abs()).max(1e-12);
     if a.min(b).min(c) < -tol * scale {
         return Some(Violation::NotPsd(a, b, c));
     }
@@ -516,6 +543,40 @@ mod tests {
         let round = SpatialInertia::from_params(&body.to_params());
         assert_relative_eq!(round.inertia, body.inertia, epsilon = 0.0);
         assert_relative_eq!(body.inertia_about_com(), i_com, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn closed_form_eigenvalues_match_nalgebra() {
+        let mut seed = 0x1234_5678_u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for k in 0..2000 {
+            let a = Matrix3::from_fn(|_, _| next());
+            let mut m = a * a.transpose() * (1.0 + k as f64);
+            if k % 3 == 0 {
+                m[(0, 1)] = 0.0;
+                m[(1, 0)] = 0.0;
+            }
+            if k % 7 == 0 {
+                m = Matrix3::from_diagonal(&Vector3::new(next(), next(), next()));
+            }
+            if k % 11 == 0 {
+                // a repeated eigenvalue
+                m = Matrix3::from_diagonal_element(2.0 + next());
+            }
+            let mut e = symmetric_eigenvalues_3(&m);
+            let mut f: Vec<f64> = m.symmetric_eigenvalues().iter().cloned().collect();
+            e.sort_by(f64::total_cmp);
+            f.sort_by(f64::total_cmp);
+            let scale = f.iter().fold(1e-300f64, |s, x| s.max(x.abs()));
+            for (x, y) in e.iter().zip(&f) {
+                assert!((x - y).abs() <= 1e-13 * scale, "{m}: {e:?} vs {f:?}");
+            }
+        }
     }
 
     #[test]
