@@ -185,15 +185,13 @@ impl Adapter {
         for j in 0..np {
             match self.map.kind[j] {
                 ThetaKind::Mass(_) => {
-                    let floor = 1e-3 * self.map.nominal[j].abs().max(1e-3);
-                    if self.theta[j] < floor {
-                        self.theta[j] = floor;
-                    }
+                    // positive, and within three orders of magnitude of the URDF: data that no
+                    // mass explains (a wrong URDF, unrelated torques) must not drive θ to infinity
+                    let nominal = self.map.nominal[j].abs().max(1e-3);
+                    self.theta[j] = self.theta[j].clamp(1e-3 * nominal, 1e3 * nominal);
                 }
                 ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => {
-                    if self.theta[j] < 0.0 {
-                        self.theta[j] = 0.0;
-                    }
+                    self.theta[j] = self.theta[j].clamp(0.0, 1e3 * self.scale[j]);
                 }
                 ThetaKind::Inertial(..) => touched_inertial = true,
                 ThetaKind::Base => {}
