@@ -587,31 +587,8 @@ mod tests {
     use super::*;
     use crate::model::BuildOptions;
 
-    const ARMATURE_URDF: &str = r#"<?xml version="1.0"?>
-<robot name="armature_arm" xmlns:drake="http://drake.mit.edu">
-  <link name="base"/>
-  <link name="a"><inertial><origin xyz="0.1 0.02 0.05" rpy="0.2 0.1 -0.3"/><mass value="1.5"/>
-    <inertia ixx="0.02" ixy="0.001" ixz="-0.002" iyy="0.03" iyz="0.0015" izz="0.025"/></inertial></link>
-  <link name="b"><inertial><origin xyz="0.2 -0.01 0.0" rpy="0 0 0"/><mass value="1.1"/>
-    <inertia ixx="0.004" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.021"/></inertial></link>
-  <link name="c"><inertial><origin xyz="0 0 -0.05" rpy="0 0 0"/><mass value="0.4"/>
-    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.0005"/></inertial></link>
-  <joint name="ja" type="revolute"><parent link="base"/><child link="a"/>
-    <origin xyz="0 0 0.3" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-3" upper="3" effort="10" velocity="3"/>
-    <dynamics damping="0.1" friction="0.2"/>
-    <drake:rotor_inertia value="0.0002"/><drake:gear_ratio value="20"/></joint>
-  <joint name="jb" type="revolute"><parent link="a"/><child link="b"/>
-    <origin xyz="0.3 0 0" rpy="0.3 0 0.2"/><axis xyz="0.2 1 0.1"/>
-    <limit lower="-2" upper="2" effort="10" velocity="3"/>
-    <dynamics damping="0.05" friction="0.1"/></joint>
-  <joint name="jc" type="prismatic"><parent link="b"/><child link="c"/>
-    <origin xyz="0.4 0 0" rpy="0 0.5 0"/><axis xyz="0 0 -1"/>
-    <limit lower="0" upper="0.2" effort="10" velocity="1"/>
-    <dynamics damping="0.5" friction="0.3"/>
-    <drake:rotor_inertia value="0.001"/><drake:gear_ratio value="5"/></joint>
-</robot>
-"#;
+    /// The 3-DOF arm with friction and Drake armature shared with the integration tests.
+    const ARMATURE_URDF: &str = include_str!("../../tests/fixtures/armature_arm.urdf");
 
     fn models() -> Vec<Model> {
         let root = env!("CARGO_MANIFEST_DIR");
