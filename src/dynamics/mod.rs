@@ -310,3 +310,28 @@ pub(crate) fn expand(model: &Model, src: &[f64], dst: &mut [f64]) {
         *d = b.multiplier * src[b.coord];
     }
 }
+
+/// One step of the forward (Newton–Euler) pass: body `i`'s velocity and acceleration from its
+/// parent's (`a_root` for a root body: `−g` when gravity is in force), with the per-body joint
+/// rates already in `ws.qdb`, `ws.qddb`:
+/// `v = Xup·v_p + S q̇`, `a = Xup·a_p + S q̈ + v ×ₘ S q̇`. Shared by RNEA and the regressor.
+#[inline]
+pub(crate) fn propagate(
+    ws: &Workspace,
+    i: usize,
+    b: &crate::model::Body,
+    a_root: &Motion,
+) -> (Motion, Motion) {
+    let s = b.subspace();
+    let vj = s.scale(ws.qdb[i]);
+    let (vp, ap) = match b.parent {
+        Some(p) => (ws.v[p], ws.a[p]),
+        None => (Motion::ZERO, *a_root),
+    };
+    let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
+    let a = ws.xp[i]
+        .inv_act_motion(&ap)
+        .add(&s.scale(ws.qddb[i]))
+        .add(&v.cross_motion(&vj));
+    (v, a)
+}

@@ -16,7 +16,7 @@
 //! is on, then `ia` per coordinate with armature.
 
 use super::params::ParamMap;
-use super::{check_len, coulomb_sign, expand, update_local_poses, BodyKin, Workspace};
+use super::{check_len, coulomb_sign, expand, propagate, update_local_poses, BodyKin, Workspace};
 use crate::model::Model;
 use crate::spatial::{Force, Motion, SpatialInertia, PARAMS_PER_BODY};
 use nalgebra::{DMatrix, Vector3};
@@ -126,17 +126,7 @@ pub fn torque_regressor(
     expand(model, qdd, &mut ws.qddb);
     let a0 = Motion::new(-model.gravity, Vector3::zeros());
     for (i, b) in model.bodies.iter().enumerate() {
-        let s = b.subspace();
-        let vj = s.scale(ws.qdb[i]);
-        let (vp, ap) = match b.parent {
-            Some(p) => (ws.v[p], ws.a[p]),
-            None => (Motion::ZERO, a0),
-        };
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
-        let a = ws.xp[i]
-            .inv_act_motion(&ap)
-            .add(&s.scale(ws.qddb[i]))
-            .add(&v.cross_motion(&vj));
+        let (v, a) = propagate(ws, i, b, &a0);
         ws.v[i] = v;
         ws.a[i] = a;
         ws.kin[i] = BodyKin {

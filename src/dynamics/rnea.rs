@@ -1,6 +1,6 @@
 //! Recursive Newton–Euler inverse dynamics and the torques derived from it.
 
-use super::{check_len, expand, friction_of, s_dot, update_local_poses, Workspace};
+use super::{check_len, expand, friction_of, propagate, s_dot, update_local_poses, Workspace};
 use crate::model::Model;
 use crate::spatial::{Force, Motion};
 use nalgebra::Vector3;
@@ -36,17 +36,7 @@ pub(crate) fn rnea(
         Vector3::zeros(),
     );
     for (i, b) in model.bodies.iter().enumerate() {
-        let s = b.subspace();
-        let vj = s.scale(ws.qdb[i]);
-        let (vp, ap) = match b.parent {
-            Some(p) => (ws.v[p], ws.a[p]),
-            None => (Motion::ZERO, a0),
-        };
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
-        let a = ws.xp[i]
-            .inv_act_motion(&ap)
-            .add(&s.scale(ws.qddb[i]))
-            .add(&v.cross_motion(&vj));
+        let (v, a) = propagate(ws, i, b, &a0);
         let inertia = &b.inertia;
         let mut f = inertia
             .mul_motion(&a)
