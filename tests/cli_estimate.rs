@@ -1115,3 +1115,43 @@ fn ur5_60000_rows_under_half_a_second() {
     eprintln!("60 000 rows, 6 DOF: {secs:.3} s");
     assert!(secs < 0.5, "{secs} s");
 }
+
+/// Online friction adaptation on the real Panda log (free motion: every estimated torque is
+/// error) must stay bounded: RLS once fitted the sensor offsets at rest with the Coulomb column
+/// and reached fc = 100 N m (τ̂_ext 9.7 N m RMS). With RLS's measurement variance taken from the
+/// running prediction error it stays at the URDF's level (measured 0.447 N m over the last 30 %).
+#[test]
+#[ignore = "reads ../shared/realdata (not part of the project)"]
+fn panda_online_friction_adaptation_stays_bounded() {
+    let dir = repo("../shared/realdata/panda_gaz2019");
+    let (urdf, log) = (format!("{dir}/panda_arm.urdf"), format!("{dir}/log.csv"));
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        &urdf,
+        "--log",
+        &log,
+        "--adapt",
+        "friction",
+        "--learn-until",
+        "auto",
+        "--frame",
+        "panda_link8",
+        "--rms-from",
+        "14.68",
+        "--out",
+        "/dev/null",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let rms: f64 = err
+        .split("RMS of tau_ext over all joints ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no RMS line in: {err}"));
+    assert!(
+        rms < 0.5,
+        "online friction adaptation: τ̂_ext RMS {rms} N m over the last 30 %"
+    );
+}

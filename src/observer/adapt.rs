@@ -39,15 +39,19 @@ pub struct Adapter {
     excitation: DVector<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
-    /// Measurement variance of one joint's torque in RLS ((N m)²).
+    /// Floor of the measurement variance of one joint's torque in RLS ((N m)²).
     pub rls_noise: f64,
+    /// Running mean of each joint's squared prediction error: RLS's measurement variance, so
+    /// that real logs (model error and noise of tenths of N m) are not fitted as if exact.
+    resid_var: DVector<f64>,
 }
 
 impl Adapter {
-    /// An adapter over `map`, starting from `theta0`.
+    /// An adapter over `map` for `n` joints, starting from `theta0`.
     pub fn new(
         map: ParamMap,
         theta0: DVector<f64>,
+        n: usize,
         method: Method,
         gamma: f64,
         forgetting: f64,
@@ -77,6 +81,7 @@ impl Adapter {
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
             rls_noise: 1e-4,
+            resid_var: DVector::zeros(n),
             map,
         }
     }
@@ -143,9 +148,18 @@ impl Adapter {
                         self.p /= self.forgetting.powf(h / 1e-3);
                     }
                 }
+                let a = (-h / 1.0).exp();
+                for r in 0..n {
+                    let e2 = resid[r] * resid[r];
+                    self.resid_var[r] = if self.resid_var[r] == 0.0 {
+                        e2
+                    } else {
+                        a * self.resid_var[r] + (1.0 - a) * e2
+                    };
+                }
                 for r in 0..n {
                     // φ = row r of Y_f; Pφ; k = Pφ/(σ² + φᵀPφ)
-                    let mut denom = self.rls_noise;
+                    let mut denom = self.rls_noise.max(self.resid_var[r]);
                     for i in 0..np {
                         let mut s = 0.0;
                         for j in 0..np {

@@ -408,7 +408,14 @@ impl Estimator {
         let mut force = ForceEstimator::new(&model, frame, kind);
         force.sigma_damping = cfg.sigma_damping;
         let ws = Workspace::new(&model);
-        let adapter = Adapter::new(map, theta0.clone(), cfg.method, cfg.gamma, cfg.forgetting);
+        let adapter = Adapter::new(
+            map,
+            theta0.clone(),
+            n,
+            cfg.method,
+            cfg.gamma,
+            cfg.forgetting,
+        );
         Ok(Estimator {
             n,
             np,
