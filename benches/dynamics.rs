@@ -40,30 +40,6 @@ fn repo(rel: &str) -> String {
     format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
 }
 
-/// A state strictly within the joint limits (dynibo's own bench recipe).
-fn state(model: &Model) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let n = model.dof();
-    let q = model
-        .coords
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let (lo, hi) = match (c.lower, c.upper) {
-                (Some(l), Some(u)) if u > l => (l, u),
-                _ => (-std::f64::consts::PI, std::f64::consts::PI),
-            };
-            (lo + hi) * 0.5 + (hi - lo) * 0.1 * (0.37 * (i + 1) as f64).sin()
-        })
-        .collect();
-    let qd = (0..n)
-        .map(|i| (0.23 * (i + 1) as f64).cos() * 0.4)
-        .collect();
-    let qdd = (0..n)
-        .map(|i| (0.41 * (i + 1) as f64).sin() * 0.3)
-        .collect();
-    (q, qd, qdd)
-}
-
 fn case(name: &'static str, urdf: &str, locks: &[(&str, f64)]) -> Case {
     let opts = BuildOptions {
         friction: false,
@@ -103,7 +79,7 @@ fn case(name: &'static str, urdf: &str, locks: &[(&str, f64)]) -> Case {
     let peer_target = peer
         .link_id(&model.frames[frame].name)
         .expect("frame in dynibo");
-    let (q, qd, qdd) = state(&model);
+    let (q, qd, qdd) = sensorless::dynamics::params::interior_state(&model);
     let mut ws = Workspace::new(&model);
     let mut tau = vec![0.0; model.dof()];
     inverse_dynamics(&model, &mut ws, &q, &qd, &qdd, None, &mut tau);

@@ -191,30 +191,6 @@ pub(crate) fn time_ns(timing: Timing, mut f: impl FnMut()) -> f64 {
     samples[samples.len() / 2]
 }
 
-/// A fixed state strictly within the joint limits (the same recipe as dynibo's benches).
-pub(crate) fn bench_state(model: &Model) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let n = model.dof();
-    let q = model
-        .coords
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let (lo, hi) = match (c.lower, c.upper) {
-                (Some(l), Some(u)) if u > l => (l, u),
-                _ => (-std::f64::consts::PI, std::f64::consts::PI),
-            };
-            (lo + hi) * 0.5 + (hi - lo) * 0.1 * (0.37 * (i + 1) as f64).sin()
-        })
-        .collect();
-    let qd = (0..n)
-        .map(|i| (0.23 * (i + 1) as f64).cos() * 0.4)
-        .collect();
-    let qdd = (0..n)
-        .map(|i| (0.41 * (i + 1) as f64).sin() * 0.3)
-        .collect();
-    (q, qd, qdd)
-}
-
 /// A periodic trajectory of `len` samples at `dt` with its exact inverse-dynamics torques (no
 /// external force): `(q, q̇, τ)` per sample, flattened.
 struct Trajectory {
@@ -229,7 +205,7 @@ struct Trajectory {
 impl Trajectory {
     fn new(model: &Model, len: usize, dt: f64) -> Self {
         let n = model.dof();
-        let (q0, _, _) = bench_state(model);
+        let (q0, _, _) = crate::dynamics::params::interior_state(model);
         let w = std::f64::consts::TAU / (len as f64 * dt);
         let mut ws = Workspace::new(model);
         let (mut q, mut qd, mut tau) = (vec![0.0; n * len], vec![0.0; n * len], vec![0.0; n * len]);
@@ -304,7 +280,7 @@ fn time_estimator(
 /// Every path of one model: `(path, ns)` in report order.
 pub(crate) fn bench_model(model: &Model, timing: Timing) -> Result<Vec<(String, f64)>, CliError> {
     let n = model.dof();
-    let (q, qd, qdd) = bench_state(model);
+    let (q, qd, qdd) = crate::dynamics::params::interior_state(model);
     let mut ws = Workspace::new(model);
     let mut out = vec![0.0; n];
     let mut tau = vec![0.0; n];

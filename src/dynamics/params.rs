@@ -369,6 +369,31 @@ pub(crate) fn random_state(
     }
 }
 
+/// A fixed, deterministic state strictly within the joint limits `(q, q̇, q̈)`: what `bench`
+/// and the criterion benches time (the same recipe as dynibo's benches).
+pub fn interior_state(model: &Model) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = model.dof();
+    let q = model
+        .coords
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let (lo, hi) = match (c.lower, c.upper) {
+                (Some(l), Some(u)) if u > l => (l, u),
+                _ => (-std::f64::consts::PI, std::f64::consts::PI),
+            };
+            (lo + hi) * 0.5 + (hi - lo) * 0.1 * (0.37 * (i + 1) as f64).sin()
+        })
+        .collect();
+    let qd = (0..n)
+        .map(|i| (0.23 * (i + 1) as f64).cos() * 0.4)
+        .collect();
+    let qdd = (0..n)
+        .map(|i| (0.41 * (i + 1) as f64).sin() * 0.3)
+        .collect();
+    (q, qd, qdd)
+}
+
 /// The regressor stacked over `states` random states (0 = enough for a rank: 200 or 4·nparams).
 pub fn stacked_regressor(model: &Model, seed: u64, states: usize) -> DMatrix<f64> {
     let n = model.dof();

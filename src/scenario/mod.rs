@@ -137,41 +137,12 @@ pub struct ControllerSpec {
     pub dob_order: u32,
 }
 
-/// An environment shape.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
-pub enum ShapeSpec {
-    /// A wall: the half-space behind `point` whose outward normal is `normal`.
-    Wall {
-        /// A point on the surface.
-        point: [f64; 3],
-        /// Outward normal.
-        normal: [f64; 3],
-    },
-    /// A box.
-    Cuboid {
-        /// Centre.
-        center: [f64; 3],
-        /// Half extents.
-        half_extents: [f64; 3],
-        /// Orientation (URDF rpy).
-        rpy: [f64; 3],
-    },
-    /// A sphere.
-    Ball {
-        /// Centre.
-        center: [f64; 3],
-        /// Radius.
-        radius: f64,
-    },
-}
-
 /// Environment contact (parry), acting on the tool frame.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ContactSpec {
     /// Shapes in the world.
-    pub shapes: Vec<ShapeSpec>,
+    pub shapes: Vec<crate::sim::contact::EnvShape>,
     /// Radius of the ball on the tool (m); 0 = a point.
     pub tool_radius: f64,
     /// Stiffness K_E (N/m), eq. 22.

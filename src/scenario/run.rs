@@ -1,14 +1,14 @@
 //! Runs a scenario: plant, sensor, controller and estimator wired tick by tick (the only place
 //! where truth and estimates meet), recording a [`Trace`].
 
-use super::{Scenario, ScenarioError, ShapeSpec};
+use super::{Scenario, ScenarioError};
 use crate::control::{ik_velocity, inverse_kinematics, HybridForceController, SerdController};
 use crate::dynamics::params::ParamMap;
 use crate::dynamics::{frame_jacobian, mass_matrix, Workspace};
 use crate::model::{BuildOptions, Model};
 use crate::observer::filter::FilterOrder;
 use crate::observer::{Estimator, EstimatorConfig};
-use crate::sim::contact::{ContactParams, EnvShape, Environment, ToolShape};
+use crate::sim::contact::{ContactParams, Environment, ToolShape};
 use crate::sim::{Sensor, Simulator};
 use nalgebra::{DMatrix, Vector3};
 
@@ -215,36 +215,13 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     let env = match &sc.contact {
         None => None,
         Some(c) => {
-            let shapes: Vec<EnvShape> = c
-                .shapes
-                .iter()
-                .map(|s| match s {
-                    ShapeSpec::Wall { point, normal } => EnvShape::HalfSpace {
-                        point: *point,
-                        normal: *normal,
-                    },
-                    ShapeSpec::Cuboid {
-                        center,
-                        half_extents,
-                        rpy,
-                    } => EnvShape::Cuboid {
-                        center: *center,
-                        half_extents: *half_extents,
-                        rpy: *rpy,
-                    },
-                    ShapeSpec::Ball { center, radius } => EnvShape::Ball {
-                        center: *center,
-                        radius: *radius,
-                    },
-                })
-                .collect();
             let params = ContactParams {
                 stiffness: c.stiffness,
                 damping: c.damping,
                 friction: c.friction,
                 friction_smoothing: 1e-3,
             };
-            let env = Environment::new(&shapes, params)
+            let env = Environment::new(&c.shapes, params)
                 .map_err(|e| invalid(sc, "contact", e.to_string()))?;
             let tool = if c.tool_radius > 0.0 {
                 ToolShape::Ball {
@@ -313,6 +290,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         ..Default::default()
     };
     let mut q_m = vec![0.0; n];
+    let mut u = vec![0.0; n];
     let mut qd_m = vec![0.0; n];
     let mut f_hat_prev = Vector3::zeros();
     let mut truth_ws = Workspace::new(&truth);
@@ -348,9 +326,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         } else {
             joint_ref(t, &mut q_ref, &mut qd_ref, &mut qdd_ref);
         }
-        let u = ctrl
-            .update(dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref)
-            .to_vec();
+        u.copy_from_slice(ctrl.update(dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref));
         let e = estimator
             .step(t, &q_m, Some(&qd_m), &u)
             .map_err(|e| invalid(sc, "estimator", e.to_string()))?;

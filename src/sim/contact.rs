@@ -68,12 +68,15 @@ pub enum ContactError {
     },
 }
 
-/// One solid of the environment, as plain data (world frame, metres, radians).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One solid of the environment, as plain data (world frame, metres, radians). In scenario
+/// files: `{ type = "wall" | "cuboid" | "ball", ... }`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
 pub enum EnvShape {
     /// An infinite wall through `point`. The solid fills the side opposite to `normal`: `normal`
     /// is the outward normal of the wall surface, the direction in which it pushes the tool. It
     /// need not be unit length (it is normalised) but must be nonzero.
+    #[serde(rename = "wall")]
     HalfSpace {
         /// A point on the wall surface.
         point: [f64; 3],
