@@ -266,6 +266,113 @@ impl Transform {
     }
 }
 
+/// A joint's rotation as the joint-space algorithms meet it in aligned frames: a planar rotation
+/// about a coordinate axis (4 products per 3-vector), none (a prismatic joint), or any.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum JointRotation {
+    /// No rotation.
+    Identity,
+    /// About `+x` by the angle whose cosine and sine these are.
+    X {
+        /// Cosine of the angle.
+        c: f64,
+        /// Sine of the angle.
+        s: f64,
+    },
+    /// About `+y`.
+    Y {
+        /// Cosine of the angle.
+        c: f64,
+        /// Sine of the angle.
+        s: f64,
+    },
+    /// About `+z`.
+    Z {
+        /// Cosine of the angle.
+        c: f64,
+        /// Sine of the angle.
+        s: f64,
+    },
+    /// Any rotation matrix.
+    General(Matrix3<f64>),
+}
+
+/// `v` rotated in the plane of axes `(i, j)` (about the third, `k`): `v_i' = c v_i − s v_j`,
+/// `v_j' = s v_i + c v_j`.
+#[inline(always)]
+fn planar<const I: usize, const J: usize>(v: &[f64; 3], c: f64, s: f64) -> [f64; 3] {
+    let mut out = *v;
+    out[I] = c * v[I] - s * v[J];
+    out[J] = s * v[I] + c * v[J];
+    out
+}
+
+/// `R·S·Rᵀ` for `S` symmetric and `R` the rotation in the plane `(i, j)` about `k`: the `k`
+/// diagonal entry stays, the `(i, k)`, `(j, k)` pair turns like a vector, and the `(i, j)` block
+/// turns at twice the angle.
+#[inline(always)]
+fn planar_sym<const I: usize, const J: usize, const K: usize>(
+    m: &Matrix3<f64>,
+    c: f64,
+    s: f64,
+) -> Matrix3<f64> {
+    let (ii, jj, ij) = (m[(I, I)], m[(J, J)], m[(I, J)]);
+    let (ik, jk) = (m[(I, K)], m[(J, K)]);
+    let (cc, ss, cs) = (c * c, s * s, c * s);
+    let mut out = Matrix3::zeros();
+    out[(I, I)] = cc * ii - 2.0 * cs * ij + ss * jj;
+    out[(J, J)] = ss * ii + 2.0 * cs * ij + cc * jj;
+    out[(K, K)] = m[(K, K)];
+    let oij = cs * (ii - jj) + (cc - ss) * ij;
+    let oik = c * ik - s * jk;
+    let ojk = s * ik + c * jk;
+    out[(I, J)] = oij;
+    out[(J, I)] = oij;
+    out[(I, K)] = oik;
+    out[(K, I)] = oik;
+    out[(J, K)] = ojk;
+    out[(K, J)] = ojk;
+    out
+}
+
+impl JointRotation {
+    /// The rotation as a matrix.
+    pub fn matrix(&self) -> Matrix3<f64> {
+        Matrix3::from_columns(&[
+            Vector3::from(self.apply(&[1.0, 0.0, 0.0])),
+            Vector3::from(self.apply(&[0.0, 1.0, 0.0])),
+            Vector3::from(self.apply(&[0.0, 0.0, 1.0])),
+        ])
+    }
+
+    /// `R·v`.
+    #[inline(always)]
+    pub fn apply(&self, v: &[f64; 3]) -> [f64; 3] {
+        match *self {
+            JointRotation::Identity => *v,
+            JointRotation::X { c, s } => planar::<1, 2>(v, c, s),
+            JointRotation::Y { c, s } => planar::<2, 0>(v, c, s),
+            JointRotation::Z { c, s } => planar::<0, 1>(v, c, s),
+            JointRotation::General(r) => {
+                let w = r * Vector3::from(*v);
+                [w.x, w.y, w.z]
+            }
+        }
+    }
+
+    /// `R·S·Rᵀ` for a symmetric `S` (an inertia seen in the rotated frame).
+    #[inline(always)]
+    pub fn conjugate_symmetric(&self, m: &Matrix3<f64>) -> Matrix3<f64> {
+        match *self {
+            JointRotation::Identity => *m,
+            JointRotation::X { c, s } => planar_sym::<1, 2, 0>(m, c, s),
+            JointRotation::Y { c, s } => planar_sym::<2, 0, 1>(m, c, s),
+            JointRotation::Z { c, s } => planar_sym::<0, 1, 2>(m, c, s),
+            JointRotation::General(r) => r * m * r.transpose(),
+        }
+    }
+}
+
 /// A rigid body's spatial inertia about a frame origin: mass, first moment `h = m·c`, and the
 /// rotational inertia `I_o` about the origin (`I_o = I_com + m·S(c)ᵀS(c)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -588,5 +695,35 @@ mod tests {
         assert!(physical_check_com(-1.0, &ok, 1e-9).is_err());
         let neg = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, 1.0));
         assert!(physical_check_com(1.0, &neg, 1e-9).is_err());
+    }
+
+    #[test]
+    fn planar_joint_rotations_match_rodrigues() {
+        let angle = 0.7_f64;
+        let (s, c) = angle.sin_cos();
+        let v = [0.3, -1.2, 2.5];
+        let sym = Matrix3::new(2.0, 0.3, -0.4, 0.3, 1.5, 0.2, -0.4, 0.2, 1.1);
+        let cases = [
+            (JointRotation::X { c, s }, Vector3::x()),
+            (JointRotation::Y { c, s }, Vector3::y()),
+            (JointRotation::Z { c, s }, Vector3::z()),
+            (JointRotation::Z { c, s: -s }, -Vector3::z()),
+        ];
+        for (rot, axis) in cases {
+            let r = Transform::rotation_about(&axis, angle);
+            assert!((rot.matrix() - r).amax() < 1e-15, "{rot:?}");
+            let w = rot.apply(&v);
+            assert!((Vector3::from(w) - r * Vector3::from(v)).amax() < 1e-15);
+            let expected = r * sym * r.transpose();
+            assert!((rot.conjugate_symmetric(&sym) - expected).amax() < 1e-15);
+        }
+        let general = JointRotation::General(Transform::rotation_about(
+            &Vector3::new(0.6, 0.0, 0.8),
+            angle,
+        ));
+        assert!(
+            (general.matrix() * general.matrix().transpose() - Matrix3::identity()).amax() < 1e-15
+        );
+        assert_eq!(JointRotation::Identity.apply(&v), v);
     }
 }

@@ -294,7 +294,7 @@ fn ur5_scaled_masses_adapted_then_frozen() {
     let truth = load(&ur5_urdf());
     let mut report = Vec::new();
     let mut worst: f64 = 0.0;
-    for b in &truth.bodies {
+    for b in truth.bodies() {
         let m = last(&out, &format!("param.{}.mass", b.name));
         let rel = m / b.inertia.mass - 1.0;
         report.push(format!("{} {:.4} ({:+.2} %)", b.name, m, 100.0 * rel));
@@ -926,7 +926,7 @@ fn ur5_masses_adapted_on_a_log_that_starts_in_motion() {
     ]);
     let truth = load(&ur5_urdf());
     let mut report = Vec::new();
-    for b in &truth.bodies {
+    for b in truth.bodies() {
         let m = last(&out, &format!("param.{}.mass", b.name));
         report.push(format!("{} {m:.4}", b.name));
         assert!((m / b.inertia.mass - 1.0).abs() < 0.02, "{}: {m}", b.name);

@@ -123,7 +123,7 @@ fn forward_dynamics_with_mimic_solves_the_dense_system() {
     // its coordinate)
     assert!(
         model
-            .bodies
+            .bodies()
             .iter()
             .enumerate()
             .any(|(i, b)| model.coords[b.coord].body != i),
@@ -444,7 +444,7 @@ fn external_wrench_enters_through_the_body_jacobian_transpose() {
                         rand::Rng::random_range(&mut rng, -1.0..1.0),
                     ),
                 );
-                let frame = model.frame_id(&model.bodies[i].name).unwrap();
+                let frame = model.frame_id(&model.bodies()[i].name).unwrap();
                 let pose = frame_pose(&model, &mut ws, &q, frame);
                 let j = jacobian(&model, &mut ws, &q, frame);
                 let fw_lin = pose.rot * f.lin;
@@ -460,7 +460,7 @@ fn external_wrench_enters_through_the_body_jacobian_transpose() {
                     &tau,
                     &expected,
                     1e-10,
-                    &format!("{name} s{s}: wrench on body {}", model.bodies[i].name),
+                    &format!("{name} s{s}: wrench on body {}", model.bodies()[i].name),
                 );
                 all[i] = f;
                 for k in 0..n {

@@ -88,12 +88,22 @@ fn joint_spec() -> impl Strategy<Value = JointSpec> {
 fn robot_spec() -> impl Strategy<Value = RobotSpec> {
     (
         any::<bool>(),
+        any::<bool>(),
         prop::collection::vec(joint_spec(), 1..=MAX_JOINTS),
     )
-        .prop_map(|(chain, mut joints)| {
+        .prop_map(|(chain, quarter_turns, mut joints)| {
             // at least one moving joint: the first one never is fixed
             if joints[0].kind == 3 {
                 joints[0].kind = 0;
+            }
+            if quarter_turns {
+                // placements turned by multiples of π/2, as industrial arms are: every joint
+                // axis then lies along a base axis at q = 0, and the mass matrix takes its
+                // planar-rotation path (model/aligned.rs)
+                let quarter = std::f64::consts::FRAC_PI_2;
+                for j in &mut joints {
+                    j.rpy = j.rpy.map(|a| (a / quarter).round() * quarter);
+                }
             }
             RobotSpec { chain, joints }
         })

@@ -218,7 +218,7 @@ fn panda_loads_with_a_mimic_finger() {
     assert_eq!(model.coord_names(), expected);
     assert_eq!(model.nbodies(), 9, "the mimic finger is a body of its own");
     let follower = model
-        .bodies
+        .bodies()
         .iter()
         .find(|b| b.joint_name == "panda_finger_joint2")
         .expect("panda_finger_joint2 is a body");

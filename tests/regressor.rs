@@ -250,12 +250,12 @@ fn masses_map_reproduces_tau_on_the_paper_arm() {
         let mut pi = DVector::zeros(model.nparams());
         map.to_full(&theta, &mut pi);
         let scaled = model.with_params(&pi);
-        for (b, &m) in scaled.bodies.iter().zip(&theta) {
+        for (b, &m) in scaled.bodies().iter().zip(&theta) {
             assert_close(b.inertia.mass, m, 1e-15, "scaled mass");
         }
         assert_vec_close(
-            scaled.bodies[1].inertia.com().as_slice(),
-            model.bodies[1].inertia.com().as_slice(),
+            scaled.bodies()[1].inertia.com().as_slice(),
+            model.bodies()[1].inertia.com().as_slice(),
             1e-14,
             "shape fixed: COM unchanged",
         );
@@ -333,7 +333,11 @@ fn parameter_maps_apply_as_the_dense_product() {
         assert_eq!(friction.len(), 2 * model.dof(), "{name}");
         assert_eq!(
             masses.len(),
-            model.bodies.iter().filter(|b| b.inertia.mass > 0.0).count(),
+            model
+                .bodies()
+                .iter()
+                .filter(|b| b.inertia.mass > 0.0)
+                .count(),
             "{name}"
         );
         // nominal θ of the inertial and friction maps give back π exactly
@@ -443,7 +447,7 @@ fn is_physical(p: &[f64]) -> bool {
 fn project_physical_fixes_nonphysical_bodies_only() {
     // the bodies of every robot are physical and are left as they are
     for (name, model) in models() {
-        for b in &model.bodies {
+        for b in model.bodies() {
             let mut p = b.inertia.to_params();
             let before = p;
             assert!(is_physical(&p), "{name}: body {} is physical", b.name);

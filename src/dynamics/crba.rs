@@ -1,10 +1,8 @@
 //! Composite-rigid-body algorithm: the joint-space mass matrix; energies.
 
-use super::{
-    check_len, expand, inertia_times_s, s_dot, update_local_poses, update_poses, Workspace,
-};
-use crate::model::Model;
-use crate::spatial::{Force, Motion, SpatialInertia, Transform};
+use super::{check_len, expand, update_local_poses, update_poses, AlignedPose, Workspace};
+use crate::model::{AlignedBody, AxisKind, JointKind, Model};
+use crate::spatial::{Motion, SpatialInertia};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 type V3 = [f64; 3];
@@ -14,72 +12,37 @@ fn v3(v: &Vector3<f64>) -> V3 {
     [v.x, v.y, v.z]
 }
 
-/// `a·x + b·y + c·z` component-wise (a column combination).
+/// `acc += X·ic` for `X` the pose of a child's aligned frame in its parent's
+/// ([`SpatialInertia::transformed`], then `add`): the joint rotation (planar for an aligned
+/// axis), then the parallel-axis shift written with `h = m·c` (no division by the mass).
 #[inline(always)]
-fn comb(a: &V3, x: f64, b: &V3, y: f64, c: &V3, z: f64) -> V3 {
-    [
-        a[0] * x + b[0] * y + c[0] * z,
-        a[1] * x + b[1] * y + c[1] * z,
-        a[2] * x + b[2] * y + c[2] * z,
-    ]
-}
-
-/// Columns of a rotation matrix.
-#[inline(always)]
-fn cols(r: &Matrix3<f64>) -> [V3; 3] {
-    [
-        [r[(0, 0)], r[(1, 0)], r[(2, 0)]],
-        [r[(0, 1)], r[(1, 1)], r[(2, 1)]],
-        [r[(0, 2)], r[(1, 2)], r[(2, 2)]],
-    ]
-}
-
-/// `acc += X·ic` for `X = parent_from_child` ([`SpatialInertia::transformed`], then `add`),
-/// scalar: `R·I·Rᵀ` as `Σ_k (R·I)_k R_kᵀ` over the six symmetric entries, the parallel-axis
-/// shift written with `h = m·c` (no division by the mass).
-#[inline(always)]
-fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &Transform) {
-    let [c0, c1, c2] = cols(&x.rot);
-    let p = v3(&x.trans);
+fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) {
+    let p = &x.trans;
     let m = ic.mass;
-    let hr = comb(&c0, ic.h.x, &c1, ic.h.y, &c2, ic.h.z);
-    let i = &ic.inertia;
-    let (ixx, ixy, ixz, iyy, iyz, izz) = (
-        i[(0, 0)],
-        i[(0, 1)],
-        i[(0, 2)],
-        i[(1, 1)],
-        i[(1, 2)],
-        i[(2, 2)],
-    );
-    // columns of R·I
-    let u0 = comb(&c0, ixx, &c1, ixy, &c2, ixz);
-    let u1 = comb(&c0, ixy, &c1, iyy, &c2, iyz);
-    let u2 = comb(&c0, ixz, &c1, iyz, &c2, izz);
-    let rr = |a: usize, b: usize| u0[a] * c0[b] + u1[a] * c1[b] + u2[a] * c2[b];
+    let hr = x.rot.apply(&v3(&ic.h));
+    let rr = x.rot.conjugate_symmetric(&ic.inertia);
     let d = 2.0 * (hr[0] * p[0] + hr[1] * p[1] + hr[2] * p[2])
         + m * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
     let mp = [m * p[0], m * p[1], m * p[2]];
     let sh = |a: usize, b: usize| hr[a] * p[b] + p[a] * hr[b] + mp[a] * p[b];
-    let xx = rr(0, 0) + d - sh(0, 0);
-    let yy = rr(1, 1) + d - sh(1, 1);
-    let zz = rr(2, 2) + d - sh(2, 2);
-    let xy = rr(0, 1) - sh(0, 1);
-    let xz = rr(0, 2) - sh(0, 2);
-    let yz = rr(1, 2) - sh(1, 2);
+    let xx = rr[(0, 0)] + d - sh(0, 0);
+    let yy = rr[(1, 1)] + d - sh(1, 1);
+    let zz = rr[(2, 2)] + d - sh(2, 2);
+    let xy = rr[(0, 1)] - sh(0, 1);
+    let xz = rr[(0, 2)] - sh(0, 2);
+    let yz = rr[(1, 2)] - sh(1, 2);
     acc.mass += m;
     acc.h += Vector3::new(hr[0] + mp[0], hr[1] + mp[1], hr[2] + mp[2]);
     acc.inertia += Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz);
 }
 
-/// [`Transform::act_force`] on plain arrays: `(R·f_lin, R·f_ang + p × R·f_lin)`.
+/// [`Transform::act_force`](crate::spatial::Transform::act_force) for an aligned pose, on plain
+/// arrays: `(R·f_lin, R·f_ang + p × R·f_lin)`.
 #[inline(always)]
-fn act_force(x: &Transform, f: &(V3, V3)) -> (V3, V3) {
-    let [c0, c1, c2] = cols(&x.rot);
-    let p = v3(&x.trans);
-    let (l, a) = f;
-    let lin = comb(&c0, l[0], &c1, l[1], &c2, l[2]);
-    let ra = comb(&c0, a[0], &c1, a[1], &c2, a[2]);
+fn act_force(x: &AlignedPose, f: &(V3, V3)) -> (V3, V3) {
+    let p = &x.trans;
+    let lin = x.rot.apply(&f.0);
+    let ra = x.rot.apply(&f.1);
     let ang = [
         ra[0] + p[1] * lin[2] - p[2] * lin[1],
         ra[1] + p[2] * lin[0] - p[0] * lin[2],
@@ -88,8 +51,27 @@ fn act_force(x: &Transform, f: &(V3, V3)) -> (V3, V3) {
     (lin, ang)
 }
 
+/// `S·f` for the joint axis of an aligned body (one component for `±e_k`).
+#[inline(always)]
+fn s_dot(kind: JointKind, a: &AlignedBody, f: &(V3, V3)) -> f64 {
+    let x = match kind {
+        JointKind::Revolute => &f.1,
+        JointKind::Prismatic => &f.0,
+    };
+    match a.axis_kind {
+        AxisKind::X => a.axis.x * x[0],
+        AxisKind::Y => a.axis.y * x[1],
+        AxisKind::Z => a.axis.z * x[2],
+        AxisKind::General => a.axis.x * x[0] + a.axis.y * x[1] + a.axis.z * x[2],
+    }
+}
+
 /// The joint-space mass matrix `M(q)` by the composite-rigid-body algorithm (Featherstone), both
 /// triangles filled, armature on the diagonal.
+///
+/// It runs in the zero-configuration-aligned body frames of `model/aligned.rs` (`M` does not
+/// depend on the body frames): there every joint transform of an arm with axis-aligned joints is
+/// a planar rotation.
 ///
 /// # Panics
 /// If `q.len() != dof` or `m` is not `dof × dof` (programming errors).
@@ -100,35 +82,35 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         m.nrows() == n && m.ncols() == n,
         "mass_matrix: output must be {n}x{n}"
     );
-    update_local_poses(model, ws, q);
     let nb = model.nbodies();
     let bodies = &model.bodies[..nb];
+    let aligned = &model.aligned[..nb];
     let ic = &mut ws.ic[..nb];
-    let xp = &ws.xp[..nb];
-    for (c, b) in ic.iter_mut().zip(bodies) {
-        *c = b.inertia;
+    let xa = &mut ws.xa[..nb];
+    for (((x, c), b), a) in xa.iter_mut().zip(ic.iter_mut()).zip(bodies).zip(aligned) {
+        *x = AlignedPose::at(b, a, b.multiplier * q[b.coord] + b.offset);
+        *c = a.inertia;
     }
     for i in (0..nb).rev() {
         if let Some(p) = bodies[i].parent {
             let child = ic[i];
-            add_transformed(&mut ic[p], &child, &xp[i]);
+            add_transformed(&mut ic[p], &child, &xa[i]);
         }
     }
     let ms = m.as_mut_slice();
     ms.fill(0.0);
     for i in 0..nb {
-        let bi = &bodies[i];
-        let f0 = inertia_times_s(&ic[i], bi, bi.multiplier);
+        let (bi, ai) = (&bodies[i], &aligned[i]);
+        let f0 = inertia_times_axis(&ic[i], bi.kind, ai, bi.multiplier);
         let ci = bi.coord;
-        ms[ci * n + ci] += bi.multiplier * s_dot(bi, &f0);
-        let mut f = (v3(&f0.lin), v3(&f0.ang));
+        ms[ci * n + ci] += bi.multiplier * s_dot(bi.kind, ai, &f0);
+        let mut f = f0;
         let mut j = i;
         while let Some(pj) = bodies[j].parent {
-            f = act_force(&xp[j], &f);
+            f = act_force(&xa[j], &f);
             j = pj;
             let bj = &bodies[j];
-            let ff = Force::new(Vector3::from(f.0), Vector3::from(f.1));
-            let val = bj.multiplier * s_dot(bj, &ff);
+            let val = bj.multiplier * s_dot(bj.kind, &aligned[j], &f);
             ms[ci * n + bj.coord] += val;
             ms[bj.coord * n + ci] += val;
         }
@@ -137,6 +119,35 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         if let Some(ia) = c.armature {
             m[(k, k)] += ia;
         }
+    }
+}
+
+/// `I·(S·x)` for an aligned body's joint axis `a`: `(a × h, I·a)·x` for a revolute joint,
+/// `(m·a, h × a)·x` for a prismatic one, reading one column for `a = ±e_k`.
+#[inline(always)]
+fn inertia_times_axis(i: &SpatialInertia, kind: JointKind, b: &AlignedBody, x: f64) -> (V3, V3) {
+    let a = &b.axis;
+    let h = &i.h;
+    match kind {
+        JointKind::Revolute => {
+            let (lin, ang) = match b.axis_kind {
+                AxisKind::X => (
+                    Vector3::new(0.0, -a.x * h.z, a.x * h.y),
+                    i.inertia.column(0) * a.x,
+                ),
+                AxisKind::Y => (
+                    Vector3::new(a.y * h.z, 0.0, -a.y * h.x),
+                    i.inertia.column(1) * a.y,
+                ),
+                AxisKind::Z => (
+                    Vector3::new(-a.z * h.y, a.z * h.x, 0.0),
+                    i.inertia.column(2) * a.z,
+                ),
+                AxisKind::General => (a.cross(h), i.inertia * a),
+            };
+            (v3(&(lin * x)), v3(&(ang * x)))
+        }
+        JointKind::Prismatic => (v3(&(a * (i.mass * x))), v3(&(h.cross(a) * x))),
     }
 }
 

@@ -36,8 +36,8 @@ pub use rnea::{
     coriolis_torques, friction_torques, gravity_torques, inverse_dynamics, momentum_and_beta,
 };
 
-use crate::model::{AxisKind, Body, JointKind, Model};
-use crate::spatial::{Force, Motion, SpatialInertia, Transform};
+use crate::model::{AlignedBody, AxisKind, Body, JointKind, Model};
+use crate::spatial::{Force, JointRotation, Motion, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// The smoothed Coulomb sign `tanh(q̇/ε)` used by the friction model and its regressor column:
@@ -105,6 +105,48 @@ pub(crate) struct BodyKin {
     pub alpha: Vector3<f64>,
 }
 
+/// Pose of a body's aligned frame in its parent's: the joint motion alone (`model/aligned.rs`).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct AlignedPose {
+    pub rot: JointRotation,
+    pub trans: [f64; 3],
+}
+
+impl AlignedPose {
+    const IDENTITY: AlignedPose = AlignedPose {
+        rot: JointRotation::Identity,
+        trans: [0.0; 3],
+    };
+
+    /// At joint value `q` of body `b` (aligned as `a`).
+    #[inline]
+    pub(crate) fn at(b: &Body, a: &AlignedBody, q: f64) -> AlignedPose {
+        let t = &a.trans;
+        match b.kind {
+            JointKind::Revolute => {
+                // about −e_k by q is about +e_k by −q
+                let (s, c) = q.sin_cos();
+                let rot = match a.axis_kind {
+                    AxisKind::X => JointRotation::X { c, s: s * a.axis.x },
+                    AxisKind::Y => JointRotation::Y { c, s: s * a.axis.y },
+                    AxisKind::Z => JointRotation::Z { c, s: s * a.axis.z },
+                    AxisKind::General => {
+                        JointRotation::General(Transform::rotation_about(&a.axis, q))
+                    }
+                };
+                AlignedPose {
+                    rot,
+                    trans: [t.x, t.y, t.z],
+                }
+            }
+            JointKind::Prismatic => AlignedPose {
+                rot: JointRotation::Identity,
+                trans: [t.x + a.axis.x * q, t.y + a.axis.y * q, t.z + a.axis.z * q],
+            },
+        }
+    }
+}
+
 /// Preallocated scratch for one model. Build once with [`Workspace::new`]; every algorithm takes
 /// `&mut Workspace`. Holds scratch only: nothing in it is an input of a later call.
 #[derive(Clone, Debug)]
@@ -113,6 +155,9 @@ pub struct Workspace {
     pub(crate) xp: Vec<Transform>,
     /// Per body: pose in the world (`world_from_body`).
     pub(crate) xw: Vec<Transform>,
+    /// Per body: pose of its aligned frame in its parent's (the mass matrix's frames, see
+    /// `model/aligned.rs`).
+    pub(crate) xa: Vec<AlignedPose>,
     pub(crate) v: Vec<Motion>,
     pub(crate) a: Vec<Motion>,
     pub(crate) f: Vec<Force>,
@@ -149,6 +194,7 @@ impl Workspace {
         Self {
             xp: vec![Transform::IDENTITY; nb],
             xw: vec![Transform::IDENTITY; nb],
+            xa: vec![AlignedPose::IDENTITY; nb],
             v: vec![Motion::ZERO; nb],
             a: vec![Motion::ZERO; nb],
             f: vec![Force::ZERO; nb],
@@ -243,36 +289,6 @@ pub(crate) fn s_dot(b: &Body, f: &Force) -> f64 {
         AxisKind::Y => b.axis.y * x.y,
         AxisKind::Z => b.axis.z * x.z,
         AxisKind::General => b.axis.dot(x),
-    }
-}
-
-/// `I·(S·x)`: the momentum of a rigid body moving along its joint axis at rate `x`
-/// (a revolute `S = (0, a)` gives `(a × h, I·a)·x`, a prismatic `S = (a, 0)` gives
-/// `(m·a, h × a)·x`), with the axis-aligned cases reading one column.
-#[inline]
-pub(crate) fn inertia_times_s(i: &SpatialInertia, b: &Body, x: f64) -> Force {
-    let a = &b.axis;
-    let h = &i.h;
-    match b.kind {
-        JointKind::Revolute => {
-            let (lin, ang) = match b.axis_kind {
-                AxisKind::X => (
-                    Vector3::new(0.0, -a.x * h.z, a.x * h.y),
-                    i.inertia.column(0) * a.x,
-                ),
-                AxisKind::Y => (
-                    Vector3::new(a.y * h.z, 0.0, -a.y * h.x),
-                    i.inertia.column(1) * a.y,
-                ),
-                AxisKind::Z => (
-                    Vector3::new(-a.z * h.y, a.z * h.x, 0.0),
-                    i.inertia.column(2) * a.z,
-                ),
-                AxisKind::General => (a.cross(h), i.inertia * a),
-            };
-            Force::new(lin * x, ang * x)
-        }
-        JointKind::Prismatic => Force::new(a * (i.mass * x), h.cross(a) * x),
     }
 }
 

@@ -24,10 +24,13 @@
 //! let model = Model::from_urdf_str(urdf, "pendulum.urdf", &BuildOptions::default()).unwrap();
 //! assert_eq!(model.dof(), 1);
 //! assert_eq!(model.frame_id("arm").unwrap(), 1);
-//! assert!((model.bodies[0].inertia.mass - 2.0).abs() < 1e-12);
+//! assert!((model.bodies()[0].inertia.mass - 2.0).abs() < 1e-12);
 //! ```
 
+mod aligned;
 mod urdf;
+
+pub(crate) use aligned::AlignedBody;
 
 pub use urdf::BuildOptions;
 
@@ -158,8 +161,12 @@ pub struct Model {
     pub name: String,
     /// File it was read from (for messages).
     pub file: String,
-    /// Moving bodies in topological order (`parent[i] < i`).
-    pub bodies: Vec<Body>,
+    /// Moving bodies in topological order (`parent[i] < i`); read with [`Model::bodies`]. Not
+    /// public: [`Model::with_params`] makes a model with other inertias, and keeps `aligned` in
+    /// step.
+    pub(crate) bodies: Vec<Body>,
+    /// The same bodies in zero-configuration-aligned frames, for the mass matrix (aligned.rs).
+    pub(crate) aligned: Vec<AlignedBody>,
     /// Independent coordinates, depth-first from the root.
     pub coords: Vec<Coordinate>,
     /// Every URDF link as a frame, in URDF file order.
@@ -201,6 +208,12 @@ impl Model {
     #[inline]
     pub fn dof(&self) -> usize {
         self.coords.len()
+    }
+
+    /// The moving bodies in topological order (`parent[i] < i`).
+    #[inline]
+    pub fn bodies(&self) -> &[Body] {
+        &self.bodies
     }
 
     /// Number of moving bodies (≥ dof: mimic followers are bodies too).
@@ -301,6 +314,7 @@ impl Model {
                 p.rows(PARAMS_PER_BODY * i, PARAMS_PER_BODY).as_slice(),
             );
         }
+        m.aligned = aligned::align(&m.bodies);
         let mut k = m.friction_offset();
         if m.friction {
             for c in m.coords.iter_mut() {

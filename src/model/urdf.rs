@@ -1367,6 +1367,7 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
     Ok(Model {
         name: robot.name,
         file: file.to_string(),
+        aligned: super::aligned::align(&bodies),
         bodies,
         coords,
         frames: frames
