@@ -53,16 +53,33 @@ fn act_force(x: &AlignedPose, f: &(V3, V3)) -> (V3, V3) {
 
 /// `S·f` for the joint axis of an aligned body (one component for `±e_k`).
 #[inline(always)]
-fn s_dot(kind: JointKind, a: &AlignedBody, f: &(V3, V3)) -> f64 {
-    let x = match kind {
-        JointKind::Revolute => &f.1,
-        JointKind::Prismatic => &f.0,
-    };
+fn s_dot(a: &AlignedBody, f: &(V3, V3)) -> f64 {
     match a.axis_kind {
-        AxisKind::X => a.axis.x * x[0],
-        AxisKind::Y => a.axis.y * x[1],
-        AxisKind::Z => a.axis.z * x[2],
-        AxisKind::General => a.axis.x * x[0] + a.axis.y * x[1] + a.axis.z * x[2],
+        AxisKind::X => a.axis.x * pick(a.kind, f, 0),
+        AxisKind::Y => a.axis.y * pick(a.kind, f, 1),
+        AxisKind::Z => a.axis.z * pick(a.kind, f, 2),
+        AxisKind::General => (0..3).map(|k| a.axis[k] * pick(a.kind, f, k)).sum(),
+    }
+}
+
+/// `s_dot(a, act_force(x, f))` with the axis dispatched first, so that each arm computes only
+/// the component of the transformed force it reads.
+#[inline(always)]
+fn s_dot_of_act(a: &AlignedBody, x: &AlignedPose, f: &(V3, V3)) -> f64 {
+    match a.axis_kind {
+        AxisKind::X => a.axis.x * pick(a.kind, &act_force(x, f), 0),
+        AxisKind::Y => a.axis.y * pick(a.kind, &act_force(x, f), 1),
+        AxisKind::Z => a.axis.z * pick(a.kind, &act_force(x, f), 2),
+        AxisKind::General => s_dot(a, &act_force(x, f)),
+    }
+}
+
+/// Component `k` of the angular (revolute) or linear (prismatic) part of `f`.
+#[inline(always)]
+fn pick(kind: JointKind, f: &(V3, V3), k: usize) -> f64 {
+    match kind {
+        JointKind::Revolute => f.1[k],
+        JointKind::Prismatic => f.0[k],
     }
 }
 
@@ -83,36 +100,39 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         "mass_matrix: output must be {n}x{n}"
     );
     let nb = model.nbodies();
-    let bodies = &model.bodies[..nb];
     let aligned = &model.aligned[..nb];
     let ic = &mut ws.ic[..nb];
     let xa = &mut ws.xa[..nb];
-    for (((x, c), b), a) in xa.iter_mut().zip(ic.iter_mut()).zip(bodies).zip(aligned) {
-        *x = AlignedPose::at(b, a, b.multiplier * q[b.coord] + b.offset);
+    for ((x, c), a) in xa.iter_mut().zip(ic.iter_mut()).zip(aligned) {
+        *x = AlignedPose::at(a, a.multiplier * q[a.coord] + a.offset);
         *c = a.inertia;
     }
     for i in (0..nb).rev() {
-        if let Some(p) = bodies[i].parent {
+        if let Some(p) = aligned[i].parent {
             let child = ic[i];
             add_transformed(&mut ic[p], &child, &xa[i]);
         }
     }
     let ms = m.as_mut_slice();
     ms.fill(0.0);
-    for i in 0..nb {
-        let (bi, ai) = (&bodies[i], &aligned[i]);
-        let f0 = inertia_times_axis(&ic[i], bi.kind, ai, bi.multiplier);
-        let ci = bi.coord;
-        ms[ci * n + ci] += bi.multiplier * s_dot(bi.kind, ai, &f0);
+    for (i, ai) in aligned.iter().enumerate() {
+        let f0 = inertia_times_axis(&ic[i], ai, ai.multiplier);
+        let ci = ai.coord;
+        ms[ci * n + ci] += ai.multiplier * s_dot(ai, &f0);
         let mut f = f0;
         let mut j = i;
-        while let Some(pj) = bodies[j].parent {
-            f = act_force(&xa[j], &f);
+        while let Some(pj) = aligned[j].parent {
+            let aj = &aligned[pj];
+            let val = if aj.parent.is_some() {
+                f = act_force(&xa[j], &f);
+                aj.multiplier * s_dot(aj, &f)
+            } else {
+                // a root: only S·(X f), one component of the force seen from it
+                aj.multiplier * s_dot_of_act(aj, &xa[j], &f)
+            };
             j = pj;
-            let bj = &bodies[j];
-            let val = bj.multiplier * s_dot(bj.kind, &aligned[j], &f);
-            ms[ci * n + bj.coord] += val;
-            ms[bj.coord * n + ci] += val;
+            ms[ci * n + aj.coord] += val;
+            ms[aj.coord * n + ci] += val;
         }
     }
     for (k, c) in model.coords.iter().enumerate() {
@@ -125,10 +145,10 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
 /// `I·(S·x)` for an aligned body's joint axis `a`: `(a × h, I·a)·x` for a revolute joint,
 /// `(m·a, h × a)·x` for a prismatic one, reading one column for `a = ±e_k`.
 #[inline(always)]
-fn inertia_times_axis(i: &SpatialInertia, kind: JointKind, b: &AlignedBody, x: f64) -> (V3, V3) {
+fn inertia_times_axis(i: &SpatialInertia, b: &AlignedBody, x: f64) -> (V3, V3) {
     let a = &b.axis;
     let h = &i.h;
-    match kind {
+    match b.kind {
         JointKind::Revolute => {
             let (lin, ang) = match b.axis_kind {
                 AxisKind::X => (

@@ -118,14 +118,14 @@ impl AlignedPose {
         trans: [0.0; 3],
     };
 
-    /// At joint value `q` of body `b` (aligned as `a`).
+    /// At joint value `q` of the aligned body `a`.
     #[inline]
-    pub(crate) fn at(b: &Body, a: &AlignedBody, q: f64) -> AlignedPose {
+    pub(crate) fn at(a: &AlignedBody, q: f64) -> AlignedPose {
         let t = &a.trans;
-        match b.kind {
+        match a.kind {
             JointKind::Revolute => {
                 // about −e_k by q is about +e_k by −q
-                let (s, c) = q.sin_cos();
+                let (s, c) = sin_cos(q);
                 let rot = match a.axis_kind {
                     AxisKind::X => JointRotation::X { c, s: s * a.axis.x },
                     AxisKind::Y => JointRotation::Y { c, s: s * a.axis.y },
@@ -237,6 +237,13 @@ pub(crate) fn check_len(model: &Model, v: &[f64], what: &str) {
     );
 }
 
+/// `(sin q, cos q)` of a joint angle: the `libm` crate's (musl's, within 1 ulp), inlined:
+/// 40 % fewer instructions than the system library's call (callgrind, Panda mass matrix).
+#[inline(always)]
+pub(crate) fn sin_cos(q: f64) -> (f64, f64) {
+    libm::sincos(q)
+}
+
 /// Pose of a body in its parent at joint value `q`: `parent_from_joint · joint(q)`, with the
 /// joint's rotation applied analytically for an axis-aligned revolute joint (a rotation about
 /// ±x, ±y or ±z only mixes two columns of `parent_from_joint.rot`: 12 flops instead of a 3×3
@@ -247,7 +254,7 @@ pub(crate) fn local_pose(b: &Body, q: f64) -> Transform {
     match b.kind {
         JointKind::Prismatic => Transform::new(f.rot, f.trans + f.rot * (b.axis * q)),
         JointKind::Revolute => {
-            let (s0, c) = q.sin_cos();
+            let (s0, c) = sin_cos(q);
             let r = &f.rot;
             let (c0, c1, c2) = (r.column(0), r.column(1), r.column(2));
             let rot = match b.axis_kind {

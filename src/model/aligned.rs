@@ -12,13 +12,20 @@
 //! joint transform is then a planar rotation: 4 products per 3-vector instead of 9, and a
 //! symmetric 3×3 conjugated in a dozen. Other arms get general axes and lose nothing.
 
-use super::{AxisKind, Body};
+use super::{AxisKind, Body, JointKind};
 use crate::spatial::{SpatialInertia, Transform};
 use nalgebra::{Matrix3, Vector3};
 
 /// One body in its aligned frame (see the module documentation).
 #[derive(Clone, Debug)]
 pub(crate) struct AlignedBody {
+    /// [`Body::parent`], [`Body::coord`], [`Body::multiplier`], [`Body::offset`] and
+    /// [`Body::kind`], copied here so that the mass matrix reads one contiguous array.
+    pub parent: Option<usize>,
+    pub coord: usize,
+    pub multiplier: f64,
+    pub offset: f64,
+    pub kind: JointKind,
     /// `C_i`: the aligned frame's coordinates from the URDF body frame's.
     pub frame_from_body: Matrix3<f64>,
     /// Joint axis `a_i` in `F_i` (and in `F_p`: the joint rotation leaves it fixed), snapped to
@@ -43,6 +50,11 @@ pub(crate) fn align(bodies: &[Body]) -> Vec<AlignedBody> {
         let frame_from_body = c_parent * b.parent_from_joint.rot;
         let (axis, axis_kind) = snap(&(frame_from_body * b.axis));
         out.push(AlignedBody {
+            parent: b.parent,
+            coord: b.coord,
+            multiplier: b.multiplier,
+            offset: b.offset,
+            kind: b.kind,
             frame_from_body,
             axis,
             axis_kind,
