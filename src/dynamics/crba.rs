@@ -21,10 +21,16 @@ fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &AlignedPos
     let m = ic.mass;
     let hr = x.rot.apply(&v3(&ic.h));
     let rr = x.rot.conjugate_symmetric(&ic.inertia);
-    let d = 2.0 * (hr[0] * p[0] + hr[1] * p[1] + hr[2] * p[2])
-        + m * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
     let mp = [m * p[0], m * p[1], m * p[2]];
-    let sh = |a: usize, b: usize| hr[a] * p[b] + p[a] * hr[b] + mp[a] * p[b];
+    // the shift δ_ab (2 h·p + m p·p) − (h_a p_b + p_a h_b + m p_a p_b) is, with g = h + m p / 2,
+    // δ_ab 2 g·p − (g_a p_b + p_a g_b): a third fewer products
+    let g = [
+        hr[0] + 0.5 * mp[0],
+        hr[1] + 0.5 * mp[1],
+        hr[2] + 0.5 * mp[2],
+    ];
+    let d = 2.0 * (g[0] * p[0] + g[1] * p[1] + g[2] * p[2]);
+    let sh = |a: usize, b: usize| g[a] * p[b] + p[a] * g[b];
     let xx = rr[(0, 0)] + d - sh(0, 0);
     let yy = rr[(1, 1)] + d - sh(1, 1);
     let zz = rr[(2, 2)] + d - sh(2, 2);
@@ -109,8 +115,8 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     }
     for i in (0..nb).rev() {
         if let Some(p) = aligned[i].parent {
-            let child = ic[i];
-            add_transformed(&mut ic[p], &child, &xa[i]);
+            let (head, tail) = ic.split_at_mut(i); // p < i
+            add_transformed(&mut head[p], &tail[0], &xa[i]);
         }
     }
     let ms = m.as_mut_slice();
