@@ -157,33 +157,41 @@ impl Adapter {
                         a * self.resid_var[r] + (1.0 - a) * e2
                     };
                 }
+                // column-major slices, one division per row: the update is 3·p² products per
+                // joint row, without the bounds checks of (i, j) indexing
+                let yfs = yf.as_slice();
+                let p = self.p.as_mut_slice();
+                let pphi = self.pphi.as_mut_slice();
                 for r in 0..n {
-                    // φ = row r of Y_f; Pφ; k = Pφ/(σ² + φᵀPφ)
+                    // φ = row r of Y_f (stride n); Pφ (P symmetric: column i of P times φ);
+                    // k = Pφ/(σ² + φᵀPφ)
+                    let phi = |j: usize| yfs[r + j * n];
                     let mut denom = self.rls_noise.max(self.resid_var[r]);
-                    for i in 0..np {
-                        let mut s = 0.0;
-                        for j in 0..np {
-                            s += self.p[(i, j)] * yf[(r, j)];
-                        }
-                        self.pphi[i] = s;
-                        denom += yf[(r, i)] * s;
+                    for (i, (col, pphi_i)) in p.chunks_exact(np).zip(pphi.iter_mut()).enumerate() {
+                        let s: f64 = col.iter().enumerate().map(|(j, pij)| pij * phi(j)).sum();
+                        *pphi_i = s;
+                        denom += phi(i) * s;
                     }
+                    let inv = 1.0 / denom;
                     let e = resid[r];
-                    for i in 0..np {
-                        self.theta[i] += self.pphi[i] * e / denom;
+                    let gain = e * inv;
+                    for (t, pphi_i) in self.theta.iter_mut().zip(pphi.iter()) {
+                        *t += pphi_i * gain;
                     }
-                    for i in 0..np {
-                        for j in 0..np {
-                            self.p[(i, j)] -= self.pphi[i] * self.pphi[j] / denom;
+                    // P −= PφφᵀP/denom, as (Pφ)_i (Pφ)_j / denom so that P stays symmetric
+                    for (col, pphi_j) in p.chunks_exact_mut(np).zip(pphi.iter()) {
+                        for (pij, pphi_i) in col.iter_mut().zip(pphi.iter()) {
+                            *pij -= (pphi_i * pphi_j) * inv;
                         }
                     }
                     // the error of the remaining rows at the new θ
-                    for rr in 0..n {
-                        let mut d = 0.0;
-                        for i in 0..np {
-                            d += yf[(rr, i)] * self.pphi[i] * e / denom;
-                        }
-                        resid[rr] -= d;
+                    for (rr, res) in resid.iter_mut().enumerate().take(n) {
+                        let d: f64 = pphi
+                            .iter()
+                            .enumerate()
+                            .map(|(i, pphi_i)| yfs[rr + i * n] * pphi_i)
+                            .sum();
+                        *res -= d * gain;
                     }
                 }
             }
