@@ -2,7 +2,9 @@
 //! group running dynibo on the same URDFs in the same process.
 //!
 //! `cargo bench --bench dynamics` runs criterion (2 s per path, 20 samples), then prints the
-//! ratio `sensorless / dynibo` per path, from interleaved timed batches (median of 31).
+//! ratio `sensorless / dynibo` per path, from interleaved timed batches (median of 31), and the
+//! ratio to the faster of dynibo and Pinocchio (issue 7's figure rescaled by dynibo's drift).
+//! `cargo bench --bench dynamics -- NONE` skips criterion and prints the ratios alone.
 //!
 //! The models are built without friction (`--no-friction`): the rigid-body terms alone, what the
 //! peers compute. The Panda's fingers are locked at 0 (`--lock panda_finger_joint1=0`) for
@@ -351,24 +353,41 @@ fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
     (a[15], b[15])
 }
 
+/// The peers' figures of issue 7 (ns/call, measured on a machine of this kind): Pinocchio 4.1
+/// (C++, -O3 -march=native) and dynibo 0.5.3, per robot and path. Pinocchio is not in this
+/// process: its figure is rescaled by dynibo's drift between that table and this run (the mean
+/// drift over the paths dynibo has, for the regressor).
+const PEER_TABLE: [(&str, &str, f64, Option<f64>); 10] = [
+    ("ur5", "rnea", 1336.0, Some(964.0)),
+    ("ur5", "crba", 752.0, Some(908.0)),
+    ("ur5", "aba", 2197.0, Some(2726.0)),
+    ("ur5", "regressor", 2566.0, None),
+    ("ur5", "jacobian", 665.0, Some(422.0)),
+    ("panda", "rnea", 1082.0, Some(968.0)),
+    ("panda", "crba", 555.0, Some(1260.0)),
+    ("panda", "aba", 2975.0, Some(3516.0)),
+    ("panda", "regressor", 3068.0, None),
+    ("panda", "jacobian", 725.0, Some(491.0)),
+];
+
 fn print_ratios(cases: &mut [Case]) {
     println!(
-        "\nsensorless vs dynibo 0.5.3, same process, interleaved batches, median thread-CPU ns/call:"
+        "\nsensorless vs dynibo 0.5.3 (same process, interleaved batches) and Pinocchio 4.1 \
+         (issue 7's figure x dynibo's drift), median thread-CPU ns/call:"
     );
     println!(
-        "{:<8} {:<10} {:>11} {:>9} {:>7}",
-        "robot", "path", "sensorless", "dynibo", "ratio"
+        "{:<8} {:<10} {:>11} {:>9} {:>7} {:>11} {:>12}",
+        "robot", "path", "sensorless", "dynibo", "ratio", "pinocchio*", "vs faster"
     );
     for case in cases.iter_mut() {
         let mut b1 = Buffers::new(case);
         let mut b2 = Buffers::new(case);
+        // (path, ours, dynibo in this run)
+        let mut rows: Vec<(&str, f64, Option<f64>)> = Vec::new();
         for path in PATHS {
             if !peer(case, &mut b2, path) {
                 let (ns, _) = paired(|| ours(case, &mut b1, path), || {});
-                println!(
-                    "{:<8} {:<10} {:>11.0} {:>9} {:>7}",
-                    case.name, path, ns, "-", "-"
-                );
+                rows.push((path, ns, None));
                 continue;
             }
             let cell = std::cell::RefCell::new(&mut *case);
@@ -378,13 +397,42 @@ fn print_ratios(cases: &mut [Case]) {
                     peer(&mut cell.borrow_mut(), &mut b2, path);
                 },
             );
+            rows.push((path, ns, Some(np)));
+        }
+        let table = |path: &str| {
+            PEER_TABLE
+                .iter()
+                .find(|(r, p, _, _)| *r == case.name && *p == path)
+        };
+        let drifts: Vec<f64> = rows
+            .iter()
+            .filter_map(|(path, _, np)| Some(np.as_ref()? / table(path)?.3?))
+            .collect();
+        let mean_drift = drifts.iter().sum::<f64>() / drifts.len().max(1) as f64;
+        for (path, ns, np) in rows {
+            let pin = table(path).map(|(_, _, pin, dyn_then)| {
+                pin * match (np, dyn_then) {
+                    (Some(now), Some(then)) => now / then,
+                    _ => mean_drift,
+                }
+            });
+            let faster = [np, pin]
+                .into_iter()
+                .flatten()
+                .fold(f64::INFINITY, f64::min);
+            let cell = |v: Option<f64>, prec: usize| {
+                v.map(|x| format!("{x:.prec$}"))
+                    .unwrap_or_else(|| "-".into())
+            };
             println!(
-                "{:<8} {:<10} {:>11.0} {:>9.0} {:>7.2}",
+                "{:<8} {:<10} {:>11.0} {:>9} {:>7} {:>11} {:>12}",
                 case.name,
                 path,
                 ns,
-                np,
-                ns / np
+                cell(np, 0),
+                cell(np.map(|d| ns / d), 2),
+                cell(pin, 0),
+                cell(faster.is_finite().then(|| ns / faster), 2),
             );
         }
     }
