@@ -17,6 +17,11 @@
 //! parent (`parent_from_body`), `ic` composite inertias, `ia`/`pa` articulated inertias and bias
 //! forces, `u`, `d` ABA's projections. Gravity enters as a base acceleration `−g`.
 //! External wrenches `f_ext[i]` act on body `i`, at its frame origin, in its axes.
+//!
+//! The mass matrix alone runs in the zero-configuration-aligned body frames of
+//! `model/aligned.rs` (its output does not depend on the body frames, and there the joint
+//! transforms of an axis-aligned arm are planar rotations); everything that takes or returns a
+//! body quantity uses the URDF frames.
 
 mod aba;
 mod crba;
@@ -237,7 +242,7 @@ pub(crate) fn check_len(model: &Model, v: &[f64], what: &str) {
     );
 }
 
-/// `(sin q, cos q)` of a joint angle: the `libm` crate's (musl's, within 1 ulp), inlined:
+/// `(sin q, cos q)` of a joint angle: the `libm` crate's (musl's, within 1 ulp), with
 /// 40 % fewer instructions than the system library's call (callgrind, Panda mass matrix).
 #[inline(always)]
 pub(crate) fn sin_cos(q: f64) -> (f64, f64) {
