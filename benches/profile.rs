@@ -6,8 +6,8 @@
 //! ```
 //! PATH: `rnea`, `crba`, `aba`, `regressor`, `momentum_regressors`, `jacobian`, `momentum`
 //! (`momentum_and_beta`), `observer_step` (masses, RLS), `observer_gradient_inertial`,
-//! `observer_fixed`; ROBOT: `ur5` or `panda` (fingers locked) or a URDF path. Instruction counts
-//! per call are `(Ir(ITERS) − Ir(0)) / ITERS`: deterministic where wall time on a shared machine
+//! `observer_fixed`, `observer_rls_base` (base parameters, RLS); ROBOT: `ur5` or `panda`
+//! (fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`: deterministic where wall time on a shared machine
 //! is not.
 
 use nalgebra::DMatrix;
@@ -68,6 +68,7 @@ fn main() {
         "observer_step" => Some(observer(&["masses"], Method::Rls)),
         "observer_gradient_inertial" => Some(observer(&["inertial"], Method::Gradient)),
         "observer_fixed" => Some(observer(&[], Method::Rls)),
+        "observer_rls_base" => Some(observer(&["base"], Method::Rls)),
         _ => None,
     };
     if let Some(e) = est.as_mut() {

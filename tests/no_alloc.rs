@@ -261,6 +261,10 @@ fn configs() -> Vec<(&'static str, EstimatorConfig)> {
         ),
         ("no adaptation", cfg(&[], Method::Rls, ObserverKind::Dob)),
         (
+            "base parameters, rls",
+            cfg(&["base"], Method::Rls, ObserverKind::Dob),
+        ),
+        (
             "momentum observer, masses, rls",
             cfg(&["masses"], Method::Rls, ObserverKind::Momentum),
         ),

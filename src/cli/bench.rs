@@ -8,7 +8,8 @@
 //! Paths (interfaces.md): `rnea`, `crba`, `aba`, `regressor`, `jacobian` (the default frame),
 //! `observer_step` (DOB + observer estimator over the masses-only map with RLS + force
 //! estimator). Extra keys: `observer_step_gradient_masses`, `observer_step_gradient_inertial`
-//! (the full inertial map, gradient law), `observer_step_fixed` (no adaptation),
+//! (the full inertial map, gradient law), `observer_step_rls_base` (the base parameters, RLS),
+//! `observer_step_fixed` (no adaptation),
 //! `observer_step_momentum` (the momentum observer, masses map, RLS), `momentum_regressors`,
 //! `momentum_regressors_masses` and `momentum_regressors_inertial` (the momentum form times the
 //! masses or inertial map, [`MappedMomentumRegressors`]).
@@ -376,6 +377,15 @@ pub(crate) fn bench_model(model: &Model, timing: Timing) -> Result<Vec<(String, 
         time_estimator(
             model,
             &cfg(&["inertial"], Method::Gradient, ObserverKind::Dob),
+            &traj,
+            timing,
+        )?,
+    );
+    push(
+        "observer_step_rls_base",
+        time_estimator(
+            model,
+            &cfg(&["base"], Method::Rls, ObserverKind::Dob),
             &traj,
             timing,
         )?,

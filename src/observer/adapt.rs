@@ -12,6 +12,18 @@ use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
 use crate::spatial::PARAMS_PER_BODY;
 use nalgebra::{DMatrix, DVector};
 
+/// `out = A·x` for a column-major `A` (`out.len()` rows, `x.len()` columns), as a sum of scaled
+/// columns.
+#[inline]
+fn axpy_columns(a: &[f64], x: &[f64], out: &mut [f64]) {
+    out.fill(0.0);
+    for (col, xj) in a.chunks_exact(out.len()).zip(x) {
+        for (o, c) in out.iter_mut().zip(col) {
+            *o += c * xj;
+        }
+    }
+}
+
 /// Adaptation law.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -36,6 +48,10 @@ pub struct Adapter {
     p: DMatrix<f64>,
     p0_trace: f64,
     pphi: DVector<f64>,
+    /// RLS scratch: a row of Y_f, the covariance's update vector, Y_f·Pφ.
+    phi: DVector<f64>,
+    w: DVector<f64>,
+    row_change: DVector<f64>,
     excitation: DVector<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
@@ -77,6 +93,9 @@ impl Adapter {
             p,
             p0_trace,
             pphi: DVector::zeros(np),
+            phi: DVector::zeros(np),
+            w: DVector::zeros(np),
+            row_change: DVector::zeros(n),
             excitation: DVector::zeros(np),
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
@@ -157,40 +176,42 @@ impl Adapter {
                         a * self.resid_var[r] + (1.0 - a) * e2
                     };
                 }
-                // column-major slices, one division per row: the update is 3·p² products per
-                // joint row, without the bounds checks of (i, j) indexing
+                // one joint row at a time, as column operations on contiguous slices (that the
+                // compiler vectorises), one division per row
                 let yfs = yf.as_slice();
                 let p = self.p.as_mut_slice();
-                let pphi = self.pphi.as_mut_slice();
+                let (phi, pphi, w) = (
+                    self.phi.as_mut_slice(),
+                    self.pphi.as_mut_slice(),
+                    self.w.as_mut_slice(),
+                );
+                let row_change = self.row_change.as_mut_slice();
                 for r in 0..n {
-                    // φ = row r of Y_f (stride n); Pφ (P symmetric: column i of P times φ);
-                    // k = Pφ/(σ² + φᵀPφ)
-                    let phi = |j: usize| yfs[r + j * n];
-                    let mut denom = self.rls_noise.max(self.resid_var[r]);
-                    for (i, (col, pphi_i)) in p.chunks_exact(np).zip(pphi.iter_mut()).enumerate() {
-                        let s: f64 = col.iter().enumerate().map(|(j, pij)| pij * phi(j)).sum();
-                        *pphi_i = s;
-                        denom += phi(i) * s;
+                    // φ = row r of Y_f; Pφ = Σ_j φ_j P_:j; k = Pφ/(σ² + φᵀPφ)
+                    for (k, x) in phi.iter_mut().enumerate() {
+                        *x = yfs[r + k * n];
                     }
-                    let inv = 1.0 / denom;
-                    let e = resid[r];
-                    let gain = e * inv;
-                    for (t, pphi_i) in self.theta.iter_mut().zip(pphi.iter()) {
-                        *t += pphi_i * gain;
+                    axpy_columns(p, phi, pphi);
+                    let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
+                    let inv = 1.0 / (self.rls_noise.max(self.resid_var[r]) + quad);
+                    let gain = resid[r] * inv;
+                    for (t, k) in self.theta.iter_mut().zip(pphi.iter()) {
+                        *t += k * gain;
                     }
-                    // P −= PφφᵀP/denom, as (Pφ)_i (Pφ)_j / denom so that P stays symmetric
-                    for (col, pphi_j) in p.chunks_exact_mut(np).zip(pphi.iter()) {
-                        for (pij, pphi_i) in col.iter_mut().zip(pphi.iter()) {
-                            *pij -= (pphi_i * pphi_j) * inv;
+                    // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
+                    // w_i·w_j, so P stays exactly symmetric
+                    let scale = inv.sqrt();
+                    for (wi, k) in w.iter_mut().zip(pphi.iter()) {
+                        *wi = k * scale;
+                    }
+                    for (col, wj) in p.chunks_exact_mut(np).zip(w.iter()) {
+                        for (c, wi) in col.iter_mut().zip(w.iter()) {
+                            *c -= wi * wj;
                         }
                     }
-                    // the error of the remaining rows at the new θ
-                    for (rr, res) in resid.iter_mut().enumerate().take(n) {
-                        let d: f64 = pphi
-                            .iter()
-                            .enumerate()
-                            .map(|(i, pphi_i)| yfs[rr + i * n] * pphi_i)
-                            .sum();
+                    // the error of every row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
+                    axpy_columns(yfs, pphi, row_change);
+                    for (res, d) in resid.iter_mut().zip(row_change.iter()) {
                         *res -= d * gain;
                     }
                 }
