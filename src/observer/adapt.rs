@@ -18,6 +18,10 @@ use nalgebra::{DMatrix, DVector};
 fn axpy_columns(a: &[f64], x: &[f64], out: &mut [f64]) {
     out.fill(0.0);
     for (col, xj) in a.chunks_exact(out.len()).zip(x) {
+        // a joint's regressor row is zero for the parameters of the bodies it does not carry
+        if *xj == 0.0 {
+            continue;
+        }
         for (o, c) in out.iter_mut().zip(col) {
             *o += c * xj;
         }
