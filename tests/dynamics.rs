@@ -905,3 +905,39 @@ fn gravity_vector_is_configurable() {
     let built = load_with(&repo("robots/ur5.urdf"), &opts);
     assert_eq!(built.gravity, Vector3::new(1.0, 2.0, -3.0));
 }
+
+/// `Model::with_params` rebuilds the aligned frames the mass matrix runs in: the mass matrix of a
+/// model with other inertias still equals its RNEA columns.
+#[test]
+fn mass_matrix_follows_with_params() {
+    for (name, model) in all_models() {
+        let n = model.dof();
+        // every inertial parameter scaled by 1.7 (a physical inertia stays physical)
+        let pi = model.params().map(|x| 1.7 * x);
+        let scaled = model.with_params(&pi);
+        let mut ws = Workspace::new(&scaled);
+        let mut rng = rng(31);
+        let zero = vec![0.0; n];
+        let q = random_q(&scaled, &mut rng);
+        let m = mass(&scaled, &mut ws, &q);
+        let m0 = mass(&model, &mut Workspace::new(&model), &q);
+        let t0 = rnea(&scaled, &mut ws, &q, &zero, &zero);
+        for k in 0..n {
+            let tk = rnea(&scaled, &mut ws, &q, &zero, &unit(n, k));
+            let col: Vec<f64> = tk.iter().zip(&t0).map(|(a, b)| a - b).collect();
+            let mk: Vec<f64> = m.column(k).iter().cloned().collect();
+            assert_vec_close_scaled(
+                &mk,
+                &col,
+                1e-11,
+                max_abs(&t0),
+                &format!("{name}: M column {k} after with_params"),
+            );
+        }
+        // and it did change: M scales with the inertias (armature scaled too)
+        assert!(
+            (&m - &m0 * 1.7).amax() <= 1e-9 * m.amax(),
+            "{name}: M scales by 1.7"
+        );
+    }
+}
