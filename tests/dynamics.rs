@@ -68,28 +68,39 @@ fn mass_matrix_is_symmetric_positive_definite() {
 #[test]
 fn mass_matrix_columns_are_rnea_of_unit_accelerations() {
     for (name, model) in all_models() {
-        let n = model.dof();
         let mut ws = Workspace::new(&model);
         let mut rng = rng(12);
-        let zero = vec![0.0; n];
         for s in 0..STATES {
             let q = random_q(&model, &mut rng);
-            let m = mass(&model, &mut ws, &q);
-            let t0 = rnea(&model, &mut ws, &q, &zero, &zero);
-            for k in 0..n {
-                let tk = rnea(&model, &mut ws, &q, &zero, &unit(n, k));
-                let col: Vec<f64> = tk.iter().zip(&t0).map(|(a, b)| a - b).collect();
-                let mk: Vec<f64> = m.column(k).iter().cloned().collect();
-                assert_vec_close_scaled(
-                    &mk,
-                    &col,
-                    1e-11,
-                    max_abs(&t0),
-                    &format!("{name} s{s}: M column {k}"),
-                );
-            }
+            assert_mass_matrix_is_rnea_columns(&model, &mut ws, &q, &format!("{name} s{s}"));
         }
     }
+}
+
+/// `M e_k = τ(q, 0, e_k) − τ(q, 0, 0)` for every column `k`; returns `M`.
+fn assert_mass_matrix_is_rnea_columns(
+    model: &Model,
+    ws: &mut Workspace,
+    q: &[f64],
+    label: &str,
+) -> DMatrix<f64> {
+    let n = model.dof();
+    let zero = vec![0.0; n];
+    let m = mass(model, ws, q);
+    let t0 = rnea(model, ws, q, &zero, &zero);
+    for k in 0..n {
+        let tk = rnea(model, ws, q, &zero, &unit(n, k));
+        let col: Vec<f64> = tk.iter().zip(&t0).map(|(a, b)| a - b).collect();
+        let mk: Vec<f64> = m.column(k).iter().cloned().collect();
+        assert_vec_close_scaled(
+            &mk,
+            &col,
+            1e-11,
+            max_abs(&t0),
+            &format!("{label}: M column {k}"),
+        );
+    }
+    m
 }
 
 #[test]
@@ -911,29 +922,18 @@ fn gravity_vector_is_configurable() {
 #[test]
 fn mass_matrix_follows_with_params() {
     for (name, model) in all_models() {
-        let n = model.dof();
         // every inertial parameter scaled by 1.7 (a physical inertia stays physical)
         let pi = model.params().map(|x| 1.7 * x);
         let scaled = model.with_params(&pi);
         let mut ws = Workspace::new(&scaled);
-        let mut rng = rng(31);
-        let zero = vec![0.0; n];
-        let q = random_q(&scaled, &mut rng);
-        let m = mass(&scaled, &mut ws, &q);
+        let q = random_q(&scaled, &mut rng(31));
+        let m = assert_mass_matrix_is_rnea_columns(
+            &scaled,
+            &mut ws,
+            &q,
+            &format!("{name} after with_params"),
+        );
         let m0 = mass(&model, &mut Workspace::new(&model), &q);
-        let t0 = rnea(&scaled, &mut ws, &q, &zero, &zero);
-        for k in 0..n {
-            let tk = rnea(&scaled, &mut ws, &q, &zero, &unit(n, k));
-            let col: Vec<f64> = tk.iter().zip(&t0).map(|(a, b)| a - b).collect();
-            let mk: Vec<f64> = m.column(k).iter().cloned().collect();
-            assert_vec_close_scaled(
-                &mk,
-                &col,
-                1e-11,
-                max_abs(&t0),
-                &format!("{name}: M column {k} after with_params"),
-            );
-        }
         // and it did change: M scales with the inertias (armature scaled too)
         assert!(
             (&m - &m0 * 1.7).amax() <= 1e-9 * m.amax(),
