@@ -7,10 +7,12 @@
 //! `F_p` is then the joint motion alone, `(Rot(a_i, q), C_p·t_i)` with `a_i = C_i·u_i` the joint
 //! axis: the constant rotation of every joint placement has gone into the frames.
 //!
-//! Arms whose joint axes all lie along the base axes at `q = 0` (the UR5, the Panda and most
-//! industrial arms, whose placements are quarter turns) get `a_i = ±e_k` at every joint. Each
+//! Arms whose joint axes all lie along the base axes at `q = 0` (the Panda and most industrial
+//! arms, whose placements are quarter turns) get `a_i = ±e_k` at every joint. Each
 //! joint transform is then a planar rotation: 4 products per 3-vector instead of 9, and a
-//! symmetric 3×3 conjugated in a dozen. Other arms get general axes and lose nothing.
+//! symmetric 3×3 conjugated in a dozen. Other arms get general axes and lose nothing. The snap
+//! to `±e_k` is within 1e-12 only, so the model is not rounded: a URDF that writes π/2 with 11
+//! digits (the UR5 of `robots/`) keeps a general axis where such errors add up.
 
 use super::{AxisKind, Body, JointKind};
 use crate::spatial::{SpatialInertia, Transform};
@@ -88,6 +90,36 @@ fn snap(a: &Vector3<f64>) -> (Vector3<f64>, AxisKind) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{BuildOptions, Model};
+
+    /// The Panda's placements are quarter turns written to full precision: in aligned frames
+    /// every arm joint's axis is a coordinate axis, and the mass matrix takes its planar path at
+    /// each. The UR5 of `robots/` writes π/2 as 1.57079632679 (5e-12 short): after two such
+    /// placements wrist 2's axis is 1e-11 off a coordinate axis, beyond the snap, and general.
+    #[test]
+    fn quarter_turn_placements_give_coordinate_axes() {
+        let root = env!("CARGO_MANIFEST_DIR");
+        let load = |file: &str| {
+            Model::from_urdf_file(&format!("{root}/{file}"), &BuildOptions::default()).unwrap()
+        };
+        let panda = load("tests/fixtures/reference/urdf/panda.urdf");
+        let ur5 = load("robots/ur5.urdf");
+        for model in [&panda, &ur5] {
+            for (b, a) in model.bodies().iter().zip(&model.aligned) {
+                // the axis is the URDF axis carried into the base's axes at q = 0
+                let carried = a.frame_from_body * b.axis;
+                assert!((carried - a.axis).amax() < 1e-12, "{}", b.joint_name);
+                let planar = a.axis_kind != AxisKind::General;
+                let expected = match b.joint_name.as_str() {
+                    n if n.starts_with("panda_joint") => true,
+                    "wrist_2_joint" => false,
+                    n if n.starts_with("panda_finger") => false, // the hand is turned by π/4
+                    _ => true,
+                };
+                assert_eq!(planar, expected, "{}: {:?}", b.joint_name, a.axis_kind);
+            }
+        }
+    }
 
     #[test]
     fn snaps_only_coordinate_axes() {
