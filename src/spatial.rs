@@ -188,6 +188,13 @@ impl Transform {
     #[inline]
     pub fn rotation_about(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
         let (s, c) = angle.sin_cos();
+        Self::rotation_about_sin_cos(axis, s, c)
+    }
+
+    /// [`Transform::rotation_about`] from the angle's sine and cosine (for callers that have
+    /// them already).
+    #[inline]
+    pub fn rotation_about_sin_cos(axis: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
         let k = skew(axis);
         Matrix3::identity() + k * s + k * k * (1.0 - c)
     }

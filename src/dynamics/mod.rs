@@ -136,7 +136,7 @@ impl AlignedPose {
                     AxisKind::Y => JointRotation::Y { c, s: s * a.axis.y },
                     AxisKind::Z => JointRotation::Z { c, s: s * a.axis.z },
                     AxisKind::General => {
-                        JointRotation::General(Transform::rotation_about(&a.axis, q))
+                        JointRotation::General(Transform::rotation_about_sin_cos(&a.axis, s, c))
                     }
                 };
                 AlignedPose {
@@ -278,10 +278,7 @@ pub(crate) fn local_pose(b: &Body, q: f64) -> Transform {
                     let s = s0 * b.axis.z.signum();
                     Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, c2.into_owned()])
                 }
-                AxisKind::General => {
-                    let k = crate::spatial::skew(&b.axis);
-                    r * (Matrix3::identity() + k * s0 + k * k * (1.0 - c))
-                }
+                AxisKind::General => r * Transform::rotation_about_sin_cos(&b.axis, s0, c),
             };
             Transform::new(rot, f.trans)
         }
