@@ -2,9 +2,7 @@
 //! with the engine's own forward dynamics (tests/common_sim): the must-shows of issues 4 and 6
 //! that a log can show.
 
-mod common_sim;
-
-use common_sim::*;
+use crate::common_sim::*;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

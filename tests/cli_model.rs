@@ -4,9 +4,7 @@
 //! its culprit without a panic, the non-physical inertia warns (and fails with `--strict`), a
 //! missing file, a wrong vector length, an unknown frame, an unknown lock, a NaN all exit 2.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nalgebra::DMatrix;
 use sensorless::dynamics::Workspace;
 use serde_json::Value;

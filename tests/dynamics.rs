@@ -7,9 +7,7 @@
 //! wrenches through J_bodyᵀ; fixed-joint merges and rotated inertial frames; the closed-form
 //! 2-link arm; dense forward dynamics with mimic joints; the momentum p = M q̇ and ṗ = τ + β.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 use sensorless::dynamics::{
     coriolis_torques, forward_dynamics, frame_jdot_qd, frame_pose, frame_velocity,

@@ -5,9 +5,7 @@
 //! And the Panda: loads as it is (8 coordinates, a mimic finger) and as the 7-DOF arm when its
 //! finger is locked, with the same arm dynamics at finger position 0.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nalgebra::DMatrix;
 use sensorless::dynamics::params::base_parameter_counts;
 use sensorless::dynamics::Workspace;

@@ -4,9 +4,7 @@
 //! simulated motion; the masses map of the paper's arm; `ParamMap::apply` against the dense Y·A;
 //! the base parameters reproduce τ and number the rank; `project_physical`.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use sensorless::dynamics::params::{
     base_parameter_counts, numerical_rank, project_physical, stacked_regressor, ThetaKind,

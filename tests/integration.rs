@@ -1,0 +1,18 @@
+//! The integration tests, one binary: each module below was its own test binary, and linking
+//! the whole dependency tree once per file dominated a cold `cargo test`. `no_alloc` stays a
+//! binary of its own: it installs a counting global allocator.
+//!
+//! New tests go in a file beside this one, declared here.
+
+mod common;
+mod common_sim;
+
+mod bad_input;
+mod cli_estimate;
+mod cli_model;
+mod cli_simulate;
+mod dynamics;
+mod estimation;
+mod proptest_models;
+mod reference;
+mod regressor;
