@@ -11,6 +11,7 @@ mod bad_input;
 mod cli_estimate;
 mod cli_model;
 mod cli_simulate;
+mod data_safety;
 mod dynamics;
 mod estimation;
 mod proptest_models;

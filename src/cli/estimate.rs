@@ -10,7 +10,8 @@
 //! coordinate, `param.<name>` per adapted parameter, `sigma_min` (smallest singular value of the
 //! frame Jacobian used), `contact` and `learning` (0/1), `cutoff_hz`.
 
-use super::{parse_vector, CliError, CliResult, ModelArgs};
+use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
+use crate::io::atomic::{self, AtomicFile};
 use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
 use crate::model::Model;
 use crate::observer::adapt::Method;
@@ -20,6 +21,7 @@ use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, Obs
 use clap::{Args, ValueEnum};
 use std::fmt::Write as _;
 use std::io::{BufWriter, Read, Write};
+use std::path::Path;
 
 /// `--observer`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -219,9 +221,10 @@ fn parse_learn_until(text: &str) -> Result<LearnUntil, CliError> {
         })
 }
 
-/// Where the rows go.
+/// Where the rows go: a file is written beside its destination and renamed into place only
+/// when the run completes ([`AtomicFile`]).
 enum Sink {
-    File(BufWriter<std::fs::File>),
+    File(AtomicFile),
     Stdout(BufWriter<std::io::StdoutLock<'static>>),
 }
 
@@ -250,6 +253,15 @@ fn write_err(e: std::io::Error, out: &str) -> WriteEnd {
 
 /// Runs `estimate`.
 pub fn run(a: &EstimateArgs) -> CliResult {
+    check_outputs(
+        &[("--out", a.out.as_deref()), ("--plot", a.plot.as_deref())],
+        &[
+            ("--log", Some(a.log.as_str())),
+            ("--urdf", Some(a.urdf.as_str())),
+            ("--config", a.config.as_deref()),
+            ("--fit", a.fit.as_deref()),
+        ],
+    )?;
     let model = a.model.load(&a.urdf)?;
     let (mut cfg, mut learn_until_set) = match &a.config {
         Some(p) => read_config(p)?,
@@ -370,11 +382,7 @@ fn run_loop<R: Read>(
 ) -> CliResult {
     let out_name = a.out.as_deref().unwrap_or("<stdout>").to_string();
     let mut sink = match &a.out {
-        Some(p) => Sink::File(BufWriter::with_capacity(
-            1 << 16,
-            std::fs::File::create(p)
-                .map_err(|e| CliError::Input(format!("{p}: cannot create: {e}")))?,
-        )),
+        Some(p) => Sink::File(AtomicFile::create(Path::new(p)).map_err(CliError::failure)?),
         None => Sink::Stdout(BufWriter::with_capacity(1 << 16, std::io::stdout().lock())),
     };
     let log_name = if a.log == "-" { "<stdin>" } else { &a.log };
@@ -445,7 +453,12 @@ fn run_loop<R: Read>(
         w.flush().map_err(|e| write_err(e, &out_name))
     })();
     match result {
-        Ok(()) | Err(WriteEnd::Closed) => rec.finish(a, est),
+        Ok(()) | Err(WriteEnd::Closed) => {
+            if let Sink::File(f) = sink {
+                f.commit().map_err(CliError::failure)?;
+            }
+            rec.finish(a, est)
+        }
         Err(WriteEnd::Failed(e)) => Err(e),
     }
 }
@@ -538,13 +551,17 @@ impl Record {
                     series: force_series,
                 },
             ];
-            plot_panels(
-                std::path::Path::new(path),
-                &format!("sensorless estimate: {}", a.log),
-                "time t [s]",
-                &panels,
-            )
-            .map_err(CliError::failure)?;
+            atomic::write_with(Path::new(path), |tmp| {
+                plot_panels(
+                    tmp,
+                    &format!("sensorless estimate: {}", a.log),
+                    "time t [s]",
+                    &panels,
+                )
+                .map_err(|e| {
+                    CliError::failure(e.to_string().replace(&tmp.display().to_string(), path))
+                })
+            })?;
         }
         Ok(())
     }

@@ -59,6 +59,13 @@ pub(crate) fn read_log(path: &str, model: &Model) -> Result<Vec<Sample>, CliErro
 
 /// Runs `identify`.
 pub fn run(a: &IdentifyArgs) -> CliResult {
+    super::check_outputs(
+        &[("--out", a.out.as_deref())],
+        &[
+            ("--log", Some(a.log.as_str())),
+            ("--urdf", Some(a.urdf.as_str())),
+        ],
+    )?;
     let model = a.model.load(&a.urdf)?;
     let params: Vec<String> = a
         .params
@@ -101,8 +108,8 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
         for s in &skipped {
             eprintln!("warning: {out}: {s}");
         }
-        std::fs::write(out, edited)
-            .map_err(|e| CliError::Failure(format!("{out}: cannot write: {e}")))?;
+        crate::io::atomic::write(std::path::Path::new(out), edited.as_bytes())
+            .map_err(CliError::failure)?;
         eprintln!("identify: wrote {out}");
     }
     if a.json {

@@ -38,6 +38,15 @@ impl CliError {
     }
 }
 
+impl From<crate::io::atomic::AtomicError> for CliError {
+    fn from(e: crate::io::atomic::AtomicError) -> Self {
+        match e {
+            crate::io::atomic::AtomicError::SameFile { .. } => CliError::input(e),
+            _ => CliError::failure(e),
+        }
+    }
+}
+
 /// Result of a command.
 pub type CliResult = Result<(), CliError>;
 
@@ -169,6 +178,35 @@ pub fn parse_joint_vector(
             Ok(v)
         }
     }
+}
+
+/// Refuses outputs that are one of the inputs (the same file, through symlinks and hard links
+/// too) or the same file as another output. Each entry is `(flag, path if given)`.
+pub(crate) fn check_outputs(
+    outputs: &[(&str, Option<&str>)],
+    inputs: &[(&str, Option<&str>)],
+) -> CliResult {
+    use crate::io::atomic::{ensure_not_input, same_file};
+    use std::path::Path;
+    let inputs: Vec<(&str, &Path)> = inputs
+        .iter()
+        .filter_map(|(f, p)| p.map(|p| (*f, Path::new(p))))
+        .collect();
+    let outputs: Vec<(&str, &str)> = outputs
+        .iter()
+        .filter_map(|(f, p)| p.map(|p| (*f, p)))
+        .collect();
+    for (k, (flag, out)) in outputs.iter().enumerate() {
+        ensure_not_input(Path::new(out), flag, &inputs).map_err(CliError::input)?;
+        for (flag2, out2) in &outputs[..k] {
+            if out == out2 || same_file(Path::new(out), Path::new(out2)) {
+                return Err(CliError::Input(format!(
+                    "{flag} {out}: is the same file as {flag2} {out2}: give each output its own file"
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Runs the command line; returns the process exit code.
