@@ -4,7 +4,7 @@
 //! - [`ensure_not_input`] refuses an output that is one of the command's inputs — the same file,
 //!   whether named directly, through a symlink or a hard link (same device and inode), so
 //!   `estimate --out log.csv --log log.csv` cannot destroy the log;
-//! - [`AtomicFile`] (and the one-call forms [`write`] and [`write_with`]) writes into a temporary
+//! - [`AtomicFile`] (and the one-call forms [`write()`] and [`write_with`]) writes into a temporary
 //!   file in the destination's folder and renames it into place when complete, so a failed or
 //!   interrupted run leaves the previous file (or none), never half of a new one. A rename within
 //!   one folder is atomic on POSIX file systems.
