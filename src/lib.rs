@@ -28,6 +28,7 @@
 pub use nalgebra;
 
 pub mod cli;
+pub mod contact;
 pub mod control;
 pub mod dynamics;
 pub mod error;

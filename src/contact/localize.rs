@@ -1,0 +1,715 @@
+//! Identification of one contact: the point on a link's collision surface and the force there,
+//! pushing into the surface within a friction cone, that best explain the external torque.
+//!
+//! **The fit at one point.** A point force `f` at `p` (both in the body's frame) makes the
+//! joint torques `τ = S·[f; p×f]`, `S` the `n×6` matrix whose row `c` is joint `c`'s unit twist
+//! as a wrench-dual `(o×a, a)` (revolute, `o` a point of the axis, `a` its direction) or
+//! `(a, 0)` (prismatic), zero for joints downstream of the body. With the weights `Σ⁻¹`
+//! (the residual's noise per joint) the cost
+//! `‖τ̂ − S W(p) f‖²_Σ⁻¹`, `W(p) = [1; [p]×]`, is a quadratic in `f` with the 3×3 Hessian
+//! `W(p)ᵀ (SᵀΣ⁻¹S) W(p)`: the 6×6 `SᵀΣ⁻¹S` and `SᵀΣ⁻¹τ̂` are formed once per tick and each
+//! candidate point costs a few 3×3 products, whatever `n` and the mesh. The unconstrained
+//! minimiser is kept when it lies in the cone `‖f_t‖ ≤ μ·(−f·n)`; otherwise the minimum of the
+//! convex cost lies on the cone's boundary, searched over its rays (8 directions, then a
+//! golden-section refinement), each at its best magnitude.
+//!
+//! **Over time.** The search runs over the body's surface samples ([`super::surface`]):
+//! - [`FilterKind::Particle`]: the Contact Particle Filter (Manuelli & Tedrake, IROS 2016):
+//!   particles move to neighbouring samples (a random walk on the surface), are weighted by
+//!   `exp(−cost/2)` and resampled; a few are redrawn uniformly each tick so that a moved contact
+//!   is found again;
+//! - [`FilterKind::Descent`]: an optimiser warm-started from the last estimate: steepest descent
+//!   over the neighbour graph from the previous best points.
+//!
+//!   Both start from an exhaustive evaluation of every sample of the candidate links when the
+//!   contact (or its link) is new.
+//!
+//! **Ambiguity.** Samples whose cost is within `max(6, 10 %·cost)` of the best (the 95 % level
+//! of a χ² with the two surface coordinates) explain the torques as well as the best; they are
+//! grouped into clusters 2 cm apart: their number and the largest distance from the best are
+//! reported, so that a caller can see when the torques cannot tell points apart.
+
+use super::surface::{LinkSurface, NEIGHBOURS};
+use crate::model::{JointKind, Model};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+
+/// The temporal filter of the localization.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FilterKind {
+    /// The Contact Particle Filter (random walk on the surface samples, resampling).
+    #[default]
+    Particle,
+    /// Steepest descent over the sample graph, warm-started from the last estimate.
+    Descent,
+}
+
+/// `SᵀΣ⁻¹S`, `SᵀΣ⁻¹τ̂`, `τ̂ᵀΣ⁻¹τ̂` of one candidate body, in that body's frame.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WrenchFit {
+    /// Force–force block of `SᵀΣ⁻¹S`.
+    pub a: Matrix3<f64>,
+    /// Force–moment block.
+    pub b: Matrix3<f64>,
+    /// Moment–moment block.
+    pub c: Matrix3<f64>,
+    /// Force part of `SᵀΣ⁻¹τ̂`.
+    pub gf: Vector3<f64>,
+    /// Moment part.
+    pub gm: Vector3<f64>,
+    /// `τ̂ᵀΣ⁻¹τ̂`.
+    pub tt: f64,
+}
+
+/// The best force at one point and its cost.
+#[derive(Clone, Copy, Debug)]
+pub struct PointFit {
+    /// Weighted squared residual `‖τ̂ − J_pᵀf‖²_Σ⁻¹`.
+    pub cost: f64,
+    /// Force on the robot (body frame).
+    pub force: Vector3<f64>,
+}
+
+#[inline]
+fn skew(p: &Vector3<f64>) -> Matrix3<f64> {
+    crate::spatial::skew(p)
+}
+
+impl WrenchFit {
+    /// From the 6×6 `H = SᵀΣ⁻¹S` and `g = SᵀΣ⁻¹τ̂`.
+    pub fn from_blocks(h: &Matrix6<f64>, g: &Vector6<f64>, tt: f64) -> Self {
+        Self {
+            a: h.fixed_view::<3, 3>(0, 0).into_owned(),
+            b: h.fixed_view::<3, 3>(0, 3).into_owned(),
+            c: h.fixed_view::<3, 3>(3, 3).into_owned(),
+            gf: g.fixed_rows::<3>(0).into_owned(),
+            gm: g.fixed_rows::<3>(3).into_owned(),
+            tt,
+        }
+    }
+
+    /// The cost of `f` at `p`.
+    #[inline]
+    fn cost_of(&self, m: &Matrix3<f64>, bv: &Vector3<f64>, f: &Vector3<f64>) -> f64 {
+        self.tt - 2.0 * f.dot(bv) + f.dot(&(m * f))
+    }
+
+    /// Best force at `p` (outward normal `n`, friction coefficient `mu`), body frame.
+    #[inline]
+    pub fn fit(&self, p: &Vector3<f64>, n: &Vector3<f64>, mu: f64) -> PointFit {
+        let s = skew(p);
+        let bs = self.b * s;
+        let m = self.a + bs + bs.transpose() + s.transpose() * self.c * s;
+        let bv = self.gf - s * self.gm;
+        let ridge = 1e-12 * (m.trace().abs() + 1e-300);
+        let mr = m + Matrix3::from_diagonal_element(ridge);
+        let free = mr.cholesky().map(|ch| ch.solve(&bv));
+        if let Some(f) = free {
+            if in_cone(&f, n, mu) {
+                return PointFit {
+                    cost: self.cost_of(&m, &bv, &f),
+                    force: f,
+                };
+            }
+        }
+        // the constrained minimum lies on the cone's boundary (or at 0): search its rays
+        // d(θ) = −n·c + (cos θ·t₁ + sin θ·t₂)·μc, each at its best magnitude, over θ
+        let best_along = |d: &Vector3<f64>| {
+            let den = d.dot(&(m * d));
+            let lam = if den > 0.0 {
+                (d.dot(&bv) / den).max(0.0)
+            } else {
+                0.0
+            };
+            let f = d * lam;
+            (self.cost_of(&m, &bv, &f), f)
+        };
+        let (t1, t2) = tangents(n);
+        let c = 1.0 / (1.0 + mu * mu).sqrt();
+        let ray = |th: f64| -n * c + (t1 * th.cos() + t2 * th.sin()) * (mu * c);
+        let (mut cost, mut force) = best_along(&-n);
+        let mut best_th = 0.0;
+        let mut best_c = f64::INFINITY;
+        const RAYS: usize = 8;
+        let step = std::f64::consts::TAU / RAYS as f64;
+        for k in 0..RAYS {
+            let th = k as f64 * step;
+            let (ck, _) = best_along(&ray(th));
+            if ck < best_c {
+                best_c = ck;
+                best_th = th;
+            }
+        }
+        // golden-section refinement over the bracket around the best ray
+        let (mut lo, mut hi) = (best_th - step, best_th + step);
+        let g = 0.618_033_988_749_895;
+        let mut x1 = hi - g * (hi - lo);
+        let mut x2 = lo + g * (hi - lo);
+        let mut f1 = best_along(&ray(x1)).0;
+        let mut f2 = best_along(&ray(x2)).0;
+        for _ in 0..8 {
+            if f1 < f2 {
+                hi = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = hi - g * (hi - lo);
+                f1 = best_along(&ray(x1)).0;
+            } else {
+                lo = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = lo + g * (hi - lo);
+                f2 = best_along(&ray(x2)).0;
+            }
+        }
+        let (cr, fr) = best_along(&ray(0.5 * (lo + hi)));
+        if cr < cost {
+            cost = cr;
+            force = fr;
+        }
+        PointFit { cost, force }
+    }
+}
+
+/// Whether `f` pushes into the surface (outward normal `n`) within the cone of coefficient `mu`.
+#[inline]
+fn in_cone(f: &Vector3<f64>, n: &Vector3<f64>, mu: f64) -> bool {
+    let fn_ = -f.dot(n);
+    if fn_ <= 0.0 {
+        return false;
+    }
+    let ft = f + n * fn_;
+    ft.norm() <= mu * fn_
+}
+
+/// Two unit tangents completing the unit normal `n`.
+#[inline]
+fn tangents(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let t1 = n.cross(&a).normalize();
+    (t1, n.cross(&t1))
+}
+
+/// One particle: a sample of a candidate surface.
+#[derive(Clone, Copy, Debug, Default)]
+struct Particle {
+    slot: u16,
+    sample: u32,
+    cost: f64,
+}
+
+/// What the localization concluded on one tick.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Located {
+    /// Index into the surfaces the localizer was built with.
+    pub slot: usize,
+    /// Sample index on that surface.
+    pub sample: usize,
+    /// Contact point (body frame).
+    pub point: Vector3<f64>,
+    /// Force on the robot (body frame).
+    pub force: Vector3<f64>,
+    /// Weighted squared residual of the fit.
+    pub cost: f64,
+    /// Number of clusters (2 cm apart) of samples that explain the torques as well.
+    pub candidates: u32,
+    /// Largest distance from the estimate to such a sample (m).
+    pub spread: f64,
+}
+
+/// Settings of the localization.
+#[derive(Clone, Copy, Debug)]
+pub struct LocalizeConfig {
+    /// Temporal filter.
+    pub filter: FilterKind,
+    /// Friction coefficient of the cone.
+    pub mu: f64,
+    /// Number of particles (also the number of best samples kept for the ambiguity report).
+    pub particles: usize,
+    /// Descent steps per tick.
+    pub descent_steps: usize,
+}
+
+impl Default for LocalizeConfig {
+    fn default() -> Self {
+        Self {
+            filter: FilterKind::Particle,
+            mu: 0.5,
+            particles: 48,
+            descent_steps: 6,
+        }
+    }
+}
+
+/// Cluster radius of the ambiguity report (m).
+const CLUSTER_RADIUS: f64 = 0.02;
+
+/// The localizer over a fixed set of link surfaces. Allocates only in [`Localizer::new`].
+#[derive(Debug)]
+pub struct Localizer {
+    cfg: LocalizeConfig,
+    particles: Vec<Particle>,
+    next: Vec<Particle>,
+    weights: Vec<f64>,
+    active: Vec<u16>,
+    clusters: Vec<Vector3<f64>>,
+    rng: u64,
+}
+
+impl Localizer {
+    /// A localizer with its buffers.
+    pub fn new(cfg: LocalizeConfig) -> Self {
+        let k = cfg.particles.max(4);
+        Self {
+            cfg,
+            particles: Vec::with_capacity(k),
+            next: Vec::with_capacity(k),
+            weights: Vec::with_capacity(k),
+            active: Vec::with_capacity(64),
+            clusters: Vec::with_capacity(k),
+            rng: 0x9E37_79B9_7F4A_7C15,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &LocalizeConfig {
+        &self.cfg
+    }
+
+    /// Forgets the current contact (the next [`Localizer::update`] searches exhaustively).
+    pub fn reset(&mut self) {
+        self.particles.clear();
+        self.active.clear();
+    }
+
+    #[inline]
+    fn rand_u64(&mut self) -> u64 {
+        // xorshift64*: cheap, allocation-free, reproducible
+        let mut x = self.rng;
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        self.rng = x;
+        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    #[inline]
+    fn rand_f64(&mut self) -> f64 {
+        (self.rand_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    #[inline]
+    fn eval(
+        &self,
+        surfaces: &[LinkSurface],
+        fits: &[WrenchFit],
+        slot: u16,
+        sample: u32,
+    ) -> Particle {
+        let s = &surfaces[slot as usize].samples[sample as usize];
+        let pf = fits[slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
+        Particle {
+            slot,
+            sample,
+            cost: pf.cost,
+        }
+    }
+
+    /// Keeps `p` among the `k` best of `self.particles` (sorted by cost, ascending).
+    fn keep_best(&mut self, p: Particle, k: usize) {
+        let v = &mut self.particles;
+        if v.len() == k && p.cost >= v[k - 1].cost {
+            return;
+        }
+        let pos = v.partition_point(|e| e.cost <= p.cost);
+        if v.len() == k {
+            v.pop();
+        }
+        v.insert(pos, p);
+    }
+
+    /// One tick over the candidate surfaces `slots` (indices into `surfaces`), `fits[slot]` the
+    /// torque fit of each surface's body (only the candidates' entries are read). Returns the
+    /// estimate, or `None` when there is no candidate.
+    pub fn update(
+        &mut self,
+        surfaces: &[LinkSurface],
+        fits: &[WrenchFit],
+        slots: &[u16],
+    ) -> Option<Located> {
+        if slots.is_empty() {
+            return None;
+        }
+        let k = self.cfg.particles.max(4);
+        let same_set = self.active.len() == slots.len()
+            && self.active.iter().zip(slots).all(|(a, b)| a == b)
+            && !self.particles.is_empty();
+        if !same_set {
+            self.active.clear();
+            self.active.extend_from_slice(slots);
+            self.particles.clear();
+            for &slot in slots {
+                for i in 0..surfaces[slot as usize].samples.len() {
+                    let p = self.eval(surfaces, fits, slot, i as u32);
+                    self.keep_best(p, k);
+                }
+            }
+        } else {
+            match self.cfg.filter {
+                FilterKind::Particle => self.particle_step(surfaces, fits, slots, k),
+                FilterKind::Descent => self.descent_step(surfaces, fits, k),
+            }
+        }
+        Some(self.report(surfaces, fits))
+    }
+
+    /// CPF step: re-evaluate, random walk, weight, resample.
+    fn particle_step(
+        &mut self,
+        surfaces: &[LinkSurface],
+        fits: &[WrenchFit],
+        slots: &[u16],
+        k: usize,
+    ) {
+        self.next.clear();
+        for i in 0..self.particles.len() {
+            let p = self.particles[i];
+            let nb = &surfaces[p.slot as usize].neighbours[p.sample as usize];
+            let here = self.eval(surfaces, fits, p.slot, p.sample);
+            // the motion model: stay or move to a neighbour (one or two hops)
+            let r = self.rand_u64();
+            let mut s = nb[(r as usize) % NEIGHBOURS];
+            if (r >> 32) & 1 == 1 {
+                s = surfaces[p.slot as usize].neighbours[s as usize]
+                    [((r >> 40) as usize) % NEIGHBOURS];
+            }
+            let moved = self.eval(surfaces, fits, p.slot, s);
+            self.next
+                .push(if moved.cost < here.cost { moved } else { here });
+        }
+        // a few uniform redraws: a contact that moved or a wrong start is found again
+        let redraws = (k / 16).max(1);
+        for _ in 0..redraws {
+            let slot = slots[(self.rand_u64() as usize) % slots.len()];
+            let ns = surfaces[slot as usize].samples.len() as u64;
+            let s = (self.rand_u64() % ns) as u32;
+            let p = self.eval(surfaces, fits, slot, s);
+            self.next.push(p);
+        }
+        // weights exp(−(cost − min)/2), systematic resampling back to k
+        let cmin = self
+            .next
+            .iter()
+            .map(|p| p.cost)
+            .fold(f64::INFINITY, f64::min);
+        self.weights.clear();
+        let mut total = 0.0;
+        for p in &self.next {
+            let w = (-(p.cost - cmin) * 0.5).exp();
+            total += w;
+            self.weights.push(total);
+        }
+        self.particles.clear();
+        let step = total / k as f64;
+        let mut u = self.rand_f64() * step;
+        let mut j = 0;
+        for _ in 0..k {
+            while j + 1 < self.next.len() && self.weights[j] < u {
+                j += 1;
+            }
+            self.particles.push(self.next[j]);
+            u += step;
+        }
+        self.particles
+            .sort_unstable_by(|a, b| a.cost.total_cmp(&b.cost));
+    }
+
+    /// Warm-started descent: each kept point walks downhill over its neighbours.
+    fn descent_step(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit], k: usize) {
+        let starts = self.particles.len().min(4);
+        self.next.clear();
+        for i in 0..starts {
+            let mut cur = self.particles[i];
+            cur = self.eval(surfaces, fits, cur.slot, cur.sample);
+            self.next.push(cur);
+            for _ in 0..self.cfg.descent_steps {
+                let nb = surfaces[cur.slot as usize].neighbours[cur.sample as usize];
+                let mut best = cur;
+                for &s in &nb {
+                    let p = self.eval(surfaces, fits, cur.slot, s);
+                    self.next.push(p);
+                    if p.cost < best.cost {
+                        best = p;
+                    }
+                }
+                if best.sample == cur.sample {
+                    break;
+                }
+                cur = best;
+            }
+        }
+        self.particles.clear();
+        for i in 0..self.next.len() {
+            let p = self.next[i];
+            if self
+                .particles
+                .iter()
+                .any(|e| e.slot == p.slot && e.sample == p.sample)
+            {
+                continue;
+            }
+            self.keep_best(p, k);
+        }
+    }
+
+    /// The best particle, its force, and the ambiguity of the kept set.
+    fn report(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit]) -> Located {
+        let best = self.particles[0];
+        let surf = &surfaces[best.slot as usize];
+        let s = &surf.samples[best.sample as usize];
+        let pf = fits[best.slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
+        let delta = (0.1 * best.cost).max(6.0);
+        self.clusters.clear();
+        let mut spread: f64 = 0.0;
+        // clusters in the best body's frame; other bodies' points count as clusters of their own
+        let mut other_bodies = 0u32;
+        let mut seen_slot = [u16::MAX; 8];
+        for p in &self.particles {
+            if p.cost > best.cost + delta {
+                break;
+            }
+            if p.slot != best.slot {
+                if !seen_slot.contains(&p.slot) {
+                    if let Some(e) = seen_slot.iter_mut().find(|e| **e == u16::MAX) {
+                        *e = p.slot;
+                    }
+                    other_bodies += 1;
+                }
+                continue;
+            }
+            let q = surf.samples[p.sample as usize].point;
+            spread = spread.max((q - s.point).norm());
+            if self.clusters.len() < self.clusters.capacity()
+                && !self
+                    .clusters
+                    .iter()
+                    .any(|c| (c - q).norm() < CLUSTER_RADIUS)
+            {
+                self.clusters.push(q);
+            }
+        }
+        Located {
+            slot: best.slot as usize,
+            sample: best.sample as usize,
+            point: s.point,
+            force: pf.force,
+            cost: pf.cost,
+            candidates: self.clusters.len().max(1) as u32 + other_bodies,
+            spread,
+        }
+    }
+}
+
+/// Per-tick joint geometry of a model: each body's joint row `(o×a, a)` or `(a, 0)` in world
+/// axes, and the chains of bodies to the root. Built once; [`JointRows::update`] per tick.
+#[derive(Clone, Debug)]
+pub struct JointRows {
+    /// Per body: its wrench-dual row, world axes (times the mimic multiplier).
+    rows: Vec<Vector6<f64>>,
+    /// Per body: coordinate it drives.
+    coord: Vec<usize>,
+    /// Per body: the bodies from it to the root.
+    chain: Vec<Vec<usize>>,
+    /// Scratch per coordinate.
+    per_coord: Vec<Vector6<f64>>,
+}
+
+impl JointRows {
+    /// For `model`.
+    pub fn new(model: &Model) -> Self {
+        let nb = model.nbodies();
+        let mut chain = Vec::with_capacity(nb);
+        for i in 0..nb {
+            let mut c = Vec::new();
+            let mut b = Some(i);
+            while let Some(j) = b {
+                c.push(j);
+                b = model.bodies()[j].parent;
+            }
+            chain.push(c);
+        }
+        Self {
+            rows: vec![Vector6::zeros(); nb],
+            coord: model.bodies().iter().map(|b| b.coord).collect(),
+            chain,
+            per_coord: vec![Vector6::zeros(); model.dof()],
+        }
+    }
+
+    /// The bodies from `body` to the root.
+    pub fn chain(&self, body: usize) -> &[usize] {
+        &self.chain[body]
+    }
+
+    /// Recomputes the rows from the body poses of `ws` (after forward kinematics).
+    pub fn update(&mut self, model: &Model, ws: &crate::dynamics::Workspace) {
+        for (i, b) in model.bodies().iter().enumerate() {
+            let x = ws.world_from_body(i);
+            let a = x.rot * b.axis * b.multiplier;
+            self.rows[i] = match b.kind {
+                JointKind::Revolute => {
+                    let oa = x.trans.cross(&a);
+                    Vector6::new(oa.x, oa.y, oa.z, a.x, a.y, a.z)
+                }
+                JointKind::Prismatic => Vector6::new(a.x, a.y, a.z, 0.0, 0.0, 0.0),
+            };
+        }
+    }
+
+    /// The torque fit of `body` in its own frame (`rot`, `trans`: its world pose), weights
+    /// `inv_var[c]` = 1/σ_c².
+    pub fn fit(
+        &mut self,
+        body: usize,
+        rot: &Matrix3<f64>,
+        trans: &Vector3<f64>,
+        tau: &[f64],
+        inv_var: &[f64],
+    ) -> WrenchFit {
+        for r in self.per_coord.iter_mut() {
+            *r = Vector6::zeros();
+        }
+        for &j in &self.chain[body] {
+            self.per_coord[self.coord[j]] += self.rows[j];
+        }
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        let mut tt = 0.0;
+        for c in 0..tau.len() {
+            tt += inv_var[c] * tau[c] * tau[c];
+            let r = self.per_coord[c];
+            if r == Vector6::zeros() {
+                continue;
+            }
+            // world row (s_f, s_m) → body frame: a_b = Rᵀa, (o×a)_b = Rᵀ((o − t)×a)
+            //   s_f,b = Rᵀ(s_f − t × s_m), s_m,b = Rᵀ s_m
+            let sf = Vector3::new(r[0], r[1], r[2]);
+            let sm = Vector3::new(r[3], r[4], r[5]);
+            let sfb = rot.tr_mul(&(sf - trans.cross(&sm)));
+            let smb = rot.tr_mul(&sm);
+            let rb = Vector6::new(sfb.x, sfb.y, sfb.z, smb.x, smb.y, smb.z);
+            h += rb * rb.transpose() * inv_var[c];
+            g += rb * (tau[c] * inv_var[c]);
+        }
+        WrenchFit::from_blocks(&h, &g, tt)
+    }
+
+    /// `J_pᵀ f` of a point force (world axes) at `p` (world) on `body`, into `out`.
+    pub fn torques(&mut self, body: usize, p: &Vector3<f64>, f: &Vector3<f64>, out: &mut [f64]) {
+        out.fill(0.0);
+        let m = p.cross(f);
+        for &j in &self.chain[body] {
+            let r = &self.rows[j];
+            out[self.coord[j]] +=
+                r[0] * f.x + r[1] * f.y + r[2] * f.z + r[3] * m.x + r[4] * m.y + r[5] * m.z;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_fit(seed: u64) -> WrenchFit {
+        let mut x = seed;
+        let mut r = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % 10_000) as f64 / 5_000.0 - 1.0
+        };
+        let s = nalgebra::DMatrix::from_fn(7, 6, |_, _| r());
+        let tau = nalgebra::DVector::from_fn(7, |_, _| r());
+        let h = s.transpose() * &s;
+        let g = s.transpose() * &tau;
+        WrenchFit::from_blocks(
+            &Matrix6::from_iterator(h.iter().cloned()),
+            &Vector6::from_iterator(g.iter().cloned()),
+            tau.norm_squared(),
+        )
+    }
+
+    #[test]
+    fn fit_minimises_the_cost_within_the_cone() {
+        let n = Vector3::new(0.0, 0.0, 1.0);
+        for seed in 1..20u64 {
+            let w = random_fit(seed * 7919);
+            let p = Vector3::new(0.1, -0.05, 0.2);
+            let best = w.fit(&p, &n, 0.5);
+            assert!(best.force.z <= 1e-12, "pushes into the surface");
+            let ft = (best.force.x.powi(2) + best.force.y.powi(2)).sqrt();
+            assert!(ft <= 0.5 * -best.force.z + 1e-9);
+            // cost from the definition, and no feasible force on a grid does better
+            let s = skew(&p);
+            let m = w.a + w.b * s + (w.b * s).transpose() + s.transpose() * w.c * s;
+            let bv = w.gf - s * w.gm;
+            let cost = |f: &Vector3<f64>| w.tt - 2.0 * f.dot(&bv) + f.dot(&(m * f));
+            assert!((cost(&best.force) - best.cost).abs() < 1e-9 * (1.0 + best.cost));
+            let mut grid_best = f64::INFINITY;
+            for i in 0..=20 {
+                for j in 0..=20 {
+                    for k in 1..=20 {
+                        let fz = -(k as f64) * 0.1;
+                        let fx = (i as f64 / 10.0 - 1.0) * 0.5 * -fz;
+                        let fy = (j as f64 / 10.0 - 1.0) * 0.5 * -fz;
+                        let f = Vector3::new(fx, fy, fz);
+                        if (fx * fx + fy * fy).sqrt() <= 0.5 * -fz {
+                            grid_best = grid_best.min(cost(&f));
+                        }
+                    }
+                }
+            }
+            grid_best = grid_best.min(w.tt);
+            // the ray search is exact to its bracketing: allow 1 % slack
+            assert!(
+                best.cost <= grid_best + 0.01 * (w.tt - grid_best).abs() + 1e-9,
+                "seed {seed}: {} vs grid {grid_best}",
+                best.cost
+            );
+        }
+    }
+
+    #[test]
+    fn exact_force_inside_the_cone_is_recovered() {
+        // S of a generic 7-joint arm: a point force at p gives τ = S W(p) f; the fit at p finds f.
+        let w0 = random_fit(99);
+        let _ = w0;
+        let mut x = 12345u64;
+        let mut r = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % 10_000) as f64 / 5_000.0 - 1.0
+        };
+        let s = nalgebra::DMatrix::from_fn(7, 6, |_, _| r());
+        let p = Vector3::new(0.05, 0.02, -0.1);
+        let n = Vector3::new(0.0, 0.6, 0.8);
+        let f = -n * 10.0 + Vector3::new(1.0, 0.0, 0.0);
+        let m = p.cross(&f);
+        let w6 = nalgebra::DVector::from_vec(vec![f.x, f.y, f.z, m.x, m.y, m.z]);
+        let tau = &s * w6;
+        let h = s.transpose() * &s;
+        let g = s.transpose() * &tau;
+        let fit = WrenchFit::from_blocks(
+            &Matrix6::from_iterator(h.iter().cloned()),
+            &Vector6::from_iterator(g.iter().cloned()),
+            tau.norm_squared(),
+        );
+        let got = fit.fit(&p, &n, 0.5);
+        assert!((got.force - f).norm() < 1e-8, "{:?} vs {f:?}", got.force);
+        assert!(got.cost.abs() < 1e-8);
+    }
+}

@@ -1,0 +1,415 @@
+//! Collision handling from the external-torque residual, after Haddadin, De Luca &
+//! Albu-Schäffer, *Robot Collisions: A Survey on Detection, Isolation, and Identification*
+//! (IEEE T-RO 2017): per tick, from `τ̂_ext`, `q`, `q̇` only (never the simulator's truth),
+//!
+//! 1. **detect** ([`thresholds`]): a joint's residual above its contact or collision level,
+//!    levels that grow with the joint's velocity and acceleration where the data calls for it;
+//! 2. **classify**: `collision` = 1 (contact level crossed) or 2 (collision level);
+//! 3. **isolate**: the most distal body whose joints carry the residual, by a χ² test on the
+//!    normalised residual of the joints downstream of each candidate (they see no torque from a
+//!    contact upstream of them);
+//! 4. **identify** ([`localize`]): the point on that body's collision surface (or a child's) and
+//!    the force there, in the friction cone, that best explain `τ̂_ext`, filtered over time by
+//!    a contact particle filter or a warm-started descent, with a report of how many distinct
+//!    points explain the torques as well.
+//!
+//! Entry point: [`ContactPipeline::new`] then [`ContactPipeline::step`] once per sample; it
+//! allocates nothing per tick once its thresholds are known.
+
+pub mod localize;
+pub mod surface;
+pub mod thresholds;
+
+use crate::dynamics::{forward_kinematics, Workspace};
+use crate::model::Model;
+use localize::{JointRows, LocalizeConfig, Localizer, WrenchFit};
+use nalgebra::Vector3;
+use surface::LinkSurface;
+use thresholds::{CalibrateConfig, JointSeries, Thresholds};
+
+pub use localize::FilterKind;
+
+/// What the pipeline says about one sample.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ContactEstimate {
+    /// 0 none, 1 contact, 2 collision.
+    pub collision: u8,
+    /// Moving body judged touched (index into [`Model::bodies`]), `None` when no contact.
+    pub body: Option<usize>,
+    /// Contact point, world (m).
+    pub point: [f64; 3],
+    /// Force on the robot at that point, world (N).
+    pub force: [f64; 3],
+    /// `‖J_pᵀf̂ − τ̂_ext‖ / ‖τ̂_ext‖` at the estimate.
+    pub residual: f64,
+    /// Number of distinct points (2 cm apart, or on other bodies) that explain the torques as
+    /// well as the estimate: 1 when the estimate is unambiguous.
+    pub candidates: u32,
+    /// Largest distance from the estimate to a point that explains the torques as well (m).
+    pub spread: f64,
+}
+
+/// Settings of the pipeline.
+#[derive(Clone, Copy, Debug)]
+pub struct ContactConfig {
+    /// Localization settings.
+    pub localize: LocalizeConfig,
+    /// Significance of the isolation test (probability of declaring a downstream joint loaded
+    /// by noise alone).
+    pub isolation_alpha: f64,
+    /// Duration of motion used for the default thresholds when none are given (s).
+    pub default_window_s: f64,
+    /// Joint speed above which the arm counts as moving (rad/s), for the default thresholds.
+    pub moving_speed: f64,
+}
+
+impl Default for ContactConfig {
+    fn default() -> Self {
+        Self {
+            localize: LocalizeConfig::default(),
+            isolation_alpha: 1e-3,
+            default_window_s: 1.0,
+            moving_speed: 1e-2,
+        }
+    }
+}
+
+/// Thresholds being learnt from the log's first second of motion.
+#[derive(Debug)]
+struct AutoCalibration {
+    t: Vec<f64>,
+    series: Vec<JointSeries>,
+    start: Option<f64>,
+}
+
+/// Upper quantile of χ²(k) by the Wilson–Hilferty approximation (relative error below 1 % for
+/// k ≥ 1 at the tails used here), `z` the standard normal quantile.
+fn chi2_quantile(k: usize, z: f64) -> f64 {
+    if k == 0 {
+        return 0.0;
+    }
+    let k = k as f64;
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// Standard normal upper quantile for a small `alpha` (Acklam's rational approximation of the
+/// tail, good to 1e-9).
+fn normal_upper_quantile(alpha: f64) -> f64 {
+    let p = alpha.clamp(1e-300, 0.5);
+    let c = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    let d = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    let q = (-2.0 * p.ln()).sqrt();
+    -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5])
+        / ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0)
+}
+
+/// The collision-handling pipeline of one robot. See the [module docs](self).
+#[derive(Debug)]
+pub struct ContactPipeline {
+    model: Model,
+    ws: Workspace,
+    rows: JointRows,
+    cfg: ContactConfig,
+    thresholds: Option<Thresholds>,
+    auto: Option<AutoCalibration>,
+    surfaces: Vec<LinkSurface>,
+    slot_of_body: Vec<Option<u16>>,
+    /// Per body: whether each coordinate is upstream of it.
+    upstream: Vec<Vec<bool>>,
+    upstream_count: Vec<usize>,
+    children: Vec<Vec<usize>>,
+    chi2: Vec<f64>,
+    fits: Vec<WrenchFit>,
+    localizer: Localizer,
+    candidates: Vec<u16>,
+    inv_var: Vec<f64>,
+    torque: Vec<f64>,
+    prev_dq: Vec<f64>,
+    ddq: Vec<f64>,
+    prev_t: Option<f64>,
+    in_contact: bool,
+    below_for: f64,
+    out: ContactEstimate,
+    just_armed: bool,
+    auto_report: Option<thresholds::CalibrationReport>,
+}
+
+impl ContactPipeline {
+    /// A pipeline over the link surfaces `surfaces` (one per moving body that has collision
+    /// geometry), with `thresholds` (or, with `None`, thresholds learnt from the first
+    /// `default_window_s` of motion, see [`ContactPipeline::take_armed`]).
+    pub fn new(
+        model: &Model,
+        surfaces: Vec<LinkSurface>,
+        thresholds: Option<Thresholds>,
+        cfg: ContactConfig,
+    ) -> Self {
+        let n = model.dof();
+        let nb = model.nbodies();
+        let mut slot_of_body = vec![None; nb];
+        for (s, surf) in surfaces.iter().enumerate() {
+            slot_of_body[surf.body] = Some(s as u16);
+        }
+        let rows = JointRows::new(model);
+        let mut upstream = vec![vec![false; n]; nb];
+        for (b, up) in upstream.iter_mut().enumerate() {
+            for &j in rows.chain(b) {
+                up[model.bodies()[j].coord] = true;
+            }
+        }
+        let upstream_count = upstream
+            .iter()
+            .map(|u| u.iter().filter(|x| **x).count())
+            .collect();
+        let mut children = vec![Vec::new(); nb];
+        for (i, b) in model.bodies().iter().enumerate() {
+            if let Some(p) = b.parent {
+                children[p].push(i);
+            }
+        }
+        let z = normal_upper_quantile(cfg.isolation_alpha);
+        let chi2 = (0..=n).map(|k| chi2_quantile(k, z)).collect();
+        let auto = thresholds.is_none().then(|| AutoCalibration {
+            t: Vec::with_capacity(4096),
+            series: vec![JointSeries::default(); n],
+            start: None,
+        });
+        let nsurf = surfaces.len();
+        Self {
+            model: model.clone(),
+            ws: Workspace::new(model),
+            rows,
+            cfg,
+            thresholds,
+            auto,
+            surfaces,
+            slot_of_body,
+            upstream,
+            upstream_count,
+            children,
+            chi2,
+            fits: vec![WrenchFit::default(); nsurf],
+            localizer: Localizer::new(cfg.localize),
+            candidates: Vec::with_capacity(nsurf),
+            inv_var: vec![1.0; n],
+            torque: vec![0.0; n],
+            prev_dq: vec![0.0; n],
+            ddq: vec![0.0; n],
+            prev_t: None,
+            in_contact: false,
+            below_for: 0.0,
+            out: ContactEstimate::default(),
+            just_armed: false,
+            auto_report: None,
+        }
+    }
+
+    /// The thresholds in force (`None` while the default ones are still being learnt).
+    pub fn thresholds(&self) -> Option<&Thresholds> {
+        self.thresholds.as_ref()
+    }
+
+    /// The link surfaces.
+    pub fn surfaces(&self) -> &[LinkSurface] {
+        &self.surfaces
+    }
+
+    /// `Some(t)` once, on the tick the default thresholds were learnt (t: the end of their
+    /// window), with what calibration reported.
+    pub fn take_armed(&mut self) -> Option<(f64, thresholds::CalibrationReport)> {
+        if !self.just_armed {
+            return None;
+        }
+        self.just_armed = false;
+        let t = self.prev_t.unwrap_or(0.0);
+        self.auto_report.take().map(|r| (t, r))
+    }
+
+    /// One sample: time, joint positions and velocities, the estimator's `τ̂_ext`.
+    pub fn step(&mut self, t: f64, q: &[f64], dq: &[f64], tau_ext: &[f64]) -> &ContactEstimate {
+        let n = self.model.dof();
+        let dt = self.prev_t.map_or(0.0, |p| t - p);
+        let fc = self
+            .thresholds
+            .as_ref()
+            .map_or(20.0, |th| th.acceleration_filter_hz);
+        if dt > 0.0 {
+            let alpha = 1.0 - (-2.0 * std::f64::consts::PI * fc * dt).exp();
+            for j in 0..n {
+                let raw = (dq[j] - self.prev_dq[j]) / dt;
+                self.ddq[j] += alpha * (raw - self.ddq[j]);
+            }
+        }
+        self.prev_dq.copy_from_slice(dq);
+        self.prev_t = Some(t);
+        self.out = ContactEstimate::default();
+        if self.thresholds.is_none() {
+            self.learn_default(t, dq, tau_ext);
+            return &self.out;
+        }
+        let th = self.thresholds.as_ref().expect("thresholds");
+        let mut level = 0u8;
+        let mut below = true;
+        for j in 0..n {
+            let jt = &th.joint[j];
+            let r = tau_ext[j].abs();
+            if r > jt.contact.at(dq[j], self.ddq[j]) {
+                below = false;
+                level = level.max(1);
+                if r > jt.collision.at(dq[j], self.ddq[j]) {
+                    level = 2;
+                }
+            }
+            // σ of the residual: the mean absolute value of a Gaussian is 0.80 σ
+            let s = 1.2533 * jt.scale.at(dq[j], self.ddq[j]);
+            self.inv_var[j] = 1.0 / (s * s);
+        }
+        if below {
+            self.below_for += dt;
+        } else {
+            self.below_for = 0.0;
+        }
+        if level == 0 && self.in_contact && self.below_for < th.release_s {
+            level = 1;
+        }
+        self.in_contact = level > 0;
+        self.out.collision = level;
+        if level == 0 {
+            self.localizer.reset();
+            return &self.out;
+        }
+        self.isolate_and_locate(q, tau_ext);
+        &self.out
+    }
+
+    /// Isolation (χ² test on the joints downstream of each body) and localization.
+    fn isolate_and_locate(&mut self, q: &[f64], tau_ext: &[f64]) {
+        let n = self.model.dof();
+        let nb = self.model.nbodies();
+        // isolation: among the bodies whose downstream joints look like noise, the one with the
+        // fewest joints upstream (the most distal link that carries the residual)
+        let mut iso: Option<(usize, f64)> = None;
+        for b in 0..nb {
+            let mut stat = 0.0;
+            let mut dof_down = 0;
+            for c in 0..n {
+                if !self.upstream[b][c] {
+                    stat += tau_ext[c] * tau_ext[c] * self.inv_var[c];
+                    dof_down += 1;
+                }
+            }
+            if stat > self.chi2[dof_down] {
+                continue;
+            }
+            let better = match iso {
+                None => true,
+                Some((i, s)) => {
+                    self.upstream_count[b] < self.upstream_count[i]
+                        || (self.upstream_count[b] == self.upstream_count[i] && stat < s)
+                }
+            };
+            if better {
+                iso = Some((b, stat));
+            }
+        }
+        let Some((iso_body, _)) = iso else {
+            return;
+        };
+        // candidates: the isolated body and its children (a force whose line passes near a
+        // child's joint axis leaves that joint's torque in the noise)
+        forward_kinematics(&self.model, &mut self.ws, q);
+        self.rows.update(&self.model, &self.ws);
+        self.candidates.clear();
+        let push = |b: usize, this: &mut Self| {
+            if let Some(s) = this.slot_of_body[b] {
+                let x = *this.ws.world_from_body(b);
+                this.fits[s as usize] = this.rows.fit(b, &x.rot, &x.trans, tau_ext, &this.inv_var);
+                this.candidates.push(s);
+            }
+        };
+        push(iso_body, self);
+        for k in 0..self.children[iso_body].len() {
+            let c = self.children[iso_body][k];
+            push(c, self);
+        }
+        let Some(loc) = self
+            .localizer
+            .update(&self.surfaces, &self.fits, &self.candidates)
+        else {
+            self.out.body = Some(iso_body);
+            return;
+        };
+        let body = self.surfaces[loc.slot].body;
+        let x = *self.ws.world_from_body(body);
+        let p: Vector3<f64> = x.rot * loc.point + x.trans;
+        let f: Vector3<f64> = x.rot * loc.force;
+        self.rows.torques(body, &p, &f, &mut self.torque);
+        let mut num = 0.0;
+        let mut den = 0.0;
+        for j in 0..n {
+            num += (self.torque[j] - tau_ext[j]).powi(2);
+            den += tau_ext[j].powi(2);
+        }
+        self.out.body = Some(body);
+        self.out.point = [p.x, p.y, p.z];
+        self.out.force = [f.x, f.y, f.z];
+        self.out.residual = if den > 0.0 { (num / den).sqrt() } else { 0.0 };
+        self.out.candidates = loc.candidates;
+        self.out.spread = loc.spread;
+    }
+
+    /// Collects the first `default_window_s` of motion, then calibrates on it.
+    fn learn_default(&mut self, t: f64, dq: &[f64], tau_ext: &[f64]) {
+        let moving_speed = self.cfg.moving_speed;
+        let window = self.cfg.default_window_s;
+        let Some(auto) = self.auto.as_mut() else {
+            return;
+        };
+        if auto.start.is_none() {
+            if dq.iter().any(|v| v.abs() > moving_speed) {
+                auto.start = Some(t);
+            } else {
+                return;
+            }
+        }
+        auto.t.push(t);
+        for (j, s) in auto.series.iter_mut().enumerate() {
+            s.residual.push(tau_ext[j].abs());
+            s.velocity.push(dq[j].abs());
+            s.acceleration.push(self.ddq[j].abs());
+        }
+        if t - auto.start.unwrap_or(t) >= window {
+            let names = self.model.coord_names();
+            match thresholds::calibrate(
+                &names,
+                &auto.t,
+                &auto.series,
+                &CalibrateConfig::default(),
+                None,
+            ) {
+                Ok((th, report)) => {
+                    self.thresholds = Some(th);
+                    self.auto_report = Some(report);
+                    self.just_armed = true;
+                    self.auto = None;
+                }
+                Err(_) => {
+                    // too few samples in the window (a sparse log): keep collecting
+                }
+            }
+        }
+    }
+}
