@@ -3,7 +3,7 @@
 use super::rnea::{rnea, Terms};
 use super::{
     articulated_times_s, check_len, expand, friction_of, mass_matrix, s_dot, update_local_poses,
-    ArticulatedInertia, Workspace,
+    velocity_step, ArticulatedInertia, Workspace,
 };
 use crate::model::Model;
 use crate::spatial::{skew, Force, Motion, SpatialInertia, Transform};
@@ -81,10 +81,7 @@ pub fn forward_dynamics(
     update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
-        let s = b.subspace();
-        let vj = s.scale(ws.qdb[i]);
-        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
+        let (v, vj) = velocity_step(ws, i, b);
         ws.v[i] = v;
         ws.c[i] = v.cross_motion(&vj);
         ws.ia[i] = ArticulatedInertia::from_rigid(&b.inertia);

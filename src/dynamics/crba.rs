@@ -1,8 +1,10 @@
 //! Composite-rigid-body algorithm: the joint-space mass matrix; energies.
 
-use super::{check_len, expand, update_local_poses, update_poses, AlignedPose, Workspace};
+use super::{
+    check_len, expand, update_local_poses, update_poses, velocity_step, AlignedPose, Workspace,
+};
 use crate::model::{AlignedBody, AxisKind, JointKind, Model};
-use crate::spatial::{Motion, SpatialInertia};
+use crate::spatial::SpatialInertia;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 type V3 = [f64; 3];
@@ -185,10 +187,7 @@ pub fn kinetic_energy(model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64]) 
     expand(model, qd, &mut ws.qdb);
     let mut t = 0.0;
     for (i, b) in model.bodies.iter().enumerate() {
-        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
-        ws.v[i] = ws.xp[i]
-            .inv_act_motion(&vp)
-            .add(&b.subspace().scale(ws.qdb[i]));
+        ws.v[i] = velocity_step(ws, i, b).0;
         t += 0.5 * ws.v[i].dot(&b.inertia.mul_motion(&ws.v[i]));
     }
     for (k, c) in model.coords.iter().enumerate() {

@@ -1,6 +1,6 @@
 //! Forward kinematics, frame poses and frame Jacobians.
 
-use super::{check_len, expand, update_poses, Workspace};
+use super::{check_len, expand, update_poses, velocity_step, Workspace};
 use crate::model::{AxisKind, JointKind, Model};
 use crate::spatial::{Motion, Transform};
 use nalgebra::{DMatrix, Vector3};
@@ -109,10 +109,7 @@ pub fn frame_velocity(
 fn body_velocities(model: &Model, ws: &mut Workspace, qd: &[f64]) {
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
-        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
-        ws.v[i] = ws.xp[i]
-            .inv_act_motion(&vp)
-            .add(&b.subspace().scale(ws.qdb[i]));
+        ws.v[i] = velocity_step(ws, i, b).0;
     }
 }
 
@@ -130,12 +127,8 @@ pub fn frame_jdot_qd(
     update_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
-        let vj = b.subspace().scale(ws.qdb[i]);
-        let (vp, ap) = match b.parent {
-            Some(p) => (ws.v[p], ws.a[p]),
-            None => (Motion::ZERO, Motion::ZERO),
-        };
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
+        let (v, vj) = velocity_step(ws, i, b);
+        let ap = b.parent.map(|p| ws.a[p]).unwrap_or(Motion::ZERO);
         ws.a[i] = ws.xp[i].inv_act_motion(&ap).add(&v.cross_motion(&vj));
         ws.v[i] = v;
     }

@@ -99,13 +99,11 @@ pub(crate) struct ArticulatedInertia {
     pub i: Matrix3<f64>,
 }
 
-/// What a body's regressor rows need (body axes): angular velocity `w`, linear velocity `vl`,
-/// angular acceleration `dw`, and `alpha = a.lin + w × v.lin` (the classical acceleration of the
-/// origin).
+/// What a body's torque-regressor rows need (body axes): angular velocity `w`, angular
+/// acceleration `dw`, and `alpha = a.lin + w × v.lin` (the classical acceleration of the origin).
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct BodyKin {
     pub w: Vector3<f64>,
-    pub vl: Vector3<f64>,
     pub dw: Vector3<f64>,
     pub alpha: Vector3<f64>,
 }
@@ -177,7 +175,7 @@ pub struct Workspace {
     pub(crate) d: Vec<f64>,
     pub(crate) uu: Vec<f64>,
     pub(crate) c: Vec<Motion>,
-    /// Per body: gravity in body axes.
+    /// Per body: gravity in body axes (the momentum passes carry it down the tree).
     pub(crate) gb: Vec<Vector3<f64>>,
     /// Regressor scratch: per body its kinematics, a joint axis (and its rate) carried out to it,
     /// and which joint's axis that is.
@@ -336,27 +334,35 @@ pub(crate) fn expand(model: &Model, src: &[f64], dst: &mut [f64]) {
     }
 }
 
+/// The velocity step of every forward pass: body `i`'s spatial velocity from its parent's (zero
+/// for a root), `v = Xup·v_parent + S·q̇`, with the per-body joint rates already in `ws.qdb` and the
+/// parents' velocities in `ws.v`. Returns `(v, S·q̇)`: the joint's own velocity is what the
+/// acceleration's velocity-product term `v ×ₘ S·q̇` needs.
+#[inline(always)]
+pub(crate) fn velocity_step(ws: &Workspace, i: usize, b: &Body) -> (Motion, Motion) {
+    let vj = b.subspace().scale(ws.qdb[i]);
+    let v = match b.parent {
+        Some(p) => ws.xp[i].inv_act_motion(&ws.v[p]).add(&vj),
+        None => vj,
+    };
+    (v, vj)
+}
+
 /// One step of the forward (Newton–Euler) pass: body `i`'s velocity and acceleration from its
 /// parent's (`a_root` for a root body: `−g` when gravity is in force), with the per-body joint
 /// rates already in `ws.qdb`, `ws.qddb`:
-/// `v = Xup·v_p + S q̇`, `a = Xup·a_p + S q̈ + v ×ₘ S q̇`. Shared by RNEA and the regressor.
+/// `v = Xup·v_p + S q̇` ([`velocity_step`]), `a = Xup·a_p + S q̈ + v ×ₘ S q̇`. Shared by RNEA and
+/// the regressor.
 #[inline]
-pub(crate) fn propagate(
-    ws: &Workspace,
-    i: usize,
-    b: &crate::model::Body,
-    a_root: &Motion,
-) -> (Motion, Motion) {
-    let s = b.subspace();
-    let vj = s.scale(ws.qdb[i]);
-    let (vp, ap) = match b.parent {
-        Some(p) => (ws.v[p], ws.a[p]),
-        None => (Motion::ZERO, *a_root),
+pub(crate) fn propagate(ws: &Workspace, i: usize, b: &Body, a_root: &Motion) -> (Motion, Motion) {
+    let (v, vj) = velocity_step(ws, i, b);
+    let ap = match b.parent {
+        Some(p) => ws.a[p],
+        None => *a_root,
     };
-    let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
     let a = ws.xp[i]
         .inv_act_motion(&ap)
-        .add(&s.scale(ws.qddb[i]))
+        .add(&b.subspace().scale(ws.qddb[i]))
         .add(&v.cross_motion(&vj));
     (v, a)
 }

@@ -16,7 +16,10 @@
 //! is on, then `ia` per coordinate with armature.
 
 use super::params::ParamMap;
-use super::{check_len, coulomb_sign, expand, propagate, update_local_poses, BodyKin, Workspace};
+use super::{
+    check_len, coulomb_sign, expand, propagate, update_local_poses, velocity_step, BodyKin,
+    Workspace,
+};
 use crate::model::Model;
 use crate::spatial::{Force, Motion, SpatialInertia, PARAMS_PER_BODY};
 use nalgebra::{DMatrix, Vector3};
@@ -56,17 +59,18 @@ fn dynamics_row(u: &Motion, k: &BodyKin, out: &mut [f64; PARAMS_PER_BODY]) {
 }
 
 /// `u · f_k` and `u' · f_k + u · g_k` for the body's 10 momentum wrenches `f_k = ∂(I·v)/∂π_k`
-/// and gravity wrenches `g_k = ∂(I·(g, 0))/∂π_k` (g in body axes): rows of `Y_p` and `Y_β`.
+/// and gravity wrenches `g_k = ∂(I·(g, 0))/∂π_k` (`v` the body's velocity, `g` gravity in its
+/// axes): rows of `Y_p` and `Y_β`.
 #[inline]
 fn momentum_rows(
     u: &Motion,
     ud: &Motion,
-    w: &Vector3<f64>,
-    vl: &Vector3<f64>,
+    v: &Motion,
     g: &Vector3<f64>,
     yp: &mut [f64; PARAMS_PER_BODY],
     yb: &mut [f64; PARAMS_PER_BODY],
 ) {
+    let (w, vl) = (&v.ang, &v.lin);
     yp[0] = u.lin.dot(vl);
     yb[0] = ud.lin.dot(vl) + u.lin.dot(g);
     let hp = u.lin.cross(w) + vl.cross(&u.ang);
@@ -131,7 +135,6 @@ pub fn torque_regressor(
         ws.a[i] = a;
         ws.kin[i] = BodyKin {
             w: v.ang,
-            vl: v.lin,
             dw: a.ang,
             alpha: a.lin + v.ang.cross(&v.lin),
         };
@@ -168,27 +171,16 @@ pub fn torque_regressor(
     joint_columns(model, qd, Some(qdd), 1.0, y);
 }
 
-/// The velocity pass of the momentum form: per body `w`, `vl` and the gravity (body axes, in
-/// `kin[i].alpha`) and velocity `v` (in `ws.v`).
+/// The velocity pass of the momentum form: per body its velocity (`ws.v`) and gravity in its
+/// axes (`ws.gb`).
 fn momentum_pass(model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64]) {
     update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
-        let vj = b.subspace().scale(ws.qdb[i]);
-        let (vp, gp) = match b.parent {
-            Some(p) => (ws.v[p], ws.kin[p].alpha),
-            None => (Motion::ZERO, model.gravity),
-        };
-        let v = ws.xp[i].inv_act_motion(&vp).add(&vj);
-        ws.v[i] = v;
+        ws.v[i] = velocity_step(ws, i, b).0;
         // gravity in body axes, carried down the tree (no world poses needed)
-        let g = ws.xp[i].rot.tr_mul(&gp);
-        ws.kin[i] = BodyKin {
-            w: v.ang,
-            vl: v.lin,
-            dw: Vector3::zeros(),
-            alpha: g,
-        };
+        let gp = b.parent.map(|p| ws.gb[p]).unwrap_or(model.gravity);
+        ws.gb[i] = ws.xp[i].rot.tr_mul(&gp);
     }
 }
 
@@ -278,11 +270,8 @@ pub fn momentum_regressors(
     let (yps, ybs) = (yp.as_mut_slice(), ybeta.as_mut_slice());
     let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
     for_each_support_pair(model, ws, |j, k, ws| {
-        let (bj, kin) = (&model.bodies[j], &ws.kin[k]);
-        // kin.alpha holds the body's gravity (body axes) in the momentum pass
-        momentum_rows(
-            &ws.sm[k], &ws.sm2[k], &kin.w, &kin.vl, &kin.alpha, &mut rp, &mut rb,
-        );
+        let bj = &model.bodies[j];
+        momentum_rows(&ws.sm[k], &ws.sm2[k], &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
         let base = PARAMS_PER_BODY * k * n + bj.coord;
         for c in 0..PARAMS_PER_BODY {
             yps[base + c * n] += bj.multiplier * rp[c];
@@ -504,7 +493,7 @@ impl MappedMomentumRegressors {
                 continue;
             }
             let v = &ws.v[k];
-            let gk = Motion::new(ws.kin[k].alpha, Vector3::zeros());
+            let gk = Motion::new(ws.gb[k], Vector3::zeros());
             for p in s..e {
                 let inertia = &self.parts[p].1;
                 self.h[p] = inertia.mul_motion(v);
@@ -526,8 +515,7 @@ impl MappedMomentumRegressors {
             let (start, end) = ranges[k];
             let rows = by_rows[k];
             if rows {
-                let kin = &ws.kin[k];
-                momentum_rows(s, sd, &kin.w, &kin.vl, &kin.alpha, &mut rp, &mut rb);
+                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
             }
             for p in start..end {
                 let (vp, vb) = if rows {

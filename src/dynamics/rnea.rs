@@ -1,6 +1,8 @@
 //! Recursive Newton–Euler inverse dynamics and the torques derived from it.
 
-use super::{check_len, expand, friction_of, propagate, s_dot, update_local_poses, Workspace};
+use super::{
+    check_len, expand, friction_of, propagate, s_dot, update_local_poses, velocity_step, Workspace,
+};
 use crate::model::Model;
 use crate::spatial::{Force, Motion};
 use nalgebra::Vector3;
@@ -209,9 +211,7 @@ pub fn momentum_and_beta(
     update_local_poses(model, ws, q);
     expand(model, qd, &mut ws.qdb);
     for (i, b) in model.bodies.iter().enumerate() {
-        let vj = b.subspace().scale(ws.qdb[i]);
-        let vp = b.parent.map(|p| ws.v[p]).unwrap_or(Motion::ZERO);
-        ws.v[i] = ws.xp[i].inv_act_motion(&vp).add(&vj);
+        ws.v[i] = velocity_step(ws, i, b).0;
         // momentum in f, gravity wrench (gravity in body axes) in pa
         ws.f[i] = b.inertia.mul_motion(&ws.v[i]);
         // gravity in body axes, carried down the tree (no world poses needed)
