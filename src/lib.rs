@@ -32,6 +32,7 @@ pub mod contact;
 pub mod control;
 pub mod dynamics;
 pub mod error;
+pub mod geometry;
 pub mod io;
 pub mod model;
 pub mod observer;

@@ -9,6 +9,7 @@ mod common_sim;
 
 mod bad_input;
 mod cli_estimate;
+mod cli_geometry;
 mod cli_model;
 mod cli_simulate;
 mod data_safety;

@@ -2,7 +2,8 @@
 
 use super::{print_json, CliResult, ModelArgs};
 use crate::dynamics::params::{base_parameter_counts, ParamMap};
-use crate::model::{JointKind, Model};
+use crate::geometry::PackagePaths;
+use crate::model::{Collision, CollisionGeometry, JointKind, Model};
 use clap::Args;
 use serde_json::json;
 
@@ -27,6 +28,86 @@ fn joint_type(model: &Model, k: usize) -> &'static str {
         (JointKind::Prismatic, _) => "prismatic",
         (JointKind::Revolute, true) => "continuous",
         (JointKind::Revolute, false) => "revolute",
+    }
+}
+
+/// One `<collision>` as `inspect` shows it: as written, and for a mesh the file it resolves to
+/// and whether that file is there (listing never fails on a missing mesh: geometry does).
+struct CollisionListing<'a> {
+    c: &'a Collision,
+    xyz: [f64; 3],
+    rpy: [f64; 3],
+    /// Mesh: resolved path, or why it did not resolve; and whether the file exists.
+    mesh: Option<(Result<String, String>, bool)>,
+}
+
+impl<'a> CollisionListing<'a> {
+    fn new(model: &Model, c: &'a Collision, packages: &PackagePaths) -> Self {
+        let (r, p, y) = c.origin.rotation().euler_angles();
+        let mesh = match &c.geometry {
+            CollisionGeometry::Mesh { filename, .. } => {
+                let dir = std::path::Path::new(&model.file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new(""));
+                let path = packages.resolve(filename, dir);
+                let found = path.as_ref().is_ok_and(|p| p.is_file());
+                Some((path.map(|p| p.display().to_string()), found))
+            }
+            _ => None,
+        };
+        Self {
+            c,
+            xyz: c.origin.trans.into(),
+            rpy: [r, p, y],
+            mesh,
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let mut v = json!({
+            "name": self.c.name,
+            "type": self.c.geometry.kind(),
+            "xyz": self.xyz,
+            "rpy": self.rpy,
+            "line": self.c.line,
+        });
+        match &self.c.geometry {
+            CollisionGeometry::Box { size } => v["size"] = json!([size.x, size.y, size.z]),
+            CollisionGeometry::Cylinder { radius, length } => {
+                v["radius"] = json!(radius);
+                v["length"] = json!(length);
+            }
+            CollisionGeometry::Sphere { radius } => v["radius"] = json!(radius),
+            CollisionGeometry::Mesh { filename, scale } => {
+                v["filename"] = json!(filename);
+                v["scale"] = json!([scale.x, scale.y, scale.z]);
+            }
+        }
+        if let Some((path, found)) = &self.mesh {
+            match path {
+                Ok(p) => v["path"] = json!(p),
+                Err(e) => v["unresolved"] = json!(e),
+            }
+            v["found"] = json!(found);
+        }
+        v
+    }
+
+    fn line(&self) -> String {
+        let [x, y, z] = self.xyz;
+        let [r, p, w] = self.rpy;
+        let mut s = format!(
+            "{} {} at xyz [{x}, {y}, {z}] rpy [{r}, {p}, {w}]",
+            self.c.geometry.kind(),
+            self.c.geometry.describe()
+        );
+        match &self.mesh {
+            Some((Ok(path), true)) => s += &format!(" ({path})"),
+            Some((Ok(path), false)) => s += &format!(" (missing: {path})"),
+            Some((Err(e), _)) => s += &format!(" (unresolved: {e})"),
+            None => {}
+        }
+        s
     }
 }
 
@@ -60,10 +141,25 @@ pub fn run(a: &InspectArgs) -> CliResult {
             "armature": if is_leader { json!(c.armature) } else { serde_json::Value::Null },
         }));
     }
+    let packages = a.model.package_paths()?;
+    let shapes: Vec<Vec<CollisionListing>> = model
+        .links
+        .iter()
+        .map(|l| {
+            l.collisions
+                .iter()
+                .map(|c| CollisionListing::new(&model, c, &packages))
+                .collect()
+        })
+        .collect();
     let links: Vec<_> = model
         .links
         .iter()
-        .map(|l| json!({"name": l.name, "mass": l.mass, "com": [l.com.x, l.com.y, l.com.z]}))
+        .zip(&shapes)
+        .map(|(l, s)| {
+            json!({"name": l.name, "mass": l.mass, "com": [l.com.x, l.com.y, l.com.z],
+            "collisions": s.iter().map(CollisionListing::json).collect::<Vec<_>>()})
+        })
         .collect();
     if a.json {
         let frames: Vec<_> = model.frames.iter().map(|f| f.name.clone()).collect();
@@ -136,6 +232,14 @@ pub fn run(a: &InspectArgs) -> CliResult {
             "    {}: mass {:.6} kg, COM [{:.6}, {:.6}, {:.6}] m",
             b.name, b.inertia.mass, c.x, c.y, c.z
         );
+    }
+    if shapes.iter().any(|s| !s.is_empty()) {
+        let _ = writeln!(out, "  collision shapes (link frame):");
+        for (l, s) in model.links.iter().zip(&shapes) {
+            for c in s {
+                let _ = writeln!(out, "    {}: {}", l.name, c.line());
+            }
+        }
     }
     let _ = writeln!(
         out,

@@ -92,6 +92,10 @@ pub struct ModelArgs {
     /// Treat non-physical inertias as errors instead of warnings.
     #[arg(long)]
     pub strict: bool,
+    /// Where `package://NAME/...` mesh URIs point (repeatable); `ROS_PACKAGE_PATH` is searched
+    /// after these.
+    #[arg(long = "package-path", value_name = "NAME=DIR")]
+    pub package_path: Vec<String>,
 }
 
 impl ModelArgs {
@@ -126,6 +130,26 @@ impl ModelArgs {
             opts.gravity = Vector3::new(v[0], v[1], v[2]);
         }
         Ok(opts)
+    }
+
+    /// Where `package://` URIs point: the `--package-path` pairs, then `ROS_PACKAGE_PATH`.
+    pub fn package_paths(&self) -> Result<crate::geometry::PackagePaths, CliError> {
+        let mut named = Vec::new();
+        for p in &self.package_path {
+            match p.split_once('=') {
+                Some((name, dir)) if !name.trim().is_empty() && !dir.trim().is_empty() => named
+                    .push((
+                        name.trim().to_string(),
+                        std::path::PathBuf::from(dir.trim()),
+                    )),
+                _ => {
+                    return Err(CliError::Input(format!(
+                        "--package-path {p}: expected NAME=DIR"
+                    )))
+                }
+            }
+        }
+        Ok(crate::geometry::PackagePaths::from_env(named))
     }
 
     /// Loads the model at `path` with these options, printing its warnings on stderr.

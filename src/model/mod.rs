@@ -28,10 +28,12 @@
 //! ```
 
 mod aligned;
+mod collision;
 mod urdf;
 
 pub(crate) use aligned::AlignedBody;
 
+pub use collision::{Collision, CollisionGeometry};
 pub use urdf::BuildOptions;
 
 use crate::error::{ModelError, UnknownName};
@@ -152,6 +154,8 @@ pub struct LinkInfo {
     pub mass: f64,
     /// Centre of mass in the link frame.
     pub com: Vector3<f64>,
+    /// Its `<collision>` elements, in file order (poses in the link frame).
+    pub collisions: Vec<Collision>,
 }
 
 /// The immutable robot model. See the [module docs](self).

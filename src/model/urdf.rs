@@ -14,7 +14,9 @@
 //! # What is read
 //! - `<robot name version>` (version 1.1 adds `<origin quat_xyzw>`, 1.2 makes omitted limits
 //!   unlimited, as urdfdom does);
-//! - `<link name>` with `<inertial>` (`<origin>`, `<mass value>`, `<inertia ixx … izz>`);
+//! - `<link name>` with `<inertial>` (`<origin>`, `<mass value>`, `<inertia ixx … izz>`) and
+//!   `<collision>` (`<origin>`, `<geometry>` with one `<box size>`, `<cylinder radius length>`,
+//!   `<sphere radius>` or `<mesh filename scale>`; recorded as written, see [`Collision`]);
 //! - `<joint name type>` of type `revolute`, `continuous`, `prismatic` or `fixed`, with `<origin>`,
 //!   `<parent link>`, `<child link>`, `<axis xyz>` (default `1 0 0`, normalised), `<limit lower
 //!   upper>`, `<dynamics damping friction>` (the model's `fv`, `fc`), `<mimic joint multiplier
@@ -27,12 +29,14 @@
 //! dynamics can overflow.
 //!
 //! # What is ignored
-//! `<visual>`, `<collision>` and `<material>` (checked for well-formed numbers only), `<gazebo>`,
+//! `<visual>` and `<material>` (checked for well-formed numbers only), `<gazebo>`,
 //! `<safety_controller>`, `<calibration>`, `<limit effort velocity>`, and elements of other
 //! namespaces other than the Drake extensions above. A `drake:joint` (Drake's planar/ball joints)
 //! is refused as unsupported, never ignored.
 
-use super::{AxisKind, Body, Coordinate, Frame, JointKind, LinkInfo, Model};
+use super::{
+    AxisKind, Body, Collision, CollisionGeometry, Coordinate, Frame, JointKind, LinkInfo, Model,
+};
 use crate::error::ModelError;
 use crate::spatial::{SpatialInertia, Transform};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -351,6 +355,7 @@ struct RawInertial {
 struct RawLink {
     name: String,
     inertial: Option<RawInertial>,
+    collisions: Vec<Collision>,
 }
 
 struct RawMimic {
@@ -464,7 +469,119 @@ fn read_link(
             })
         }
     };
-    Ok(RawLink { name, inertial })
+    let mut collisions = Vec::new();
+    for c in node
+        .children()
+        .filter(|c| c.is_element() && c.tag_name().name() == "collision")
+    {
+        if let Some(col) = read_collision(ctx, c, version, w)? {
+            collisions.push(col);
+        }
+    }
+    Ok(RawLink {
+        name,
+        inertial,
+        collisions,
+    })
+}
+
+/// One `<collision>`: its origin and the one shape in its `<geometry>`. A shape URDF does not
+/// define (e.g. `<capsule>`, a urdfdom extension) is skipped with a warning.
+fn read_collision(
+    ctx: &Ctx,
+    node: Node,
+    version: (u32, u32),
+    w: &mut Vec<String>,
+) -> Result<Option<Collision>, ModelError> {
+    let origin = ctx.pose(ctx.child(node, "origin")?, version, w)?;
+    let geometry = ctx.required_child(node, "geometry")?;
+    let mut shapes = geometry.children().filter(|c| c.is_element());
+    let Some(shape) = shapes.next() else {
+        return Err(ModelError::MissingElement {
+            file: ctx.file.into(),
+            element: ctx.describe(geometry),
+            child: "box|cylinder|sphere|mesh".into(),
+        });
+    };
+    if let Some(second) = shapes.next() {
+        return Err(ModelError::DuplicateElement {
+            file: ctx.file.into(),
+            element: ctx.describe(geometry),
+            child: second.tag_name().name().into(),
+            line: ctx.line(second),
+        });
+    }
+    let positive = |attr: &str| -> Result<f64, ModelError> {
+        let v = ctx.required_number(shape, attr)?;
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(ModelError::BadNumber {
+                file: ctx.file.into(),
+                element: ctx.describe(shape),
+                attribute: attr.into(),
+                value: shape.attribute(attr).unwrap_or("").into(),
+                expected: "a positive number".into(),
+            })
+        }
+    };
+    let geometry = match shape.tag_name().name() {
+        "box" => {
+            let size = ctx
+                .vec3(shape, "size")?
+                .ok_or_else(|| ctx.missing_attribute(shape, "size"))?;
+            if size.iter().any(|&v| v <= 0.0) {
+                return Err(ModelError::BadNumber {
+                    file: ctx.file.into(),
+                    element: ctx.describe(shape),
+                    attribute: "size".into(),
+                    value: shape.attribute("size").unwrap_or("").into(),
+                    expected: "3 positive numbers separated by spaces".into(),
+                });
+            }
+            CollisionGeometry::Box { size }
+        }
+        "cylinder" => CollisionGeometry::Cylinder {
+            radius: positive("radius")?,
+            length: positive("length")?,
+        },
+        "sphere" => CollisionGeometry::Sphere {
+            radius: positive("radius")?,
+        },
+        "mesh" => {
+            let filename = match shape.attribute("filename").map(str::trim) {
+                Some(f) if !f.is_empty() => f.to_string(),
+                _ => return Err(ctx.missing_attribute(shape, "filename")),
+            };
+            let scale = ctx
+                .vec3(shape, "scale")?
+                .unwrap_or_else(|| Vector3::new(1.0, 1.0, 1.0));
+            if scale.iter().any(|&v| v == 0.0) {
+                return Err(ModelError::BadNumber {
+                    file: ctx.file.into(),
+                    element: ctx.describe(shape),
+                    attribute: "scale".into(),
+                    value: shape.attribute("scale").unwrap_or("").into(),
+                    expected: "3 non-zero numbers separated by spaces".into(),
+                });
+            }
+            CollisionGeometry::Mesh { filename, scale }
+        }
+        other => {
+            w.push(format!(
+                "{}: {}: <{other}> is not a URDF collision shape: ignored",
+                ctx.file,
+                ctx.describe(shape)
+            ));
+            return Ok(None);
+        }
+    };
+    Ok(Some(Collision {
+        name: node.attribute("name").map(str::to_string),
+        origin,
+        geometry,
+        line: ctx.line(node),
+    }))
 }
 
 /// `value` of a Drake extension element (`drake:rotor_inertia value=..`) among `node`'s children.
@@ -1004,6 +1121,7 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
             name: l.name.clone(),
             mass,
             com,
+            collisions: l.collisions.clone(),
         });
         link_inertia.push(inertia);
     }
