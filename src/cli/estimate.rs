@@ -100,13 +100,24 @@ pub struct EstimateArgs {
     /// t ≥ T: in free motion, the estimator's error.
     #[arg(long, value_name = "T", allow_hyphen_values = true)]
     pub rms_from: Option<f64>,
+    /// Collision handling: adds the columns `collision` (0/1/2), `contact_link`, `contact.x/y/z`,
+    /// `contact_fx/fy/fz`, `contact_residual`, `contact_candidates`, `contact_spread`.
+    #[arg(long)]
+    pub contacts: bool,
+    /// Thresholds of `--contacts` (written by `calibrate`); default: learnt from the log's
+    /// first second of motion.
+    #[arg(long, value_name = "FILE", requires = "contacts")]
+    pub thresholds: Option<String>,
+    /// Temporal filter of the contact localization.
+    #[arg(long, value_enum, requires = "contacts")]
+    pub contact_filter: Option<super::contacts::ContactFilterArg>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
 
 /// Reads `--config FILE`: its `[estimator]` table (or, without one, the whole file) as an
 /// [`EstimatorConfig`].
-fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliError> {
+pub(super) fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| CliError::Input(format!("{path}: cannot read: {e}")))?;
     let table: toml::Table = text
@@ -334,15 +345,26 @@ pub fn run(a: &EstimateArgs) -> CliResult {
         None => model,
     };
     let mut est = Estimator::new(&model, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
+    let mut contacts = match a.contacts {
+        true => Some(super::contacts::ContactRun::new(
+            &model,
+            &a.urdf,
+            &a.model,
+            a.thresholds.as_deref(),
+            a.contact_filter,
+            cfg.cutoff_hz,
+        )?),
+        false => None,
+    };
     let joints = model.coord_names();
     if a.log == "-" {
         let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
             .map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, true)
+        run_loop(a, &mut est, &cfg, reader, true, contacts.as_mut())
     } else {
         let reader =
             JointLogReader::open(std::path::Path::new(&a.log), &joints).map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, false)
+        run_loop(a, &mut est, &cfg, reader, false, contacts.as_mut())
     }
 }
 
@@ -379,6 +401,7 @@ fn run_loop<R: Read>(
     cfg: &EstimatorConfig,
     mut reader: JointLogReader<R>,
     streaming: bool,
+    mut contacts: Option<&mut super::contacts::ContactRun>,
 ) -> CliResult {
     let out_name = a.out.as_deref().unwrap_or("<stdout>").to_string();
     let mut sink = match &a.out {
@@ -395,7 +418,13 @@ fn run_loop<R: Read>(
     let mut rec = Record::default();
     let result = (|| -> Result<(), WriteEnd> {
         let w = sink.writer();
-        w.write_all(header(est, wrench).as_bytes())
+        let mut head = header(est, wrench);
+        if let Some(c) = &contacts {
+            head.pop();
+            head.push_str(c.header());
+            head.push('\n');
+        }
+        w.write_all(head.as_bytes())
             .map_err(|e| write_err(e, &out_name))?;
         if streaming {
             w.flush().map_err(|e| write_err(e, &out_name))?;
@@ -427,7 +456,7 @@ fn run_loop<R: Read>(
             for v in e.tau_ext.iter().chain(e.theta.iter()) {
                 let _ = write!(line, ",{}", RoundTrip(*v));
             }
-            let _ = writeln!(
+            let _ = write!(
                 line,
                 ",{},{},{},{}",
                 RoundTrip(e.sigma_min),
@@ -435,6 +464,16 @@ fn run_loop<R: Read>(
                 u8::from(e.learning),
                 RoundTrip(e.cutoff_hz)
             );
+            if let Some(c) = contacts.as_deref_mut() {
+                c.row(
+                    &mut line,
+                    e.t,
+                    sample.q.as_slice(),
+                    dq,
+                    e.tau_ext.as_slice(),
+                );
+            }
+            line.push('\n');
             w.write_all(line.as_bytes())
                 .map_err(|e| write_err(e, &out_name))?;
             if streaming {

@@ -6,6 +6,8 @@
 //! row or column at fault), 1 anything else.
 
 mod bench;
+mod calibrate;
+mod contacts;
 mod estimate;
 mod eval;
 mod identify;
@@ -69,6 +71,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Estimate external torques and forces from a joint log (CSV), causally.
     Estimate(estimate::EstimateArgs),
+    /// Contact and collision thresholds per joint from a contact-free log (TOML).
+    Calibrate(calibrate::CalibrateArgs),
     /// Fit masses, friction or base parameters to a contact-free window of a joint log.
     Identify(identify::IdentifyArgs),
     /// Run a scenario (the paper's Figs. 6-9 by default) and write logs, summary and plots.
@@ -248,6 +252,7 @@ pub fn main() -> ExitCode {
         Command::Eval(a) => eval::run(&a),
         Command::Estimate(a) => estimate::run(&a),
         Command::Identify(a) => identify::run(&a),
+        Command::Calibrate(a) => calibrate::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Bench(a) => bench::run(&a),
     };

@@ -74,6 +74,52 @@ impl Default for ContactConfig {
     }
 }
 
+/// `|q̈|` as the thresholds read it: the backward difference of `q̇`, low-passed (first order,
+/// exact discretisation for any step) at the thresholds' `acceleration_filter_hz`. `calibrate`
+/// and `estimate --contacts` both use this one filter, so that levels fitted on it mean the
+/// same thing when applied.
+#[derive(Clone, Debug)]
+pub struct AccelerationFilter {
+    cutoff_hz: f64,
+    prev_dq: Vec<f64>,
+    prev_t: Option<f64>,
+    ddq: Vec<f64>,
+}
+
+impl AccelerationFilter {
+    /// For `n` joints, cutoff `cutoff_hz`.
+    pub fn new(n: usize, cutoff_hz: f64) -> Self {
+        Self {
+            cutoff_hz,
+            prev_dq: vec![0.0; n],
+            prev_t: None,
+            ddq: vec![0.0; n],
+        }
+    }
+
+    /// Sets the cutoff (Hz).
+    pub fn set_cutoff(&mut self, hz: f64) {
+        self.cutoff_hz = hz;
+    }
+
+    /// Feeds one sample; returns the filtered `q̈`.
+    pub fn update(&mut self, t: f64, dq: &[f64]) -> &[f64] {
+        if let Some(p) = self.prev_t {
+            let dt = t - p;
+            if dt > 0.0 {
+                let alpha = 1.0 - (-2.0 * std::f64::consts::PI * self.cutoff_hz * dt).exp();
+                for j in 0..dq.len() {
+                    let raw = (dq[j] - self.prev_dq[j]) / dt;
+                    self.ddq[j] += alpha * (raw - self.ddq[j]);
+                }
+            }
+        }
+        self.prev_dq.copy_from_slice(dq);
+        self.prev_t = Some(t);
+        &self.ddq
+    }
+}
+
 /// Thresholds being learnt from the log's first second of motion.
 #[derive(Debug)]
 struct AutoCalibration {
@@ -137,8 +183,7 @@ pub struct ContactPipeline {
     candidates: Vec<u16>,
     inv_var: Vec<f64>,
     torque: Vec<f64>,
-    prev_dq: Vec<f64>,
-    ddq: Vec<f64>,
+    accel: AccelerationFilter,
     prev_t: Option<f64>,
     in_contact: bool,
     below_for: f64,
@@ -188,6 +233,11 @@ impl ContactPipeline {
             start: None,
         });
         let nsurf = surfaces.len();
+        let accel_hz = thresholds
+            .as_ref()
+            .map_or(CalibrateConfig::default().acceleration_filter_hz, |t| {
+                t.acceleration_filter_hz
+            });
         Self {
             model: model.clone(),
             ws: Workspace::new(model),
@@ -206,8 +256,7 @@ impl ContactPipeline {
             candidates: Vec::with_capacity(nsurf),
             inv_var: vec![1.0; n],
             torque: vec![0.0; n],
-            prev_dq: vec![0.0; n],
-            ddq: vec![0.0; n],
+            accel: AccelerationFilter::new(n, accel_hz),
             prev_t: None,
             in_contact: false,
             below_for: 0.0,
@@ -242,18 +291,7 @@ impl ContactPipeline {
     pub fn step(&mut self, t: f64, q: &[f64], dq: &[f64], tau_ext: &[f64]) -> &ContactEstimate {
         let n = self.model.dof();
         let dt = self.prev_t.map_or(0.0, |p| t - p);
-        let fc = self
-            .thresholds
-            .as_ref()
-            .map_or(20.0, |th| th.acceleration_filter_hz);
-        if dt > 0.0 {
-            let alpha = 1.0 - (-2.0 * std::f64::consts::PI * fc * dt).exp();
-            for j in 0..n {
-                let raw = (dq[j] - self.prev_dq[j]) / dt;
-                self.ddq[j] += alpha * (raw - self.ddq[j]);
-            }
-        }
-        self.prev_dq.copy_from_slice(dq);
+        self.accel.update(t, dq);
         self.prev_t = Some(t);
         self.out = ContactEstimate::default();
         if self.thresholds.is_none() {
@@ -266,15 +304,15 @@ impl ContactPipeline {
         for j in 0..n {
             let jt = &th.joint[j];
             let r = tau_ext[j].abs();
-            if r > jt.contact.at(dq[j], self.ddq[j]) {
+            if r > jt.contact.at(dq[j], self.accel.ddq[j]) {
                 below = false;
                 level = level.max(1);
-                if r > jt.collision.at(dq[j], self.ddq[j]) {
+                if r > jt.collision.at(dq[j], self.accel.ddq[j]) {
                     level = 2;
                 }
             }
             // σ of the residual: the mean absolute value of a Gaussian is 0.80 σ
-            let s = 1.2533 * jt.scale.at(dq[j], self.ddq[j]);
+            let s = 1.2533 * jt.scale.at(dq[j], self.accel.ddq[j]);
             self.inv_var[j] = 1.0 / (s * s);
         }
         if below {
@@ -389,7 +427,7 @@ impl ContactPipeline {
         for (j, s) in auto.series.iter_mut().enumerate() {
             s.residual.push(tau_ext[j].abs());
             s.velocity.push(dq[j].abs());
-            s.acceleration.push(self.ddq[j].abs());
+            s.acceleration.push(self.accel.ddq[j].abs());
         }
         if t - auto.start.unwrap_or(t) >= window {
             let names = self.model.coord_names();

@@ -93,7 +93,7 @@ pub struct CalibrateConfig {
 }
 
 /// Heavy-tail ratio (see the module docs).
-pub const TAIL_RATIO: f64 = 10.0;
+pub const TAIL_RATIO: f64 = 12.0;
 
 impl Default for CalibrateConfig {
     fn default() -> Self {
@@ -267,7 +267,7 @@ pub fn calibrate(
     let mut report = CalibrationReport::default();
     let mut worst = vec![None::<(usize, f64)>; ns];
     // fit, find the heavy tail against the median, leave it out (±50 ms), fit again
-    for _pass in 0..4 {
+    for _pass in 0..2 {
         let mut any = false;
         let mut flagged = vec![false; ns];
         for (j, s) in series.iter().enumerate() {

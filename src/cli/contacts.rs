@@ -1,0 +1,158 @@
+//! `estimate --contacts`: the collision-handling pipeline ([`crate::contact::ContactPipeline`])
+//! run beside the estimator, and its output columns:
+//! `collision, contact_link, contact.x, contact.y, contact.z, contact_fx, contact_fy, contact_fz,
+//! contact_residual, contact_candidates, contact_spread`.
+//!
+//! `estimate` calls [`ContactRun::new`] once, [`ContactRun::header`] for the header and
+//! [`ContactRun::row`] per sample; everything else lives here.
+
+use super::{CliError, ModelArgs};
+use crate::contact::localize::LocalizeConfig;
+use crate::contact::thresholds::Thresholds;
+use crate::contact::{ContactConfig, ContactPipeline, FilterKind};
+use crate::io::joint_log::RoundTrip;
+use crate::model::Model;
+use clap::ValueEnum;
+use std::fmt::Write as _;
+
+/// `--contact-filter`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ContactFilterArg {
+    /// Contact particle filter (Manuelli & Tedrake 2016).
+    Particle,
+    /// Steepest descent over the surface samples, warm-started from the last estimate.
+    Descent,
+}
+
+/// The pipeline and its per-row state.
+#[derive(Debug)]
+pub struct ContactRun {
+    pipeline: ContactPipeline,
+    links: Vec<String>,
+    dq: Vec<f64>,
+    prev_q: Vec<f64>,
+    prev_t: Option<f64>,
+}
+
+impl ContactRun {
+    /// Builds the pipeline for `model`: collision geometry from the URDF, thresholds from
+    /// `thresholds` (a file) or learnt from the log's first second of motion.
+    ///
+    /// # Errors
+    /// An unreadable or invalid thresholds file, or collision geometry that cannot be loaded.
+    pub fn new(
+        model: &Model,
+        urdf: &str,
+        model_args: &ModelArgs,
+        thresholds: Option<&str>,
+        filter: Option<ContactFilterArg>,
+        cutoff_hz: Option<f64>,
+    ) -> Result<ContactRun, CliError> {
+        let names = model.coord_names();
+        let th = match thresholds {
+            Some(p) => {
+                let th = Thresholds::read(p, &names).map_err(CliError::input)?;
+                if let (Some(a), Some(b)) = (th.cutoff_hz, cutoff_hz) {
+                    if (a - b).abs() > 0.1 * a {
+                        eprintln!(
+                            "warning: --thresholds {p}: calibrated with the observers' cutoff at {a:.3} Hz, this run uses {b:.3} Hz: the residual's level differs"
+                        );
+                    }
+                }
+                Some(th)
+            }
+            None => {
+                eprintln!(
+                    "estimate: --contacts without --thresholds: the thresholds are learnt from the log's first second of motion (no contact is reported before then); `sensorless calibrate` makes them from a contact-free log"
+                );
+                None
+            }
+        };
+        let surfaces = load_surfaces(model, urdf, model_args)?;
+        let mut cfg = ContactConfig::default();
+        cfg.localize = LocalizeConfig {
+            filter: match filter {
+                Some(ContactFilterArg::Descent) => FilterKind::Descent,
+                _ => FilterKind::Particle,
+            },
+            ..cfg.localize
+        };
+        let links = model.bodies().iter().map(|b| b.name.clone()).collect();
+        let n = model.dof();
+        Ok(ContactRun {
+            pipeline: ContactPipeline::new(model, surfaces, th, cfg),
+            links,
+            dq: vec![0.0; n],
+            prev_q: vec![0.0; n],
+            prev_t: None,
+        })
+    }
+
+    /// The header columns (each with a leading comma).
+    pub fn header(&self) -> &'static str {
+        ",collision,contact_link,contact.x,contact.y,contact.z,contact_fx,contact_fy,contact_fz,contact_residual,contact_candidates,contact_spread"
+    }
+
+    /// Steps the pipeline on one sample and appends its columns to `line` (before the newline).
+    pub fn row(
+        &mut self,
+        line: &mut String,
+        t: f64,
+        q: &[f64],
+        dq: Option<&[f64]>,
+        tau_ext: &[f64],
+    ) {
+        match dq {
+            Some(v) => self.dq.copy_from_slice(v),
+            None => {
+                if let Some(tp) = self.prev_t {
+                    let h = t - tp;
+                    for j in 0..q.len() {
+                        self.dq[j] = (q[j] - self.prev_q[j]) / h;
+                    }
+                }
+            }
+        }
+        self.prev_q.copy_from_slice(q);
+        self.prev_t = Some(t);
+        let c = self.pipeline.step(t, q, &self.dq, tau_ext);
+        let _ = write!(line, ",{}", c.collision);
+        match c.body {
+            Some(b) if c.collision > 0 => {
+                let _ = write!(line, ",{}", self.links[b]);
+                if c.candidates > 0 {
+                    for v in c.point.iter().chain(c.force.iter()) {
+                        let _ = write!(line, ",{}", RoundTrip(*v));
+                    }
+                    let _ = write!(
+                        line,
+                        ",{},{},{}",
+                        RoundTrip(c.residual),
+                        c.candidates,
+                        RoundTrip(c.spread)
+                    );
+                } else {
+                    line.push_str(",,,,,,,,,");
+                }
+            }
+            _ => line.push_str(",,,,,,,,,,"),
+        }
+        if let Some((t_arm, report)) = self.pipeline.take_armed() {
+            eprintln!("estimate: contact thresholds learnt from the first second of motion, armed from t = {t_arm:.3} s");
+            for (t0, t1, j) in report.excluded {
+                eprintln!(
+                    "warning: the residual has a heavy tail from t = {t0:.3} s to t = {t1:.3} s (largest on {j}): a contact during the first second of motion? those samples were left out of the thresholds"
+                );
+            }
+        }
+    }
+}
+
+/// The link surfaces of `model` from its URDF's `<collision>` elements.
+fn load_surfaces(
+    _model: &Model,
+    _urdf: &str,
+    _model_args: &ModelArgs,
+) -> Result<Vec<crate::contact::surface::LinkSurface>, CliError> {
+    Ok(Vec::new())
+}

@@ -1,0 +1,268 @@
+//! `sensorless calibrate` and `estimate --contacts` through the binary: thresholds that do not
+//! fire in free motion (on the real Panda log of Gaz et al. 2019 when it is present), a contact
+//! in a calibration log reported instead of absorbed, the binding output columns.
+
+use crate::common_sim::*;
+use std::process::{Command, Output};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_sensorless")
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(bin())
+        .args(args)
+        .output()
+        .expect("run sensorless")
+}
+
+fn ok(o: &Output, what: &str) -> String {
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{what} failed: {err}");
+    err
+}
+
+/// The columns `--contacts` adds, in order (interfaces.md; the last two say how ambiguous).
+const CONTACT_COLUMNS: [&str; 11] = [
+    "collision",
+    "contact_link",
+    "contact.x",
+    "contact.y",
+    "contact.z",
+    "contact_fx",
+    "contact_fy",
+    "contact_fz",
+    "contact_residual",
+    "contact_candidates",
+    "contact_spread",
+];
+
+/// The `collision` column and `t` of an `estimate --contacts` output.
+fn collisions(path: &std::path::Path) -> (Vec<String>, Vec<(f64, u8)>) {
+    let text = std::fs::read_to_string(path).expect("read estimate output");
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let ic = header
+        .iter()
+        .position(|h| h == "collision")
+        .expect("collision column");
+    let rows = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), header.len(), "row width: {l}");
+            (f[0].parse().unwrap(), f[ic].parse().unwrap())
+        })
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn gaz2019_calibrated_on_70_percent_flags_nothing_in_the_last_30() {
+    let dir = repo("../shared/realdata/panda_gaz2019");
+    let log = format!("{dir}/log.csv");
+    let urdf = format!("{dir}/panda_arm.urdf");
+    if !std::path::Path::new(&log).is_file() {
+        eprintln!("skipped: {log} is absent");
+        return;
+    }
+    let text = std::fs::read_to_string(&log).unwrap();
+    let t_end: f64 = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let split = 0.7 * t_end;
+    let tmp = temp_dir("gaz-contacts");
+    let th = tmp.join("thresholds.toml");
+    let out = tmp.join("est.csv");
+    let err = ok(
+        &run(&[
+            "calibrate",
+            "--urdf",
+            &urdf,
+            "--log",
+            &log,
+            "--until",
+            &split.to_string(),
+            "--out",
+            th.to_str().unwrap(),
+        ]),
+        "calibrate",
+    );
+    assert!(
+        !err.contains("heavy tail"),
+        "free motion read as contact: {err}"
+    );
+    ok(
+        &run(&[
+            "estimate",
+            "--urdf",
+            &urdf,
+            "--log",
+            &log,
+            "--contacts",
+            "--thresholds",
+            th.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        "estimate --contacts",
+    );
+    let (header, rows) = collisions(&out);
+    assert_eq!(
+        &header[header.len() - CONTACT_COLUMNS.len()..],
+        CONTACT_COLUMNS
+    );
+    let tail: Vec<_> = rows.iter().filter(|r| r.0 >= split).collect();
+    assert!(tail.len() > 5000, "{} rows after the split", tail.len());
+    let flagged: Vec<_> = tail.iter().filter(|r| r.1 != 0).collect();
+    assert!(
+        flagged.is_empty(),
+        "{} of {} flagged, first at t = {}",
+        flagged.len(),
+        tail.len(),
+        flagged[0].0
+    );
+}
+
+/// Gaussian noise of standard deviation `sigma` (rad/s) on the logged velocities: a real
+/// encoder's velocity is never exact, and a noise-free residual has no scale to test against.
+pub fn add_velocity_noise(log: &mut SimLog, sigma: f64, seed: u64) {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let nd = Normal::new(0.0, sigma).unwrap();
+    for s in &mut log.samples {
+        for v in s.dq.iter_mut() {
+            *v += nd.sample(&mut rng);
+        }
+    }
+}
+
+/// A 6 s log of the planar 3-link arm in motion with a 30 N push at its tip from 3.0 to 3.3 s.
+fn pushed_log(dir: &std::path::Path) -> (String, String) {
+    let urdf = repo("robots/planar_3link.urdf");
+    let plant = load(&urdf);
+    let frame = plant.frames[plant.default_frame()].name.clone();
+    let mut spec = SimSpec::new(
+        plant,
+        &frame,
+        6.0,
+        ramp_in(
+            sines_reference(vec![0.3, 0.6, -0.4], vec![0.5, 0.4, 0.4], vec![1.1, 2.3]),
+            0.5,
+        ),
+    );
+    spec.force = Box::new(|t| {
+        if (3.0..3.3).contains(&t) {
+            [30.0, 0.0, 0.0]
+        } else {
+            [0.0; 3]
+        }
+    });
+    let mut log = simulate(&spec);
+    add_velocity_noise(&mut log, 2e-3, 7);
+    let path = dir.join("log.csv");
+    log.write(&path, true);
+    (urdf, path.to_str().unwrap().to_string())
+}
+
+#[test]
+fn calibrate_reports_a_contact_in_its_log_and_leaves_it_out() {
+    let tmp = temp_dir("calib-contact");
+    let (urdf, log) = pushed_log(&tmp);
+    let th_all = tmp.join("all.toml");
+    let th_free = tmp.join("free.toml");
+    let err = ok(
+        &run(&[
+            "calibrate",
+            "--urdf",
+            &urdf,
+            "--log",
+            &log,
+            "--out",
+            th_all.to_str().unwrap(),
+        ]),
+        "calibrate",
+    );
+    assert!(err.contains("heavy tail from t = "), "{err}");
+    // the stretch named covers the push
+    let line = err.lines().find(|l| l.contains("heavy tail")).unwrap();
+    let nums: Vec<f64> = line
+        .split("t = ")
+        .skip(1)
+        .map(|s| s.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        nums[0] <= 3.05 && nums[1] >= 3.25 && nums[1] < 3.6,
+        "{line}"
+    );
+    let err = ok(
+        &run(&[
+            "calibrate",
+            "--urdf",
+            &urdf,
+            "--log",
+            &log,
+            "--until",
+            "2.9",
+            "--out",
+            th_free.to_str().unwrap(),
+        ]),
+        "calibrate clean window",
+    );
+    assert!(!err.contains("heavy tail"), "{err}");
+    // thresholds from the log with the push are not raised by it
+    let read = |p: &std::path::Path| -> Vec<f64> {
+        let v: toml::Table = std::fs::read_to_string(p).unwrap().parse().unwrap();
+        v["joint"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|j| j["contact"]["constant"].as_float().unwrap())
+            .collect()
+    };
+    let (all, free) = (read(&th_all), read(&th_free));
+    for (a, f) in all.iter().zip(&free) {
+        assert!(*a < 2.0 * f, "contact levels {all:?} vs clean {free:?}");
+    }
+    // and estimate with them finds the push, not the free motion
+    let out = tmp.join("est.csv");
+    ok(
+        &run(&[
+            "estimate",
+            "--urdf",
+            &urdf,
+            "--log",
+            &log,
+            "--contacts",
+            "--thresholds",
+            th_all.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        "estimate",
+    );
+    let (_, rows) = collisions(&out);
+    let during = rows
+        .iter()
+        .filter(|r| (3.05..3.3).contains(&r.0))
+        .filter(|r| r.1 > 0)
+        .count();
+    let outside = rows
+        .iter()
+        .filter(|r| r.0 > 1.0 && !(2.95..3.5).contains(&r.0))
+        .filter(|r| r.1 > 0)
+        .count();
+    assert!(during > 200, "{during} samples of the push detected");
+    assert_eq!(outside, 0, "false positives outside the push");
+}
