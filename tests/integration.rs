@@ -11,6 +11,7 @@ mod bad_input;
 mod cli_contacts;
 mod cli_estimate;
 mod cli_geometry;
+mod cli_identify;
 mod cli_model;
 mod cli_simulate;
 mod data_safety;

@@ -15,6 +15,7 @@ use crate::io::atomic::{self, AtomicFile};
 use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
 use crate::model::Model;
 use crate::observer::adapt::Method;
+use crate::observer::align::ChannelDelay;
 use crate::observer::estimator::build_param_map;
 use crate::observer::identify::FitFile;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
@@ -84,6 +85,10 @@ pub struct EstimateArgs {
     /// Start from parameters fitted by `identify --json`.
     #[arg(long, value_name = "FILE")]
     pub fit: Option<String>,
+    /// Delay of the torque behind q, q̇ (s; negative: the kinematics lag), applied causally
+    /// (default: the delay `identify` fitted with, from `--fit`, else 0).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub delay: Option<f64>,
     /// Estimator settings from a TOML file's `[estimator]` table (flags override it).
     #[arg(long, value_name = "FILE")]
     pub config: Option<String>,
@@ -344,6 +349,7 @@ pub fn run(a: &EstimateArgs) -> CliResult {
         Some(path) => apply_fit(model, &mut cfg, path, learn_until_set)?,
         None => model,
     };
+    let delay = channel_delay(a)?;
     let mut est = Estimator::new(&model, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
     let mut contacts = match a.contacts {
         true => Some(super::contacts::ContactRun::new(
@@ -360,12 +366,45 @@ pub fn run(a: &EstimateArgs) -> CliResult {
     if a.log == "-" {
         let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
             .map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, true, contacts.as_mut())
+        run_loop(a, &mut est, &cfg, reader, true, contacts.as_mut(), delay)
     } else {
         let reader =
             JointLogReader::open(std::path::Path::new(&a.log), &joints).map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, false, contacts.as_mut())
+        run_loop(a, &mut est, &cfg, reader, false, contacts.as_mut(), delay)
     }
+}
+
+/// `--delay S`, or the delay the `--fit` file was fitted with.
+fn channel_delay(a: &EstimateArgs) -> Result<ChannelDelay, CliError> {
+    #[derive(serde::Deserialize)]
+    struct FitDelay {
+        #[serde(default)]
+        delay_s: f64,
+    }
+    let delay = match (a.delay, &a.fit) {
+        (Some(d), _) => d,
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
+            let d = serde_json::from_str::<FitDelay>(&text)
+                .map(|f| f.delay_s)
+                .unwrap_or(0.0);
+            if d != 0.0 {
+                eprintln!(
+                    "estimate: delay {:+.1} ms of tau behind q, dq, from --fit {path}",
+                    1e3 * d
+                );
+            }
+            d
+        }
+        (None, None) => 0.0,
+    };
+    if !(delay.is_finite() && delay.abs() <= 1.0) {
+        return Err(CliError::Input(format!(
+            "--delay {delay}: expected a delay in s within ±1"
+        )));
+    }
+    Ok(ChannelDelay::new(delay))
 }
 
 /// The header of the output CSV.
@@ -402,6 +441,7 @@ fn run_loop<R: Read>(
     mut reader: JointLogReader<R>,
     streaming: bool,
     mut contacts: Option<&mut super::contacts::ContactRun>,
+    mut delay: ChannelDelay,
 ) -> CliResult {
     let out_name = a.out.as_deref().unwrap_or("<stdout>").to_string();
     let mut sink = match &a.out {
@@ -437,6 +477,7 @@ fn run_loop<R: Read>(
             if !more {
                 break;
             }
+            delay.apply(&mut sample);
             let dq = sample.has_dq.then(|| sample.dq.as_slice());
             let e = est
                 .step(sample.t, sample.q.as_slice(), dq, sample.tau.as_slice())

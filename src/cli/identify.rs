@@ -8,8 +8,10 @@ use super::{emit, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::ThetaKind;
 use crate::io::joint_log::{JointLogReader, Sample};
 use crate::model::Model;
-use crate::observer::identify::{identify, Fit, IdentifyOptions};
+use crate::observer::identify::{identify, Delay, Fit, IdentifyOptions};
+use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
 use clap::Args;
+use nalgebra::{Matrix3, Vector3};
 use std::fmt::Write as _;
 
 /// Arguments of `identify`.
@@ -42,6 +44,14 @@ pub struct IdentifyArgs {
     /// Relative regularisation toward the URDF's values.
     #[arg(long, default_value_t = 1e-6)]
     pub regularization: f64,
+    /// Keep every fitted body physically consistent (pseudo-inertia positive definite); with
+    /// `base`, every inertial parameter is fitted (the base parameters follow).
+    #[arg(long)]
+    pub physical: bool,
+    /// Delay of the torque behind q, q̇ (s; negative: the kinematics lag), or `auto` to search
+    /// ±20 ms on the held-out error.
+    #[arg(long, value_name = "auto|S", allow_hyphen_values = true)]
+    pub delay: Option<String>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -94,6 +104,9 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
         until: a.until,
         filter_hz: a.filter_hz,
         regularization: a.regularization,
+        physical: a.physical,
+        delay: parse_delay(a.delay.as_deref())?,
+        chunk_rows: 0,
     };
     let fit = identify(&model, &samples, &opts).map_err(|e| {
         CliError::Input(format!(
@@ -121,6 +134,25 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
     }
 }
 
+/// Parses `--delay auto|S`.
+fn parse_delay(text: Option<&str>) -> Result<Delay, CliError> {
+    let Some(t) = text.map(str::trim) else {
+        return Ok(Delay::Fixed(0.0));
+    };
+    if t.eq_ignore_ascii_case("auto") {
+        return Ok(Delay::Auto);
+    }
+    t.parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && v.abs() <= 1.0)
+        .map(Delay::Fixed)
+        .ok_or_else(|| {
+            CliError::Input(format!(
+                "--delay {t}: expected 'auto' or a delay in s within ±1"
+            ))
+        })
+}
+
 /// The human-readable fit.
 fn summary(fit: &Fit) -> String {
     let mut s = String::new();
@@ -136,8 +168,8 @@ fn summary(fit: &Fit) -> String {
     let w = fit.names.iter().map(|n| n.len()).max().unwrap_or(4).max(9);
     let _ = writeln!(
         s,
-        "  {:<w$}  {:>14}  {:>14}  {:>9}",
-        "parameter", "fitted", "urdf", "change"
+        "  {:<w$}  {:>14}  {:>11}  {:>14}  {:>9}",
+        "parameter", "fitted", "sd", "urdf", "change"
     );
     for j in 0..fit.names.len() {
         let (v, n) = (fit.values[j], fit.nominal[j]);
@@ -153,8 +185,8 @@ fn summary(fit: &Fit) -> String {
         };
         let _ = writeln!(
             s,
-            "  {:<w$}  {:>14.6}  {:>14.6}  {:>9}{mark}",
-            fit.names[j], v, n, change
+            "  {:<w$}  {:>14.6}  {:>11.3e}  {:>14.6}  {:>9}{mark}",
+            fit.names[j], v, fit.sd[j], n, change
         );
     }
     for d in &fit.descriptions {
@@ -166,6 +198,33 @@ fn summary(fit: &Fit) -> String {
         "infinite (some parameters are not identifiable from this window)".to_string()
     };
     let _ = writeln!(s, "condition number (scaled normal matrix): {cond}");
+    let _ = writeln!(
+        s,
+        "sd: from the weighted residual, assumed white before the {} Hz low-pass",
+        fit.filter_hz
+    );
+    if fit.physical {
+        let _ = writeln!(
+            s,
+            "every body physically consistent (log-Cholesky, {} Levenberg-Marquardt iterations)",
+            fit.lm_iterations.unwrap_or(0)
+        );
+    }
+    if !fit.delay_scores.is_empty() {
+        let best = fit
+            .delay_scores
+            .iter()
+            .map(|d| format!("{:+.1} ms: {:.4}", 1e3 * d[0], d[1]))
+            .collect::<Vec<_>>();
+        let _ = writeln!(
+            s,
+            "delay (tau behind q, dq): {:+.1} ms, chosen on the held-out 30 % of the window (N m RMS per candidate: {})",
+            1e3 * fit.delay_s,
+            best.join(", ")
+        );
+    } else if fit.delay_s != 0.0 {
+        let _ = writeln!(s, "delay (tau behind q, dq): {:+.1} ms", 1e3 * fit.delay_s);
+    }
     let _ = writeln!(
         s,
         "torque residual RMS: {:.4} N m at the fit, {:.4} N m with the URDF's values (torque RMS {:.4} N m)",
@@ -221,6 +280,10 @@ pub(crate) fn fitted_urdf(
         .filter(|n| n.has_tag_name("joint"))
         .collect();
     let mut friction: Vec<(usize, Option<f64>, Option<f64>)> = Vec::new();
+    let whole = whole_bodies(fit);
+    for &b in &whole {
+        write_body_inertial(&work, model, fit, b, &links, &mut edits, &mut skipped);
+    }
     for (j, kind) in fit.kinds.iter().enumerate() {
         let v = fit.values[j];
         match *kind {
@@ -269,6 +332,7 @@ pub(crate) fn fitted_urdf(
                 "{} is a combination of parameters and cannot be written into a URDF: use `identify --json` and `estimate --fit`",
                 fit.names[j]
             )),
+            ThetaKind::Inertial(b, _) if whole.contains(&b) => {}
             ThetaKind::Inertial(..) | ThetaKind::Armature => skipped.push(format!(
                 "{} is not written (only masses and friction go into the URDF): use `identify --json` and `estimate --fit`",
                 fit.names[j]
@@ -307,6 +371,112 @@ pub(crate) fn fitted_urdf(
 
 fn num(v: f64) -> String {
     format!("{v}")
+}
+
+/// Bodies whose 10 inertial parameters were all fitted.
+fn whole_bodies(fit: &Fit) -> Vec<usize> {
+    let mut count = std::collections::BTreeMap::<usize, usize>::new();
+    for k in &fit.kinds {
+        if let ThetaKind::Inertial(b, _) = k {
+            *count.entry(*b).or_default() += 1;
+        }
+    }
+    count
+        .into_iter()
+        .filter(|&(_, c)| c == PARAMS_PER_BODY)
+        .map(|(b, _)| b)
+        .collect()
+}
+
+/// Writes body `b`'s fitted inertia as the whole `<inertial>` (mass, COM, inertia about the COM
+/// in the link's axes) of the link the body is named after; the other links merged into the body
+/// get a zero mass, as the fitted body already holds them.
+fn write_body_inertial(
+    text: &str,
+    model: &Model,
+    fit: &Fit,
+    b: usize,
+    links: &[roxmltree::Node],
+    edits: &mut Vec<(std::ops::Range<usize>, String)>,
+    skipped: &mut Vec<String>,
+) {
+    let body = &model.bodies[b];
+    let block = &fit.params_full.as_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)];
+    let inertia = SpatialInertia::from_params(block);
+    for f in model.frames.iter().filter(|f| f.body == Some(b)) {
+        let Some(link) = links
+            .iter()
+            .find(|l| l.attribute("name") == Some(f.name.as_str()))
+        else {
+            continue;
+        };
+        let own = f.name == body.name;
+        let existing = link.children().find(|n| n.has_tag_name("inertial"));
+        let massless = existing.is_none_or(|n| {
+            n.children()
+                .find(|c| c.has_tag_name("mass"))
+                .and_then(|c| c.attribute("value"))
+                .and_then(|v| v.trim().parse::<f64>().ok())
+                .is_none_or(|m| m == 0.0)
+        });
+        if !own && massless {
+            continue;
+        }
+        // the body's inertia in this link's frame: p_body = R p_link + t
+        let (r, t) = (f.placement.rot, f.placement.trans);
+        let (m, c_link, i_link) = if own {
+            let c = inertia.com();
+            let i_com = inertia.inertia_about_com();
+            (
+                inertia.mass,
+                r.transpose() * (c - t),
+                r.transpose() * i_com * r,
+            )
+        } else {
+            skipped.push(format!(
+                "link '{}' is merged into body '{}': its mass is set to 0 (the body's fitted inertia is written on '{}')",
+                f.name, body.name, body.name
+            ));
+            (0.0, Vector3::zeros(), Matrix3::zeros())
+        };
+        let indent = existing
+            .map(|n| line_indent(text, n.range().start))
+            .unwrap_or_else(|| format!("{}  ", line_indent(text, link.range().start)));
+        let inner = format!("{indent}  ");
+        let element = format!(
+            "<inertial>\n{inner}<origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/>\n{inner}<mass value=\"{}\"/>\n{inner}<inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n{indent}</inertial>",
+            num(c_link.x),
+            num(c_link.y),
+            num(c_link.z),
+            num(m),
+            num(i_link[(0, 0)]),
+            num(i_link[(0, 1)]),
+            num(i_link[(0, 2)]),
+            num(i_link[(1, 1)]),
+            num(i_link[(1, 2)]),
+            num(i_link[(2, 2)]),
+        );
+        match existing {
+            Some(n) => edits.push((n.range(), element)),
+            None => {
+                let range = link.range();
+                let body_text = &text[range.clone()];
+                match body_text.rfind("</") {
+                    Some(close) => {
+                        let at = range.start + close;
+                        edits.push((
+                            at..at,
+                            format!("  {element}\n{}", line_indent(text, range.start)),
+                        ));
+                    }
+                    None => skipped.push(format!(
+                        "link '{}' is an empty element: cannot add <inertial>",
+                        f.name
+                    )),
+                }
+            }
+        }
+    }
 }
 
 /// Scales `<mass value>` and every `<inertia>` moment of an `<inertial>` element by `factor`.

@@ -10,6 +10,7 @@
 //! - [`filter::LowPass`] (exact discretisation of Q(s)), [`noise::NoiseEstimator`].
 
 pub mod adapt;
+pub mod align;
 pub mod dob;
 pub mod estimator;
 pub mod filter;

@@ -32,9 +32,15 @@
 //! active set (a parameter that comes out below its bound is fixed there and the rest re-solved);
 //! full inertial blocks by [`project_physical`].
 
+mod filter;
+mod normal;
+mod physical;
+mod solve;
+
+pub use filter::zero_phase_lowpass;
+
 use super::estimator::build_param_map;
 use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
-use crate::dynamics::{momentum_regressors, Workspace};
 use crate::io::joint_log::Sample;
 use crate::model::Model;
 use crate::spatial::PARAMS_PER_BODY;
@@ -56,7 +62,27 @@ pub struct IdentifyOptions {
     /// Relative regularisation toward the URDF's values (`λ = regularization · trace(N)/p`).
     /// Default 1e-6.
     pub regularization: f64,
+    /// Keep every fitted body physically consistent (`--physical`, [`physical`]).
+    pub physical: bool,
+    /// The delay of τ behind q, q̇ (`--delay`).
+    pub delay: Delay,
+    /// Rows per chunk of the streaming normal equations (0: automatic; for tests).
+    pub chunk_rows: usize,
 }
+
+/// How far the logged torque lags the logged kinematics: τ logged at `t + S` belongs to the
+/// kinematics logged at `t` (`S < 0`: the kinematics lag).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Delay {
+    /// A known delay (s); 0 = aligned.
+    Fixed(f64),
+    /// Searched over ±20 ms (in steps of the median sampling interval): the delay whose fit on
+    /// the first 70 % of the window predicts the last 30 % best.
+    Auto,
+}
+
+/// Half-width of the `--delay auto` search (s).
+pub const AUTO_DELAY_SPAN: f64 = 0.020;
 
 impl Default for IdentifyOptions {
     fn default() -> Self {
@@ -66,6 +92,9 @@ impl Default for IdentifyOptions {
             until: None,
             filter_hz: 5.0,
             regularization: 1e-6,
+            physical: false,
+            delay: Delay::Fixed(0.0),
+            chunk_rows: 0,
         }
     }
 }
@@ -104,6 +133,8 @@ pub struct Fit {
     pub values: DVector<f64>,
     /// The URDF's values (θ at the model's own parameters).
     pub nominal: DVector<f64>,
+    /// Standard deviation of each fitted value (module docs, "Uncertainty").
+    pub sd: Vec<f64>,
     /// What each θ is.
     pub kinds: Vec<ThetaKind>,
     /// The maps asked for (`masses`, `friction`, ...), as given.
@@ -128,6 +159,16 @@ pub struct Fit {
     pub constrained: Vec<String>,
     /// The full parameter vector π at the fit (`A·θ + b`, inertial blocks projected).
     pub params_full: DVector<f64>,
+    /// Whether the fit was constrained to physical bodies (`--physical`).
+    pub physical: bool,
+    /// The delay of τ behind the kinematics used (s).
+    pub delay_s: f64,
+    /// With `--delay auto`: `[delay s, held-out residual RMS N m]` per candidate.
+    pub delay_scores: Vec<[f64; 2]>,
+    /// Levenberg–Marquardt iterations of the physical fit.
+    pub lm_iterations: Option<usize>,
+    /// The low-pass cutoff the equations went through (Hz).
+    pub filter_hz: f64,
 }
 
 /// One fitted parameter in the JSON of `identify --json`.
@@ -139,6 +180,9 @@ pub struct FitParam {
     pub value: f64,
     /// The URDF's value.
     pub nominal: f64,
+    /// Its standard deviation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sd: Option<f64>,
 }
 
 /// The file `identify --json` writes and `estimate --fit` reads.
@@ -172,6 +216,12 @@ pub struct FitFile {
     /// The coordinates (joint names) of the model fitted.
     #[serde(default)]
     pub joints: Vec<String>,
+    /// Whether every body was kept physically consistent.
+    #[serde(default)]
+    pub physical: bool,
+    /// The delay of τ behind the kinematics (s) the fit used (`estimate --delay`).
+    #[serde(default)]
+    pub delay_s: f64,
 }
 
 impl Fit {
@@ -183,6 +233,7 @@ impl Fit {
                     name: self.names[j].clone(),
                     value: self.values[j],
                     nominal: self.nominal[j],
+                    sd: self.sd[j].is_finite().then_some(self.sd[j]),
                 })
                 .collect(),
             map: self.map.clone(),
@@ -195,65 +246,8 @@ impl Fit {
             constrained: self.constrained.clone(),
             descriptions: self.descriptions.clone(),
             joints: model.coord_names(),
-        }
-    }
-}
-
-/// Zero-phase low-pass of a uniformly sampled signal, in place: a second-order Butterworth
-/// (bilinear transform, cutoff pre-warped) run forward, then backward, each pass started in the
-/// steady state of its first input (so a constant passes unchanged, and the operation is linear).
-/// The magnitude response is `1/(1 + (f/f_c)⁴)`, the phase zero. A cutoff at or above 0.45/dt
-/// leaves `x` unchanged.
-pub fn zero_phase_lowpass(x: &mut [f64], cutoff_hz: f64, dt: f64) {
-    if x.len() < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
-        return;
-    }
-    let c = Biquad::butterworth(cutoff_hz, dt);
-    c.run(x.iter_mut());
-    c.run(x.iter_mut().rev());
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Biquad {
-    b0: f64,
-    b1: f64,
-    b2: f64,
-    a1: f64,
-    a2: f64,
-}
-
-impl Biquad {
-    fn butterworth(fc: f64, dt: f64) -> Self {
-        let k = (std::f64::consts::PI * fc * dt).tan();
-        let q = std::f64::consts::FRAC_1_SQRT_2;
-        let norm = 1.0 / (1.0 + k / q + k * k);
-        let b0 = k * k * norm;
-        Self {
-            b0,
-            b1: 2.0 * b0,
-            b2: b0,
-            a1: 2.0 * (k * k - 1.0) * norm,
-            a2: (1.0 - k / q + k * k) * norm,
-        }
-    }
-
-    /// Direct form II transposed over the values, in their iteration order.
-    fn run<'a>(&self, mut it: impl Iterator<Item = &'a mut f64>) {
-        let Some(first) = it.next() else { return };
-        let x0 = *first;
-        // steady state of a constant input x0 (unity DC gain)
-        let mut z2 = (self.b2 - self.a2) * x0;
-        let mut z1 = (self.b1 - self.a1) * x0 + z2;
-        let mut step = |v: &mut f64| {
-            let x = *v;
-            let y = self.b0 * x + z1;
-            z1 = self.b1 * x - self.a1 * y + z2;
-            z2 = self.b2 * x - self.a2 * y;
-            *v = y;
-        };
-        step(first);
-        for v in it {
-            step(v);
+            physical: self.physical,
+            delay_s: self.delay_s,
         }
     }
 }
@@ -284,6 +278,23 @@ fn param_scale(kind: ThetaKind, nominal: f64) -> f64 {
     }
 }
 
+/// The maps actually fitted: with `--physical`, `base` becomes `inertial` (the base parameters
+/// follow from physical bodies; a base combination alone has no physical meaning).
+fn fitted_maps(opts: &IdentifyOptions) -> Vec<String> {
+    let mut maps: Vec<String> = Vec::new();
+    for p in &opts.params {
+        let p = if opts.physical && p == "base" {
+            "inertial".to_string()
+        } else {
+            p.clone()
+        };
+        if !maps.contains(&p) {
+            maps.push(p);
+        }
+    }
+    maps
+}
+
 /// Fits the parameters `opts.params` of `model` to the rows of `samples` in the window.
 /// `samples` without measured velocities are differentiated centrally.
 ///
@@ -307,8 +318,16 @@ pub fn identify(
     if !(opts.regularization.is_finite() && opts.regularization >= 0.0) {
         return Err(cfg_err("--regularization", "must be a number >= 0"));
     }
-    let map =
-        build_param_map(model, &opts.params).map_err(|e| cfg_err("--params", e.to_string()))?;
+    if let Delay::Fixed(d) = opts.delay {
+        if !(d.is_finite() && d.abs() <= 1.0) {
+            return Err(cfg_err(
+                "--delay",
+                "expected 'auto' or a delay in s within ±1",
+            ));
+        }
+    }
+    let maps = fitted_maps(opts);
+    let map = build_param_map(model, &maps).map_err(|e| cfg_err("--params", e.to_string()))?;
     let np = map.len();
     if np == 0 {
         return Err(cfg_err(
@@ -333,232 +352,143 @@ pub fn identify(
         });
     }
     let (i0, i1) = (idx[0], idx[rows - 1]);
-    let win = &samples[i0..=i1];
-
-    // velocities: measured, or central differences of q over the whole log
-    let velocity = |k: usize, out: &mut [f64]| {
-        let s = &samples[k];
-        if s.has_dq {
-            out.copy_from_slice(s.dq.as_slice());
-        } else {
-            let (a, b) = (k.saturating_sub(1), (k + 1).min(samples.len() - 1));
-            let dt = samples[b].t - samples[a].t;
-            for j in 0..n {
-                out[j] = if dt > 0.0 {
-                    (samples[b].q[j] - samples[a].q[j]) / dt
-                } else {
-                    0.0
-                };
-            }
-        }
-    };
-
-    // per sample: Y_p·A | Y_p·b and Y_β·A | Y_β·b, as n × (np + 1)
-    let w = np + 1;
-    let mut ws = Workspace::new(model);
-    let p = model.nparams();
-    let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
-    let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
-    let (mut ypb, mut ybb) = (vec![0.0; n], vec![0.0; n]);
-    let mut qd = vec![0.0; n];
-    // interval equations, channel-major: channel (j, c) for c in 0..np (θ), np (offset),
-    // np + 1 (right-hand side h·τ); sample k's regressors in `cur`, sample k−1's in `prev`
     let m = rows - 1;
-    let cw = w + 1;
-    let mut ch = vec![0.0; n * cw * m];
-    let mut steps = Vec::with_capacity(m);
-    let (mut prev_p, mut prev_b) = (vec![0.0; n * w], vec![0.0; n * w]);
-    let (mut cur_p, mut cur_b) = (vec![0.0; n * w], vec![0.0; n * w]);
-    for (r, s) in win.iter().enumerate() {
-        velocity(i0 + r, &mut qd);
-        momentum_regressors(model, &mut ws, s.q.as_slice(), &qd, &mut yp, &mut yb);
-        map.apply(&yp, &mut ypa, &mut ypb);
-        map.apply(&yb, &mut yba, &mut ybb);
-        for j in 0..n {
-            for c in 0..np {
-                cur_p[j * w + c] = ypa[(j, c)];
-                cur_b[j * w + c] = yba[(j, c)];
-            }
-            cur_p[j * w + np] = ypb[j];
-            cur_b[j * w + np] = ybb[j];
-        }
-        if r > 0 {
-            let k = r - 1;
-            let h = s.t - win[k].t;
-            steps.push(h);
-            for j in 0..n {
-                for c in 0..w {
-                    let (i, v) = (j * w + c, &mut ch[(j * cw + c) * m + k]);
-                    *v = (cur_p[i] - prev_p[i]) - 0.5 * h * (prev_b[i] + cur_b[i]);
-                }
-                ch[(j * cw + w) * m + k] = h * win[k].tau[j];
-            }
-        }
-        std::mem::swap(&mut prev_p, &mut cur_p);
-        std::mem::swap(&mut prev_b, &mut cur_b);
-    }
-    steps.sort_by(|a, b| a.total_cmp(b));
-    let h_med = steps[m / 2];
-    for chan in ch.chunks_mut(m) {
-        zero_phase_lowpass(chan, opts.filter_hz, h_med);
-        for v in chan.iter_mut() {
-            *v /= h_med;
-        }
-    }
-    let col = |j: usize, c: usize| &ch[(j * cw + c) * m..(j * cw + c + 1) * m];
 
-    // normal equations per joint: N_j = Σ a aᵀ, r_j = Σ a (rhs − offset), e_j = Σ (rhs − offset)²
     let scale: Vec<f64> = (0..np)
         .map(|c| param_scale(map.kind[c], map.nominal[c]))
         .collect();
-    let mut nj = vec![DMatrix::<f64>::zeros(np, np); n];
-    let mut rj = vec![DVector::<f64>::zeros(np); n];
-    let mut ej = vec![0.0; n];
-    let mut tj = vec![0.0; n];
-    let mut a = vec![0.0; np];
-    for j in 0..n {
-        let (off, rhs) = (col(j, np), col(j, np + 1));
-        for k in 0..m {
-            for c in 0..np {
-                a[c] = col(j, c)[k] * scale[c];
-            }
-            let y = rhs[k] - off[k];
-            let nm = &mut nj[j];
-            for c1 in 0..np {
-                if a[c1] == 0.0 {
-                    continue;
-                }
-                for c2 in c1..np {
-                    nm[(c1, c2)] += a[c1] * a[c2];
-                }
-                rj[j][c1] += a[c1] * y;
-            }
-            ej[j] += y * y;
-            tj[j] += rhs[k] * rhs[k];
+    // delay candidates: the ±20 ms window in steps of the median sampling interval
+    let (delays, split) = match opts.delay {
+        Delay::Fixed(d) => (vec![d], usize::MAX),
+        Delay::Auto => {
+            let mut st: Vec<f64> = samples[i0..=i1]
+                .windows(2)
+                .map(|w| w[1].t - w[0].t)
+                .collect();
+            st.sort_by(|a, b| a.total_cmp(b));
+            let h = st[st.len() / 2].max(1e-4);
+            let k = (AUTO_DELAY_SPAN / h).round() as i64;
+            let delays = (-k..=k).map(|i| i as f64 * h).collect();
+            // fit on the first 70 % of the window, score the delay on the rest
+            (delays, (m as f64 * 0.7) as usize)
         }
-        let nm = &mut nj[j];
-        for c1 in 0..np {
-            for c2 in 0..c1 {
-                nm[(c1, c2)] = nm[(c2, c1)];
-            }
-        }
-    }
-    // residual sum of squares of joint j at scaled z: e − 2 rᵀz + zᵀ N z
-    let rss = |j: usize, z: &DVector<f64>| -> f64 {
-        (ej[j] - 2.0 * rj[j].dot(z) + z.dot(&(&nj[j] * z))).max(0.0)
     };
+    let setup = normal::Setup {
+        map: &map,
+        scale: &scale,
+        filter_hz: opts.filter_hz,
+        delays: &delays,
+        split,
+        chunk: opts.chunk_rows,
+    };
+    let (segs, h_med) = normal::accumulate(model, samples, i0, i1, &setup);
     let z_nom = DVector::from_fn(np, |c, _| map.nominal[c] / scale[c]);
     let lower: Vec<Option<f64>> = (0..np)
         .map(|c| lower_bound(map.kind[c], map.nominal[c]).map(|l| l / scale[c]))
         .collect();
-
-    let solve = |weights: &[f64]| -> (DVector<f64>, DMatrix<f64>, Vec<usize>) {
-        let mut nm = DMatrix::zeros(np, np);
-        let mut r = DVector::zeros(np);
-        for j in 0..n {
-            let w2 = weights[j] * weights[j];
-            nm += &nj[j] * w2;
-            r += &rj[j] * w2;
-        }
-        let lam = opts.regularization * nm.trace().max(1e-300) / np as f64;
-        let mut fixed: Vec<Option<f64>> = vec![None; np];
-        let mut z = z_nom.clone();
-        for _ in 0..=np {
-            let free: Vec<usize> = (0..np).filter(|&c| fixed[c].is_none()).collect();
-            let nf = free.len();
-            let mut a = DMatrix::zeros(nf, nf);
-            let mut b = DVector::zeros(nf);
-            for (i, &ci) in free.iter().enumerate() {
-                b[i] = r[ci] + lam * z_nom[ci];
-                for (k, &ck) in free.iter().enumerate() {
-                    a[(i, k)] = nm[(ci, ck)];
-                }
-                a[(i, i)] += lam;
-                for c in 0..np {
-                    if let Some(v) = fixed[c] {
-                        b[i] -= nm[(ci, c)] * v;
-                    }
-                }
-            }
-            let sol = a
-                .clone()
-                .cholesky()
-                .map(|ch| ch.solve(&b))
-                .or_else(|| a.clone().lu().solve(&b))
-                .unwrap_or_else(|| DVector::from_fn(nf, |i, _| z_nom[free[i]]));
-            for (i, &ci) in free.iter().enumerate() {
-                z[ci] = sol[i];
-            }
-            for c in 0..np {
-                if let Some(v) = fixed[c] {
-                    z[c] = v;
-                }
-            }
-            let mut violated = false;
-            for &ci in &free {
-                if let Some(lb) = lower[ci] {
-                    if z[ci] < lb {
-                        fixed[ci] = Some(lb);
-                        violated = true;
-                    }
-                }
-            }
-            if !violated {
-                break;
-            }
-        }
-        let bound = (0..np).filter(|&c| fixed[c].is_some()).collect();
-        (z, nm, bound)
+    let lsq = solve::LeastSquares {
+        z_nom: &z_nom,
+        lower: &lower,
+        regularization: opts.regularization,
     };
 
-    // pass 1 unweighted; pass 2 weighted by each joint's residual RMS (bounded to a ratio of 100)
-    let (z1, _, _) = solve(&vec![1.0; n]);
-    let e1: Vec<f64> = (0..n).map(|j| (rss(j, &z1) / m as f64).sqrt()).collect();
-    let emax = e1.iter().cloned().fold(0.0, f64::max);
-    let weights: Vec<f64> = if emax > 0.0 {
-        e1.iter().map(|&e| 1.0 / e.max(emax / 100.0)).collect()
+    // the delay: the one whose fit on the first 70 % predicts the last 30 % best
+    let mut delay_scores = Vec::new();
+    let d_best = if delays.len() > 1 {
+        let (fit, held) = (&segs[0], &segs[1]);
+        let mut best = (f64::INFINITY, 0);
+        for d in 0..delays.len() {
+            let (z, _) = lsq.two_pass(fit, d);
+            let e = ((0..n).map(|j| held.rss(d, j, &z)).sum::<f64>() / (n * held.m) as f64).sqrt();
+            delay_scores.push([delays[d], e]);
+            if e < best.0 {
+                best = (e, d);
+            }
+        }
+        best.1
     } else {
-        vec![1.0; n]
+        0
     };
-    let (z, nm, bound) = solve(&weights);
-    // condition of the scaled, weighted normal matrix (weights normalised to a max of 1)
+    let all = segs[0].plus(&segs[1]);
+    let (z_ls, weights) = lsq.two_pass(&all, d_best);
+    let (hm, gv, _) = lsq.weighted(&all, d_best, &weights);
+    let (z, bound, lm_iterations) = if opts.physical {
+        let sol = physical::solve(&hm, &gv, &map.kind, &scale, &z_nom, &lower);
+        (sol.z, sol.bound, Some(sol.iterations))
+    } else {
+        let (z, bound) = lsq.active_set(&hm, &gv);
+        let _ = z_ls;
+        (z, bound, None)
+    };
+    // condition of the scaled, weighted normal matrix (weights normalised to a max of 1), and
+    // each parameter's standard deviation (module docs, "Uncertainty")
+    let unreg = lsq.weighted_unregularized(&all, &weights);
     let wmax = weights.iter().cloned().fold(0.0, f64::max);
-    let eig = (nm / (wmax * wmax)).symmetric_eigenvalues();
-    let (emin, emax_n) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+    let eig = (&unreg / (wmax * wmax)).symmetric_eigenvalues();
+    let (emin, emax) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
         (lo.min(v), hi.max(v))
     });
     let condition = if emin > 0.0 {
-        emax_n / emin
+        emax / emin
     } else {
         f64::INFINITY
     };
+    let wrss: f64 = (0..n)
+        .map(|j| weights[j] * weights[j] * all.rss(d_best, j, &z))
+        .sum();
+    let dof_resid = ((n * all.m) as f64 - np as f64).max(1.0);
+    // the residual is low-passed: about 2·ENBW·T independent samples, ENBW = (3π/8√2)·f_c
+    let enbw = 3.0 * std::f64::consts::PI / (8.0 * std::f64::consts::SQRT_2) * opts.filter_hz;
+    let correlation = (1.0 / (2.0 * enbw * h_med)).max(1.0);
+    let sigma2 = wrss / dof_resid * correlation;
+    let cov = hm
+        .clone()
+        .cholesky()
+        .map(|c| c.inverse())
+        .unwrap_or_else(|| DMatrix::from_element(np, np, f64::NAN));
+    let sd: Vec<f64> = (0..np)
+        .map(|c| (cov[(c, c)] * sigma2).max(0.0).sqrt() * scale[c])
+        .collect();
 
     let mut theta = DVector::from_fn(np, |c, _| z[c] * scale[c]);
     let mut constrained: Vec<String> = bound.iter().map(|&c| map.names[c].clone()).collect();
     let mut pi = DVector::zeros(model.nparams());
     map.to_full(theta.as_slice(), &mut pi);
-    project_inertial(&map, &mut theta, &mut pi, &mut constrained);
+    if !opts.physical {
+        project_inertial(&map, &mut theta, &mut pi, &mut constrained);
+    }
 
     // residuals at the fit and at the nominal values (unweighted, per joint)
     let zf = DVector::from_fn(np, |c, _| theta[c] / scale[c]);
-    let rms_residual_joint: Vec<f64> = (0..n).map(|j| (rss(j, &zf) / m as f64).sqrt()).collect();
-    let tot = |z: &DVector<f64>| ((0..n).map(|j| rss(j, z)).sum::<f64>() / (n * m) as f64).sqrt();
+    let rms_residual_joint: Vec<f64> = (0..n)
+        .map(|j| (all.rss(d_best, j, &zf) / all.m as f64).sqrt())
+        .collect();
+    let tot = |z: &DVector<f64>| {
+        ((0..n).map(|j| all.rss(d_best, j, z)).sum::<f64>() / (n * all.m) as f64).sqrt()
+    };
+    let win = &samples[i0..=i1];
     Ok(Fit {
         names: map.names.clone(),
         values: theta,
         nominal: map.nominal.clone(),
+        sd,
         kinds: map.kind.clone(),
-        map: opts.params.clone(),
+        map: maps,
         descriptions: map.descriptions.clone(),
         condition,
         rms_residual_nm: tot(&zf),
         rms_residual_joint,
         rms_nominal_nm: tot(&z_nom),
-        rms_torque_nm: (tj.iter().sum::<f64>() / (n * m) as f64).sqrt(),
+        rms_torque_nm: (all.tj[d_best].iter().sum::<f64>() / (n * all.m) as f64).sqrt(),
         window: [win[0].t, win[rows - 1].t],
         rows,
         constrained,
         params_full: pi,
+        physical: opts.physical,
+        delay_s: delays[d_best],
+        delay_scores,
+        lm_iterations,
+        filter_hz: opts.filter_hz,
     })
 }
 
@@ -593,30 +523,5 @@ fn project_inertial(
                 }
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn zero_phase_keeps_constants_and_slow_sines() {
-        let dt = 1e-3;
-        let mut c = vec![2.5; 1000];
-        zero_phase_lowpass(&mut c, 5.0, dt);
-        assert!(c.iter().all(|v| (v - 2.5).abs() < 1e-12));
-        let mut s: Vec<f64> = (0..5000).map(|k| (k as f64 * dt).sin()).collect();
-        zero_phase_lowpass(&mut s, 5.0, dt);
-        // 1 rad/s against 5 Hz: |H| = 1/(1 + (0.159/5)^4) ≈ 1 − 1e-6; no phase lag
-        for k in 1000..4000 {
-            assert!((s[k] - (k as f64 * dt).sin()).abs() < 1e-4, "k = {k}");
-        }
-        // 50 Hz is gone
-        let mut f: Vec<f64> = (0..5000)
-            .map(|k| (2.0 * std::f64::consts::PI * 50.0 * k as f64 * dt).sin())
-            .collect();
-        zero_phase_lowpass(&mut f, 5.0, dt);
-        assert!(f[1000..4000].iter().all(|v| v.abs() < 1e-3));
     }
 }

@@ -1,0 +1,85 @@
+//! The zero-phase low-pass that every column of the identification equations goes through.
+
+/// Zero-phase low-pass of a uniformly sampled signal, in place: a second-order Butterworth
+/// (bilinear transform, cutoff pre-warped) run forward, then backward, each pass started in the
+/// steady state of its first input (so a constant passes unchanged, and the operation is linear).
+/// The magnitude response is `1/(1 + (f/f_c)⁴)`, the phase zero. A cutoff at or above 0.45/dt
+/// leaves `x` unchanged.
+pub fn zero_phase_lowpass(x: &mut [f64], cutoff_hz: f64, dt: f64) {
+    if x.len() < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
+        return;
+    }
+    let c = Biquad::butterworth(cutoff_hz, dt);
+    c.run(x.iter_mut());
+    c.run(x.iter_mut().rev());
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Biquad {
+    b0: f64,
+    b1: f64,
+    b2: f64,
+    a1: f64,
+    a2: f64,
+}
+
+impl Biquad {
+    fn butterworth(fc: f64, dt: f64) -> Self {
+        let k = (std::f64::consts::PI * fc * dt).tan();
+        let q = std::f64::consts::FRAC_1_SQRT_2;
+        let norm = 1.0 / (1.0 + k / q + k * k);
+        let b0 = k * k * norm;
+        Self {
+            b0,
+            b1: 2.0 * b0,
+            b2: b0,
+            a1: 2.0 * (k * k - 1.0) * norm,
+            a2: (1.0 - k / q + k * k) * norm,
+        }
+    }
+
+    /// Direct form II transposed over the values, in their iteration order.
+    fn run<'a>(&self, mut it: impl Iterator<Item = &'a mut f64>) {
+        let Some(first) = it.next() else { return };
+        let x0 = *first;
+        // steady state of a constant input x0 (unity DC gain)
+        let mut z2 = (self.b2 - self.a2) * x0;
+        let mut z1 = (self.b1 - self.a1) * x0 + z2;
+        let mut step = |v: &mut f64| {
+            let x = *v;
+            let y = self.b0 * x + z1;
+            z1 = self.b1 * x - self.a1 * y + z2;
+            z2 = self.b2 * x - self.a2 * y;
+            *v = y;
+        };
+        step(first);
+        for v in it {
+            step(v);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_phase_keeps_constants_and_slow_sines() {
+        let dt = 1e-3;
+        let mut c = vec![2.5; 1000];
+        zero_phase_lowpass(&mut c, 5.0, dt);
+        assert!(c.iter().all(|v| (v - 2.5).abs() < 1e-12));
+        let mut s: Vec<f64> = (0..5000).map(|k| (k as f64 * dt).sin()).collect();
+        zero_phase_lowpass(&mut s, 5.0, dt);
+        // 1 rad/s against 5 Hz: |H| = 1/(1 + (0.159/5)^4) ≈ 1 − 1e-6; no phase lag
+        for k in 1000..4000 {
+            assert!((s[k] - (k as f64 * dt).sin()).abs() < 1e-4, "k = {k}");
+        }
+        // 50 Hz is gone
+        let mut f: Vec<f64> = (0..5000)
+            .map(|k| (2.0 * std::f64::consts::PI * 50.0 * k as f64 * dt).sin())
+            .collect();
+        zero_phase_lowpass(&mut f, 5.0, dt);
+        assert!(f[1000..4000].iter().all(|v| v.abs() < 1e-3));
+    }
+}

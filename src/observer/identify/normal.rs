@@ -1,0 +1,296 @@
+//! Streaming normal equations of the identification (issue 17, "identification at scale"): the
+//! interval equations of [`super`] are formed a chunk of rows at a time, low-passed, and folded
+//! into one `N_j = Σ a aᵀ`, `r_j = Σ a y`, `e_j = Σ y²` per joint; the stacked regressor is never
+//! held. Memory is `O(chunk · nonzeros per joint row)`, whatever the length of the log.
+//!
+//! The zero-phase filter is not causal, so each chunk is extended by an overlap on both sides
+//! that is filtered and then dropped: the filter's transient decays as `exp(−t·2π·f_c/√2)`, and
+//! [`overlap_rows`] rows make it smaller than 1e-9 of the signal (the chunked result equals the
+//! whole-log one to that level, tested).
+//!
+//! Only the entries of a joint's row that can be non-zero are stored and multiplied: joint j's
+//! momentum depends only on the bodies it supports (and on its own friction), which for a tree
+//! is a small part of θ. The pattern is found from the regressors at random states.
+//!
+//! A channel delay only moves the torque: the right-hand side is formed for every candidate delay
+//! at once while the regressor columns (the expensive part) are formed once.
+
+use super::filter::zero_phase_lowpass;
+use crate::dynamics::params::{random_state, SplitMix};
+use crate::dynamics::{momentum_regressors, ParamMap, Workspace};
+use crate::io::joint_log::Sample;
+use crate::model::Model;
+use nalgebra::{DMatrix, DVector};
+
+/// The normal equations of one segment of the window (the fit part, or the held-out part).
+#[derive(Clone, Debug)]
+pub(super) struct Segment {
+    /// Equation rows (intervals) folded in.
+    pub m: usize,
+    /// Per joint: `Σ a aᵀ` (`np × np`, in scaled parameters).
+    pub nj: Vec<DMatrix<f64>>,
+    /// Per delay, per joint: `Σ a y`.
+    pub rj: Vec<Vec<DVector<f64>>>,
+    /// Per delay, per joint: `Σ y²` (`y` = right-hand side minus the fixed part).
+    pub ej: Vec<Vec<f64>>,
+    /// Per delay, per joint: `Σ (h·τ/h̄)²`, the filtered torque's own square sum.
+    pub tj: Vec<Vec<f64>>,
+}
+
+impl Segment {
+    fn new(n: usize, np: usize, nd: usize) -> Self {
+        Self {
+            m: 0,
+            nj: vec![DMatrix::zeros(np, np); n],
+            rj: vec![vec![DVector::zeros(np); n]; nd],
+            ej: vec![vec![0.0; n]; nd],
+            tj: vec![vec![0.0; n]; nd],
+        }
+    }
+
+    /// The sum of two segments (the whole window).
+    pub fn plus(&self, other: &Segment) -> Segment {
+        let mut s = self.clone();
+        s.m += other.m;
+        for j in 0..s.nj.len() {
+            s.nj[j] += &other.nj[j];
+        }
+        for d in 0..s.rj.len() {
+            for j in 0..s.nj.len() {
+                s.rj[d][j] += &other.rj[d][j];
+                s.ej[d][j] += other.ej[d][j];
+                s.tj[d][j] += other.tj[d][j];
+            }
+        }
+        s
+    }
+
+    /// Residual sum of squares of joint `j` at scaled parameters `z`, delay `d`.
+    pub fn rss(&self, d: usize, j: usize, z: &DVector<f64>) -> f64 {
+        (self.ej[d][j] - 2.0 * self.rj[d][j].dot(z) + z.dot(&(&self.nj[j] * z))).max(0.0)
+    }
+}
+
+/// What [`accumulate`] needs besides the model and the rows.
+#[derive(Clone, Debug)]
+pub(super) struct Setup<'a> {
+    /// The parameter map.
+    pub map: &'a ParamMap,
+    /// Scale of each θ (the equations are in `z = θ / scale`).
+    pub scale: &'a [f64],
+    /// Cutoff of the zero-phase low-pass (Hz).
+    pub filter_hz: f64,
+    /// Candidate delays of τ behind the kinematics (s): τ is read at `t + delay`.
+    pub delays: &'a [f64],
+    /// Equation rows from this one on go to the second segment (`usize::MAX`: none).
+    pub split: usize,
+    /// Core rows per chunk (0: automatic).
+    pub chunk: usize,
+}
+
+/// Rows of overlap that make the zero-phase filter's edge transient negligible (< 1e-9).
+pub(super) fn overlap_rows(filter_hz: f64, h: f64) -> usize {
+    // 2nd-order Butterworth: envelope exp(−ω_c t / √2); ln(1e9) ≈ 20.7
+    let tau = std::f64::consts::SQRT_2 / (2.0 * std::f64::consts::PI * filter_hz);
+    ((22.0 * tau / h).ceil() as usize).max(8)
+}
+
+/// The sparsity pattern of `Y_p·A` and `Y_β·A`: for each joint, the θ columns that can be
+/// non-zero (union over a few random states and the first row).
+fn row_pattern(model: &Model, map: &ParamMap, first: &Sample) -> Vec<Vec<usize>> {
+    let (n, np, p) = (model.dof(), map.len(), model.nparams());
+    let mut ws = Workspace::new(model);
+    let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+    let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
+    let mut off = vec![0.0; n];
+    let mut used = vec![vec![false; np]; n];
+    let mut rng = SplitMix(0x1d3a_7c11);
+    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for probe in 0..4 {
+        if probe == 0 {
+            q.copy_from_slice(first.q.as_slice());
+            qd.iter_mut().for_each(|v| *v = 0.3);
+        } else {
+            random_state(model, &mut rng, &mut q, &mut qd, &mut qdd);
+        }
+        momentum_regressors(model, &mut ws, &q, &qd, &mut yp, &mut yb);
+        map.apply(&yp, &mut ypa, &mut off);
+        map.apply(&yb, &mut yba, &mut off);
+        for j in 0..n {
+            for c in 0..np {
+                used[j][c] |= ypa[(j, c)] != 0.0 || yba[(j, c)] != 0.0;
+            }
+        }
+    }
+    used.iter()
+        .map(|u| (0..np).filter(|&c| u[c]).collect())
+        .collect()
+}
+
+/// Linear interpolation of τ_j at time `t` over all samples (held at the ends).
+fn tau_at(samples: &[Sample], t: f64, j: usize) -> f64 {
+    let k = samples.partition_point(|s| s.t <= t);
+    if k == 0 {
+        return samples[0].tau[j];
+    }
+    if k >= samples.len() {
+        return samples[samples.len() - 1].tau[j];
+    }
+    let (a, b) = (&samples[k - 1], &samples[k]);
+    let dt = b.t - a.t;
+    if dt <= 0.0 {
+        return b.tau[j];
+    }
+    let u = (t - a.t) / dt;
+    a.tau[j] + u * (b.tau[j] - a.tau[j])
+}
+
+/// Folds the interval equations of the window `samples[i0..=i1]` into normal equations: returns
+/// the two segments (rows before `setup.split`, rows from it on) and the median step `h̄` (s).
+/// Velocities: measured, or the central difference of q over the whole log.
+pub(super) fn accumulate(
+    model: &Model,
+    samples: &[Sample],
+    i0: usize,
+    i1: usize,
+    setup: &Setup,
+) -> ([Segment; 2], f64) {
+    let (n, np, nd) = (model.dof(), setup.map.len(), setup.delays.len());
+    let win = &samples[i0..=i1];
+    let m = win.len() - 1;
+    let mut steps: Vec<f64> = win.windows(2).map(|w| w[1].t - w[0].t).collect();
+    steps.sort_by(|a, b| a.total_cmp(b));
+    let h_med = steps[m / 2];
+    let pattern = row_pattern(model, setup.map, &win[0]);
+    let overlap = overlap_rows(setup.filter_hz, h_med);
+    let core = if setup.chunk > 0 {
+        setup.chunk
+    } else {
+        (4 * overlap).max(2048)
+    };
+    let mut segs = [Segment::new(n, np, nd), Segment::new(n, np, nd)];
+    // per joint: the dense normal matrix over its pattern, scattered into N_j at the end
+    let mut nsub: [Vec<DMatrix<f64>>; 2] = std::array::from_fn(|_| {
+        pattern
+            .iter()
+            .map(|p| DMatrix::zeros(p.len(), p.len()))
+            .collect()
+    });
+
+    let velocity = |k: usize, out: &mut [f64]| {
+        let s = &samples[k];
+        if s.has_dq {
+            out.copy_from_slice(s.dq.as_slice());
+        } else {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(samples.len() - 1));
+            let dt = samples[b].t - samples[a].t;
+            for j in 0..n {
+                out[j] = if dt > 0.0 {
+                    (samples[b].q[j] - samples[a].q[j]) / dt
+                } else {
+                    0.0
+                };
+            }
+        }
+    };
+
+    let p = model.nparams();
+    let mut ws = Workspace::new(model);
+    let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+    let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
+    let (mut ypb, mut ybb) = (vec![0.0; n], vec![0.0; n]);
+    let mut qd = vec![0.0; n];
+    // chunk boundaries (core rows), never straddling the split
+    let mut c0 = 0;
+    while c0 < m {
+        let mut c1 = (c0 + core).min(m);
+        if c0 < setup.split && c1 > setup.split {
+            c1 = setup.split;
+        }
+        let seg = usize::from(c0 >= setup.split);
+        let (e0, e1) = (c0.saturating_sub(overlap), (c1 + overlap).min(m));
+        let len = e1 - e0;
+        // per joint, column-major: pattern columns, the fixed part, then h·τ per delay
+        let mut chans: Vec<DMatrix<f64>> = pattern
+            .iter()
+            .map(|pat| DMatrix::zeros(len, pat.len() + 1 + nd))
+            .collect();
+        let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
+        let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
+        for r in e0..=e1 {
+            let s = &win[r];
+            velocity(i0 + r, &mut qd);
+            momentum_regressors(model, &mut ws, s.q.as_slice(), &qd, &mut yp, &mut yb);
+            setup.map.apply(&yp, &mut ypa, &mut ypb);
+            setup.map.apply(&yb, &mut yba, &mut ybb);
+            if r > e0 {
+                let k = r - 1;
+                let row = k - e0;
+                let h = s.t - win[k].t;
+                for j in 0..n {
+                    let ch = &mut chans[j];
+                    let pat = &pattern[j];
+                    for (i, &c) in pat.iter().enumerate() {
+                        ch[(row, i)] = (ypa[(j, c)] - prev_p[(j, c)])
+                            - 0.5 * h * (prev_b[(j, c)] + yba[(j, c)]);
+                    }
+                    ch[(row, pat.len())] = (ypb[j] - prev_pb[j]) - 0.5 * h * (prev_bb[j] + ybb[j]);
+                    for (d, &delay) in setup.delays.iter().enumerate() {
+                        let tau = if delay == 0.0 {
+                            win[k].tau[j]
+                        } else {
+                            tau_at(samples, win[k].t + delay, j)
+                        };
+                        ch[(row, pat.len() + 1 + d)] = h * tau;
+                    }
+                }
+            }
+            std::mem::swap(&mut prev_p, &mut ypa);
+            std::mem::swap(&mut prev_b, &mut yba);
+            std::mem::swap(&mut prev_pb, &mut ypb);
+            std::mem::swap(&mut prev_bb, &mut ybb);
+        }
+        let (k0, kl) = (c0 - e0, c1 - c0);
+        let sg = &mut segs[seg];
+        sg.m += kl;
+        for j in 0..n {
+            let pat = &pattern[j];
+            let ch = &mut chans[j];
+            for mut col in ch.column_iter_mut() {
+                zero_phase_lowpass(col.as_mut_slice(), setup.filter_hz, h_med);
+            }
+            for (i, &c) in pat.iter().enumerate() {
+                ch.column_mut(i).scale_mut(setup.scale[c] / h_med);
+            }
+            for i in pat.len()..pat.len() + 1 + nd {
+                ch.column_mut(i).scale_mut(1.0 / h_med);
+            }
+            let a = ch.view((k0, 0), (kl, pat.len()));
+            let at = a.transpose();
+            nsub[seg][j].gemm(1.0, &at, &a, 1.0);
+            let off = ch.view((k0, pat.len()), (kl, 1));
+            for d in 0..nd {
+                let rhs = ch.view((k0, pat.len() + 1 + d), (kl, 1));
+                let y = rhs - off;
+                let ay = &at * &y;
+                for (i, &c) in pat.iter().enumerate() {
+                    sg.rj[d][j][c] += ay[i];
+                }
+                sg.ej[d][j] += y.norm_squared();
+                sg.tj[d][j] += rhs.norm_squared();
+            }
+        }
+        c0 = c1;
+    }
+    for (seg, sub) in segs.iter_mut().zip(nsub.iter()) {
+        for j in 0..n {
+            let pat = &pattern[j];
+            for (a, &ca) in pat.iter().enumerate() {
+                for (b, &cb) in pat.iter().enumerate() {
+                    seg.nj[j][(ca, cb)] = sub[j][(a, b)];
+                }
+            }
+        }
+    }
+    (segs, h_med)
+}

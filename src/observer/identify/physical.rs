@@ -1,0 +1,420 @@
+//! Physically consistent identification (`identify --physical`): every fitted body's
+//! pseudo-inertia `J = [[Σ, h], [hᵀ, m]]` (`Σ = ½ tr(I)·1 − I`, `I` about the body origin) kept
+//! positive definite — the LMI of Wensing, Kim & Slotine (RA-L 2017), which implies m > 0, a
+//! positive-definite rotational inertia and the triangle inequalities — by the log-Cholesky
+//! parametrisation of Rucker & Wensing (2022): `J = U·Uᵀ`, `U` upper triangular with diagonal
+//! `exp(ξ_0..3)` and off-diagonal `ξ_4..9`, every ξ ∈ R¹⁰ a physical body and every physical body
+//! reachable. The quadratic cost of the least squares (in the scaled parameters z)
+//! `f = ½ zᵀ H z − gᵀ z` is then minimised over ξ by Levenberg–Marquardt (Gauss–Newton on the
+//! exact quadratic, the model's nonlinearity being only the parametrisation).
+//!
+//! A fitted mass (the `masses` map) is kept positive as `θ = exp(s)`; other parameters with a lower
+//! bound (friction, armature) are projected onto it and held there while the gradient pushes out.
+
+use crate::dynamics::params::ThetaKind;
+use crate::spatial::PARAMS_PER_BODY;
+use nalgebra::{DMatrix, DVector, Matrix4};
+
+/// The 10-vector `[m, hx, hy, hz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]` of a pseudo-inertia.
+fn params_of(j: &Matrix4<f64>) -> [f64; PARAMS_PER_BODY] {
+    let tr = j[(0, 0)] + j[(1, 1)] + j[(2, 2)];
+    [
+        j[(3, 3)],
+        j[(0, 3)],
+        j[(1, 3)],
+        j[(2, 3)],
+        tr - j[(0, 0)],
+        -j[(0, 1)],
+        tr - j[(1, 1)],
+        -j[(0, 2)],
+        -j[(1, 2)],
+        tr - j[(2, 2)],
+    ]
+}
+
+/// The pseudo-inertia of a 10-vector.
+pub(crate) fn pseudo_inertia(p: &[f64]) -> Matrix4<f64> {
+    let (ixx, iyy, izz) = (p[4], p[6], p[9]);
+    let half = 0.5 * (ixx + iyy + izz);
+    Matrix4::new(
+        half - ixx,
+        -p[5],
+        -p[7],
+        p[1],
+        -p[5],
+        half - iyy,
+        -p[8],
+        p[2],
+        -p[7],
+        -p[8],
+        half - izz,
+        p[3],
+        p[1],
+        p[2],
+        p[3],
+        p[0],
+    )
+}
+
+/// Position of ξ_4..9 in U (row, column).
+const OFF_DIAG: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+
+fn upper_of(xi: &[f64]) -> Matrix4<f64> {
+    let mut u = Matrix4::zeros();
+    for i in 0..4 {
+        u[(i, i)] = xi[i].exp();
+    }
+    for (k, &(r, c)) in OFF_DIAG.iter().enumerate() {
+        u[(r, c)] = xi[4 + k];
+    }
+    u
+}
+
+/// The 10-vector of log-Cholesky coordinates ξ.
+pub(crate) fn params_from_log_cholesky(xi: &[f64]) -> [f64; PARAMS_PER_BODY] {
+    let u = upper_of(xi);
+    params_of(&(u * u.transpose()))
+}
+
+/// `∂π/∂ξ` (10 × 10, column i = derivative along ξ_i).
+fn jacobian(xi: &[f64]) -> [[f64; PARAMS_PER_BODY]; PARAMS_PER_BODY] {
+    let u = upper_of(xi);
+    let mut out = [[0.0; PARAMS_PER_BODY]; PARAMS_PER_BODY];
+    for (i, col) in out.iter_mut().enumerate() {
+        let mut e = Matrix4::zeros();
+        if i < 4 {
+            e[(i, i)] = u[(i, i)];
+        } else {
+            let (r, c) = OFF_DIAG[i - 4];
+            e[(r, c)] = 1.0;
+        }
+        let dj = e * u.transpose() + u * e.transpose();
+        *col = params_of(&dj);
+    }
+    out
+}
+
+/// Log-Cholesky coordinates of a body's 10-vector, made strictly physical first (its
+/// pseudo-inertia lifted to a smallest eigenvalue of `1e-9·trace`, a massless body given 1 g).
+pub(crate) fn log_cholesky_of(p: &[f64]) -> [f64; PARAMS_PER_BODY] {
+    let mut j = pseudo_inertia(p);
+    if j[(3, 3)] <= 0.0 && j.trace() <= 0.0 {
+        j = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-9, 1e-9, 1e-9, 1e-3));
+    }
+    let floor = 1e-9 * j.trace().abs().max(1e-12);
+    let lmin = j.symmetric_eigenvalues().min();
+    if lmin < floor {
+        j += Matrix4::identity() * (floor - lmin);
+    }
+    // J = U Uᵀ with U upper triangular: Cholesky of the index-reversed matrix
+    let rev = |m: &Matrix4<f64>| Matrix4::from_fn(|r, c| m[(3 - r, 3 - c)]);
+    let l = rev(&j)
+        .cholesky()
+        .map(|c| c.l())
+        .unwrap_or_else(Matrix4::identity);
+    let u = rev(&l);
+    let mut xi = [0.0; PARAMS_PER_BODY];
+    for i in 0..4 {
+        xi[i] = u[(i, i)].max(1e-300).ln();
+    }
+    for (k, &(r, c)) in OFF_DIAG.iter().enumerate() {
+        xi[4 + k] = u[(r, c)];
+    }
+    xi
+}
+
+/// How one group of scaled parameters z is reached from the free variables x.
+#[derive(Clone, Debug)]
+enum Block {
+    /// A body's 10 inertial parameters (indices into z, in 10-vector order), from 10 ξ.
+    Body([usize; PARAMS_PER_BODY]),
+    /// A mass `θ = exp(s)`.
+    Mass(usize),
+    /// A parameter taken as it is, with an optional lower bound (scaled).
+    Plain(usize, Option<f64>),
+}
+
+/// The outcome of [`solve`].
+#[derive(Clone, Debug)]
+pub(super) struct Solution {
+    /// Scaled parameters at the optimum.
+    pub z: DVector<f64>,
+    /// Indices held on their lower bound.
+    pub bound: Vec<usize>,
+    /// Levenberg–Marquardt iterations.
+    pub iterations: usize,
+}
+
+/// Minimises `½ zᵀHz − gᵀz` over the physical set. `kinds` and `scale` describe z; `z0` is the
+/// starting point (the URDF's values); `lower` the scaled lower bounds of plain parameters.
+pub(super) fn solve(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinds: &[ThetaKind],
+    scale: &[f64],
+    z0: &DVector<f64>,
+    lower: &[Option<f64>],
+) -> Solution {
+    let np = z0.len();
+    // group the parameters
+    let mut blocks = Vec::new();
+    let mut body_cols: std::collections::BTreeMap<usize, [Option<usize>; PARAMS_PER_BODY]> =
+        Default::default();
+    for (c, k) in kinds.iter().enumerate() {
+        if let ThetaKind::Inertial(b, i) = *k {
+            body_cols.entry(b).or_insert([None; PARAMS_PER_BODY])[i] = Some(c);
+        }
+    }
+    let mut in_body = vec![false; np];
+    for cols in body_cols.values() {
+        if cols.iter().all(|c| c.is_some()) {
+            let idx = cols.map(|c| c.expect("checked"));
+            idx.iter().for_each(|&c| in_body[c] = true);
+            blocks.push(Block::Body(idx));
+        }
+    }
+    for c in 0..np {
+        if in_body[c] {
+            continue;
+        }
+        blocks.push(match kinds[c] {
+            ThetaKind::Mass(_) => Block::Mass(c),
+            _ => Block::Plain(c, lower[c]),
+        });
+    }
+    // the variables x and their starting values
+    let mut x = Vec::new();
+    for b in &blocks {
+        match b {
+            Block::Body(idx) => {
+                let p: Vec<f64> = idx.iter().map(|&c| z0[c] * scale[c]).collect();
+                x.extend_from_slice(&log_cholesky_of(&p));
+            }
+            Block::Mass(c) => x.push((z0[*c] * scale[*c]).max(1e-9).ln()),
+            Block::Plain(c, lb) => x.push(lb.map_or(z0[*c], |l| z0[*c].max(l))),
+        }
+    }
+    let nx = x.len();
+    let eval = |x: &[f64], z: &mut DVector<f64>, jac: Option<&mut DMatrix<f64>>| {
+        let mut jac = jac;
+        if let Some(j) = jac.as_deref_mut() {
+            j.fill(0.0);
+        }
+        let mut o = 0;
+        for b in &blocks {
+            match b {
+                Block::Body(idx) => {
+                    let xi = &x[o..o + PARAMS_PER_BODY];
+                    let p = params_from_log_cholesky(xi);
+                    for (k, &c) in idx.iter().enumerate() {
+                        z[c] = p[k] / scale[c];
+                    }
+                    if let Some(j) = jac.as_deref_mut() {
+                        let d = jacobian(xi);
+                        for (i, col) in d.iter().enumerate() {
+                            for (k, &c) in idx.iter().enumerate() {
+                                j[(c, o + i)] = col[k] / scale[c];
+                            }
+                        }
+                    }
+                    o += PARAMS_PER_BODY;
+                }
+                Block::Mass(c) => {
+                    let v = x[o].exp();
+                    z[*c] = v / scale[*c];
+                    if let Some(j) = jac.as_deref_mut() {
+                        j[(*c, o)] = v / scale[*c];
+                    }
+                    o += 1;
+                }
+                Block::Plain(c, _) => {
+                    z[*c] = x[o];
+                    if let Some(j) = jac.as_deref_mut() {
+                        j[(*c, o)] = 1.0;
+                    }
+                    o += 1;
+                }
+            }
+        }
+    };
+    let cost = |z: &DVector<f64>| 0.5 * z.dot(&(h * z)) - g.dot(z);
+    // which x are plain parameters with a bound
+    let mut plain_bound = vec![None; nx];
+    {
+        let mut o = 0;
+        for b in &blocks {
+            match b {
+                Block::Body(_) => o += PARAMS_PER_BODY,
+                Block::Mass(_) => o += 1,
+                Block::Plain(_, lb) => {
+                    plain_bound[o] = *lb;
+                    o += 1;
+                }
+            }
+        }
+    }
+    let mut z = DVector::zeros(np);
+    let mut jac = DMatrix::zeros(np, nx);
+    eval(&x, &mut z, Some(&mut jac));
+    let mut f = cost(&z);
+    let mut mu = 1e-3;
+    let mut iterations = 0;
+    for _ in 0..500 {
+        iterations += 1;
+        let grad_z = h * &z - g;
+        let grad = jac.transpose() * &grad_z;
+        let hj = h * &jac;
+        let a = jac.transpose() * hj;
+        // hold bound parameters whose gradient pushes them further out
+        let held: Vec<bool> = (0..nx)
+            .map(|i| plain_bound[i].is_some_and(|l| x[i] <= l && grad[i] > 0.0))
+            .collect();
+        let mut improved = false;
+        for _ in 0..30 {
+            let mut lhs = a.clone();
+            for i in 0..nx {
+                lhs[(i, i)] += mu * (a[(i, i)].abs() + 1e-12);
+                if held[i] {
+                    for k in 0..nx {
+                        lhs[(i, k)] = 0.0;
+                        lhs[(k, i)] = 0.0;
+                    }
+                    lhs[(i, i)] = 1.0;
+                }
+            }
+            let rhs = DVector::from_fn(nx, |i, _| if held[i] { 0.0 } else { -grad[i] });
+            let Some(step) = lhs.cholesky().map(|c| c.solve(&rhs)) else {
+                mu *= 10.0;
+                continue;
+            };
+            let mut xn: Vec<f64> = x.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
+            for i in 0..nx {
+                if let Some(l) = plain_bound[i] {
+                    xn[i] = xn[i].max(l);
+                }
+            }
+            let mut zn = DVector::zeros(np);
+            eval(&xn, &mut zn, None);
+            let fnew = cost(&zn);
+            if fnew.is_finite() && fnew <= f {
+                let rel = (f - fnew) / f.abs().max(1e-300);
+                x = xn;
+                f = fnew;
+                mu = (mu / 3.0).max(1e-12);
+                improved = rel > 1e-13;
+                break;
+            }
+            mu *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+        eval(&x, &mut z, Some(&mut jac));
+    }
+    eval(&x, &mut z, None);
+    let bound = (0..nx)
+        .filter_map(|i| plain_bound[i].filter(|&l| x[i] <= l).map(|_| i))
+        .collect::<Vec<_>>();
+    // map x indices of bound plain parameters back to z indices
+    let mut bound_z = Vec::new();
+    let mut o = 0;
+    for b in &blocks {
+        match b {
+            Block::Body(_) => o += PARAMS_PER_BODY,
+            Block::Mass(_) => o += 1,
+            Block::Plain(c, _) => {
+                if bound.contains(&o) {
+                    bound_z.push(*c);
+                }
+                o += 1;
+            }
+        }
+    }
+    Solution {
+        z,
+        bound: bound_z,
+        iterations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spatial::SpatialInertia;
+    use nalgebra::{Matrix3, Vector3};
+
+    fn body() -> [f64; PARAMS_PER_BODY] {
+        let i = Matrix3::new(
+            0.03, 0.002, -0.001, 0.002, 0.02, 0.0015, -0.001, 0.0015, 0.025,
+        );
+        SpatialInertia::from_com(1.7, &Vector3::new(0.05, -0.02, 0.11), &i).to_params()
+    }
+
+    #[test]
+    fn log_cholesky_round_trip() {
+        let p = body();
+        let back = params_from_log_cholesky(&log_cholesky_of(&p));
+        for k in 0..PARAMS_PER_BODY {
+            assert!((back[k] - p[k]).abs() < 1e-9 * p[k].abs().max(1.0), "{k}");
+        }
+    }
+
+    #[test]
+    fn every_log_cholesky_point_is_physical() {
+        let mut rng = crate::dynamics::params::SplitMix(7);
+        for _ in 0..200 {
+            let xi: Vec<f64> = (0..10).map(|_| rng.uniform(-3.0, 3.0)).collect();
+            let b = SpatialInertia::from_params(&params_from_log_cholesky(&xi));
+            assert!(b.is_physical(1e-9), "{xi:?}");
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let xi = log_cholesky_of(&body());
+        let d = jacobian(&xi);
+        for i in 0..PARAMS_PER_BODY {
+            let eps = 1e-6;
+            let (mut a, mut b) = (xi, xi);
+            a[i] += eps;
+            b[i] -= eps;
+            let (pa, pb) = (params_from_log_cholesky(&a), params_from_log_cholesky(&b));
+            for k in 0..PARAMS_PER_BODY {
+                let fd = (pa[k] - pb[k]) / (2.0 * eps);
+                assert!(
+                    (fd - d[i][k]).abs() < 1e-7,
+                    "ξ{i} π{k}: {fd} vs {}",
+                    d[i][k]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_non_physical_optimum_is_replaced_by_a_physical_one_no_worse_than_the_start() {
+        // least squares pulling a body toward a non-physical 10-vector (negative Izz about the COM)
+        let target = {
+            let mut p = body();
+            p[9] = -0.05;
+            p
+        };
+        let np = PARAMS_PER_BODY;
+        let h = DMatrix::<f64>::identity(np, np);
+        let g = DVector::from_row_slice(&target);
+        let kinds: Vec<ThetaKind> = (0..np).map(|k| ThetaKind::Inertial(0, k)).collect();
+        let z0 = DVector::from_row_slice(&body());
+        let sol = solve(&h, &g, &kinds, &[1.0; 10], &z0, &[None; 10]);
+        let b = SpatialInertia::from_params(sol.z.as_slice());
+        assert!(b.is_physical(1e-9));
+        let cost = |z: &DVector<f64>| 0.5 * z.dot(z) - g.dot(z);
+        assert!(cost(&sol.z) < cost(&z0));
+        // a physical target is reached exactly
+        let g2 = DVector::from_row_slice(&body()) * 1.1;
+        let sol2 = solve(&h, &g2, &kinds, &[1.0; 10], &z0, &[None; 10]);
+        assert!(
+            (&sol2.z - &g2).norm() < 1e-6 * g2.norm(),
+            "{}",
+            sol2.iterations
+        );
+    }
+}

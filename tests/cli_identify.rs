@@ -1,0 +1,285 @@
+//! `sensorless identify` (issue 14): physically consistent fits, whole `<inertial>` output,
+//! streaming normal equations, channel delay — through the binary and the library, on logs
+//! simulated with the engine's own forward dynamics.
+
+use crate::common_sim::*;
+use sensorless::io::joint_log::Sample;
+use sensorless::observer::identify::{identify, Delay, IdentifyOptions};
+use sensorless::spatial::{SpatialInertia, PARAMS_PER_BODY};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(args)
+        .output()
+        .expect("run sensorless")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn ur5_urdf() -> String {
+    repo("robots/ur5.urdf")
+}
+
+/// The UR5 in free motion (three sines per joint), 8 s, exact plant.
+fn ur5_free() -> &'static (PathBuf, SimLog) {
+    static L: OnceLock<(PathBuf, SimLog)> = OnceLock::new();
+    L.get_or_init(|| {
+        let reference = ramp_in(
+            sines_reference(
+                vec![0.0, -1.0, 1.3, -1.6, -1.5, 0.0],
+                vec![0.7, 0.4, 0.5, 0.7, 0.5, 0.9],
+                vec![0.45, 1.1, 1.9],
+            ),
+            1.0,
+        );
+        let mut spec = SimSpec::new(load(&ur5_urdf()), "tool0", 8.0, reference);
+        spec.substeps = 4;
+        let log = simulate(&spec);
+        let dir = temp_dir("identify-ur5");
+        log.write(&dir.join("log.csv"), true);
+        (dir, log)
+    })
+}
+
+/// The UR5 URDF with its links' masses (whole inertials) scaled: the wrong model to start from.
+fn wrong_ur5(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(ur5_urdf()).unwrap();
+    let path = dir.join("ur5-wrong.urdf");
+    std::fs::write(
+        &path,
+        scale_links(
+            &text,
+            &[
+                ("upper_arm_link", 1.3),
+                ("forearm_link", 0.75),
+                ("wrist_1_link", 1.4),
+            ],
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// RMS over rows ≥ 1.5 s and joints of τ̂_ext from `estimate` (free motion: all error).
+fn tau_ext_rms(args: &[&str]) -> f64 {
+    let mut all = vec!["estimate"];
+    all.extend_from_slice(args);
+    let o = run(&all);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = Table::parse(&String::from_utf8(o.stdout).unwrap());
+    let tc = t.col("t");
+    let cols: Vec<usize> = (0..t.header.len())
+        .filter(|&i| t.header[i].starts_with("tau_ext."))
+        .collect();
+    let (mut sum, mut n) = (0.0, 0);
+    for r in t.rows.iter().filter(|r| r[tc] >= 1.5) {
+        for &i in &cols {
+            sum += r[i] * r[i];
+            n += 1;
+        }
+    }
+    (sum / n as f64).sqrt()
+}
+
+#[test]
+fn physical_fit_keeps_every_body_physical_and_writes_whole_inertials() {
+    let (dir, _) = ur5_free();
+    let log = dir.join("log.csv");
+    let wrong = wrong_ur5(dir);
+    let out = dir.join("ur5-physical.urdf");
+    let o = run(&[
+        "identify",
+        "--urdf",
+        s(&wrong),
+        "--log",
+        s(&log),
+        "--params",
+        "base",
+        "--physical",
+        "--out",
+        s(&out),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["physical"], true);
+    assert_eq!(
+        v["map"][0], "inertial",
+        "base --physical fits every inertial parameter"
+    );
+    // every body's 10 fitted values form a physical body
+    let params = v["params"].as_array().unwrap();
+    assert_eq!(params.len() % PARAMS_PER_BODY, 0);
+    for body in params.chunks(PARAMS_PER_BODY) {
+        let p: Vec<f64> = body.iter().map(|x| x["value"].as_f64().unwrap()).collect();
+        let b = SpatialInertia::from_params(&p);
+        assert!(
+            b.is_physical(1e-9),
+            "{}: {:?}",
+            body[0]["name"],
+            b.physical_check(1e-9)
+        );
+        assert!(body.iter().all(|x| x["sd"].as_f64().is_some()));
+    }
+    let fit = dir.join("ur5-physical.json");
+    std::fs::write(&fit, &o.stdout).unwrap();
+    // the URDF written with whole <inertial> elements is the same model as the fit
+    let with_fit = tau_ext_rms(&["--urdf", s(&wrong), "--log", s(&log), "--fit", s(&fit)]);
+    let with_urdf = tau_ext_rms(&["--urdf", s(&out), "--log", s(&log)]);
+    let wrong_rms = tau_ext_rms(&["--urdf", s(&wrong), "--log", s(&log)]);
+    let exact = tau_ext_rms(&["--urdf", &ur5_urdf(), "--log", s(&log)]);
+    eprintln!(
+        "UR5 base --physical: tau_ext RMS {with_fit:.4} (--fit), {with_urdf:.4} (--out URDF), wrong URDF {wrong_rms:.4}, exact {exact:.4} N m"
+    );
+    assert!((with_fit - with_urdf).abs() < 1e-6 * with_fit.max(1e-3) + 1e-9);
+    assert!(with_fit < wrong_rms / 5.0, "{with_fit} vs {wrong_rms}");
+    assert!(with_fit < 2.0 * exact + 1e-3, "{with_fit} vs exact {exact}");
+    // masses with --physical: positive masses, the true scales recovered
+    let o = run(&[
+        "identify",
+        "--urdf",
+        s(&wrong),
+        "--log",
+        s(&log),
+        "--params",
+        "masses",
+        "--physical",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let truth = load(&ur5_urdf());
+    for p in v["params"].as_array().unwrap() {
+        let name = p["name"].as_str().unwrap();
+        let link = name.trim_end_matches(".mass");
+        let b = truth.bodies().iter().find(|b| b.name == link).unwrap();
+        let value = p["value"].as_f64().unwrap();
+        assert!(
+            (value / b.inertia.mass - 1.0).abs() < 0.02,
+            "{name} = {value}, truth {}",
+            b.inertia.mass
+        );
+    }
+}
+
+fn options(params: &str) -> IdentifyOptions {
+    IdentifyOptions {
+        params: params.split(',').map(String::from).collect(),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn streaming_chunks_give_the_whole_log_result() {
+    let (_, log) = ur5_free();
+    let model = load(&ur5_urdf());
+    let whole = identify(
+        &model,
+        &log.samples,
+        &IdentifyOptions {
+            chunk_rows: usize::MAX / 4,
+            ..options("base")
+        },
+    )
+    .unwrap();
+    let chunked = identify(
+        &model,
+        &log.samples,
+        &IdentifyOptions {
+            chunk_rows: 777,
+            ..options("base")
+        },
+    )
+    .unwrap();
+    for j in 0..whole.values.len() {
+        let (a, b) = (whole.values[j], chunked.values[j]);
+        // relative to the parameter's scale (as the fit's: its URDF value, at least 1e-3)
+        let scale = a.abs().max(whole.nominal[j].abs()).max(1e-3);
+        assert!(
+            (a - b).abs() <= 1e-6 * scale,
+            "{}: {a} whole, {b} in chunks",
+            whole.names[j]
+        );
+    }
+    assert!((whole.rms_residual_nm - chunked.rms_residual_nm).abs() < 1e-9);
+}
+
+/// The log with its torque column `lag` s late: τ logged at t is the torque of t − lag.
+fn delayed(samples: &[Sample], lag: f64) -> Vec<Sample> {
+    samples
+        .iter()
+        .map(|s| {
+            let mut d = s.clone();
+            let t = s.t - lag;
+            let k = samples.partition_point(|x| x.t <= t).max(1) - 1;
+            d.tau.copy_from(&samples[k].tau);
+            d
+        })
+        .collect()
+}
+
+#[test]
+fn delay_auto_finds_a_planted_lag_and_estimate_delay_removes_it() {
+    let (dir, log) = ur5_free();
+    let model = load(&ur5_urdf());
+    let lagged = delayed(&log.samples, 0.004);
+    let fit = identify(
+        &model,
+        &lagged,
+        &IdentifyOptions {
+            delay: Delay::Auto,
+            ..options("masses")
+        },
+    )
+    .unwrap();
+    eprintln!("planted 4 ms, found {:.1} ms", 1e3 * fit.delay_s);
+    assert!((fit.delay_s - 0.004).abs() < 1.5e-3, "{}", fit.delay_s);
+    // estimate --delay on the lagged log gets back toward the aligned log's error
+    let mut lag_log = SimLog {
+        samples: lagged,
+        ..log.clone()
+    };
+    lag_log.tau_ext.clear();
+    let path = dir.join("lagged.csv");
+    lag_log.write(&path, true);
+    let urdf = ur5_urdf();
+    let aligned = tau_ext_rms(&["--urdf", &urdf, "--log", s(&dir.join("log.csv"))]);
+    let without = tau_ext_rms(&["--urdf", &urdf, "--log", s(&path)]);
+    let with = tau_ext_rms(&["--urdf", &urdf, "--log", s(&path), "--delay", "0.004"]);
+    eprintln!(
+        "tau_ext RMS: aligned {aligned:.4}, lagged {without:.4}, --delay 0.004 {with:.4} N m"
+    );
+    assert!(with < without / 2.0, "{with} vs {without}");
+    // bad values are input errors
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        &urdf,
+        "--log",
+        s(&path),
+        "--delay",
+        "nan",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = run(&[
+        "identify",
+        "--urdf",
+        &urdf,
+        "--log",
+        s(&path),
+        "--params",
+        "masses",
+        "--delay",
+        "soon",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
