@@ -698,6 +698,7 @@ fn identify<'py>(
         until,
         filter_hz,
         regularization,
+        ..Default::default()
     };
     let fit = py
         .detach(|| fit_params(model, &samples, &opts))

@@ -62,7 +62,7 @@ pub struct IdentifyOptions {
     /// Relative regularisation toward the URDF's values (`λ = regularization · trace(N)/p`).
     /// Default 1e-6.
     pub regularization: f64,
-    /// Keep every fitted body physically consistent (`--physical`, [`physical`]).
+    /// Keep every fitted body physically consistent (`--physical`: log-Cholesky parametrisation, Levenberg–Marquardt).
     pub physical: bool,
     /// The delay of τ behind q, q̇ (`--delay`).
     pub delay: Delay,
