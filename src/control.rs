@@ -2,6 +2,9 @@
 //! estimated force), on the nominal model only.
 //!
 //! Entry points:
+//! - [`ComputedTorqueController`]: inverse-dynamics PD on the nominal model (the default of every
+//!   scenario: it works on any arm, the loop is the same double integrator on every joint whatever
+//!   the inertia);
 //! - [`SerdController`]: joint PD on the simple equivalent robot dynamics made by a disturbance
 //!   observer (eq. 10, Fig. 2): `u = M_n·(q̈_r + K_d·ė + K_p·e) + τ̂_d`;
 //! - [`inverse_kinematics`]: damped-least-squares position IK for Cartesian references;
@@ -9,11 +12,65 @@
 //!   (design.md, step 6): a PI on `f_ref − f̂` along the force-controlled direction gives `δf`,
 //!   `δx = −S·C_E·δf`, and the position controller tracks the displaced reference.
 
-use crate::dynamics::{frame_jacobian, Workspace};
+use crate::dynamics::{frame_jacobian, inverse_dynamics, Workspace};
 use crate::model::Model;
 use crate::observer::filter::{FilterOrder, InvalidCutoff};
 use crate::observer::DisturbanceObserver;
 use nalgebra::{DMatrix, Matrix3, Vector3};
+
+/// Computed torque (inverse-dynamics PD) on the nominal model:
+/// `u = M(q)·(q̈_r + K_d·ė + K_p·e) + c(q,q̇) + g(q) + τ_f(q̇)`, one RNEA call (Siciliano et al.,
+/// *Robotics: Modelling, Planning and Control*, §8.5.2). With the model right, every joint is the
+/// double integrator `ë + K_d ė + K_p e = 0` whatever `M(q)`: one `omega` fits every arm, where a
+/// constant diagonal `M_n` (the SERD of Fig. 2) must be tuned to each arm's inertia coupling.
+#[derive(Debug, Clone)]
+pub struct ComputedTorqueController {
+    kp: f64,
+    kd: f64,
+    ws: Workspace,
+    qdd_cmd: Vec<f64>,
+    u: Vec<f64>,
+}
+
+impl ComputedTorqueController {
+    /// A controller for `model` with every joint's error loop at natural frequency `omega`
+    /// (rad/s), critically damped: `K_p = ω²`, `K_d = 2ω`.
+    pub fn new(model: &Model, omega: f64) -> Self {
+        let n = model.dof();
+        Self {
+            kp: omega * omega,
+            kd: 2.0 * omega,
+            ws: Workspace::new(model),
+            qdd_cmd: vec![0.0; n],
+            u: vec![0.0; n],
+        }
+    }
+
+    /// One control tick on the measured state and the reference; `model` is the nominal model
+    /// the controller was made for. Returns the command. Allocates nothing.
+    pub fn update(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        qd: &[f64],
+        q_ref: &[f64],
+        qd_ref: &[f64],
+        qdd_ref: &[f64],
+    ) -> &[f64] {
+        for k in 0..self.u.len() {
+            let e = q_ref[k] - q[k];
+            let ed = qd_ref[k] - qd[k];
+            self.qdd_cmd[k] = qdd_ref[k] + self.kd * ed + self.kp * e;
+        }
+        inverse_dynamics(model, &mut self.ws, q, qd, &self.qdd_cmd, None, &mut self.u);
+        &self.u
+    }
+
+    /// The last command.
+    pub fn last(&self) -> &[f64] {
+        &self.u
+    }
+}
 
 /// Joint PD + disturbance observer (the paper's Fig. 2).
 #[derive(Debug, Clone)]

@@ -14,6 +14,7 @@ mod cli_geometry;
 mod cli_identify;
 mod cli_model;
 mod cli_simulate;
+mod cli_simulate_any;
 mod data_safety;
 mod dynamics;
 mod estimation;

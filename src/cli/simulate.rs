@@ -5,8 +5,9 @@ use super::{emit, CliError, CliResult};
 use crate::scenario::output::{
     summary, write_estimator_toml, write_log, write_plots, write_timeseries,
 };
-use crate::scenario::{run::run as run_scenario, Scenario, BUILTINS};
+use crate::scenario::{run::run as run_scenario, Scenario, ScenarioError, BUILTINS};
 use clap::Args;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `simulate`.
@@ -14,8 +15,17 @@ use std::path::{Path, PathBuf};
 pub struct SimulateArgs {
     /// A built-in scenario (`paper-mass`, `paper-force`, `paper-hybrid`, `paper` = all three) or a
     /// scenario TOML file.
-    #[arg(default_value = "paper")]
-    pub scenario: String,
+    /// (Default `paper`; with `--urdf` and no scenario: the built-in scenario for any URDF.)
+    pub scenario: Option<String>,
+    /// A URDF: without SCENARIO, runs the built-in scenario for any arm (a joint-space excitation
+    /// within the URDF's limits, a 3-D force at the deepest link, computed-torque control; its
+    /// `scenario.toml` is written beside the outputs); with SCENARIO, replaces its `robot.urdf`.
+    #[arg(long, value_name = "URDF")]
+    pub urdf: Option<PathBuf>,
+    /// Lock a moving joint at a value (repeatable), e.g. `--lock panda_finger_joint1=0`: as the
+    /// scenario's `[robot] lock` table.
+    #[arg(long = "lock", value_name = "JOINT=VALUE", allow_hyphen_values = true)]
+    pub lock: Vec<String>,
     /// Output directory (default `out/<name>/`; for `paper`, `DIR/<name>/`).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -43,7 +53,14 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
             bar.set_position((f * 1000.0) as u64);
         }
     })
-    .map_err(CliError::input)?;
+    .map_err(|e| {
+        bar.finish_and_clear();
+        match e {
+            // a plant or controller fault, not bad input
+            ScenarioError::Diverged { .. } => CliError::failure(e),
+            e => CliError::input(e),
+        }
+    })?;
     bar.finish_and_clear();
     for w in &tr.warnings {
         eprintln!("warning: {w}");
@@ -59,11 +76,7 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
     let mut sum = sum;
     sum["plots"] = serde_json::json!(plots);
     if sweep {
-        let model = crate::model::Model::from_urdf_file(
-            &sc.urdf_path().display().to_string(),
-            &Default::default(),
-        )
-        .map_err(CliError::input)?;
+        let model = sc.load_model().map_err(CliError::input)?;
         let window = tr
             .force_window
             .or(contact_window)
@@ -129,34 +142,99 @@ fn contact_window(tr: &crate::scenario::run::Trace) -> Option<[f64; 2]> {
     Some([tr.t[first], tr.t[last]])
 }
 
+/// `--lock JOINT=VALUE` flags as a table.
+fn parse_locks(locks: &[String]) -> Result<BTreeMap<String, f64>, CliError> {
+    let mut out = BTreeMap::new();
+    for l in locks {
+        let (name, value) = l
+            .split_once('=')
+            .ok_or_else(|| CliError::Input(format!("--lock {l}: expected JOINT=VALUE")))?;
+        let v: f64 = value
+            .trim()
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .ok_or_else(|| {
+                CliError::Input(format!("--lock {l}: '{value}' is not a finite number"))
+            })?;
+        if out.insert(name.trim().to_string(), v).is_some() {
+            return Err(CliError::Input(format!(
+                "--lock {}: given twice",
+                name.trim()
+            )));
+        }
+    }
+    Ok(out)
+}
+
+/// Applies `--urdf` (to a scenario file) and `--lock` to a loaded scenario.
+fn with_overrides(
+    mut sc: Scenario,
+    urdf: Option<&Path>,
+    locks: &BTreeMap<String, f64>,
+) -> Scenario {
+    if let Some(u) = urdf {
+        let abs = std::fs::canonicalize(u).unwrap_or_else(|_| u.to_path_buf());
+        sc.robot.urdf = abs.display().to_string();
+    }
+    for (k, v) in locks {
+        sc.robot.lock.insert(k.clone(), *v);
+    }
+    sc
+}
+
 /// Runs `simulate`.
 pub fn run_cmd(a: &SimulateArgs) -> CliResult {
     let started = std::time::Instant::now();
     let mut report = String::new();
-    if a.scenario == "paper" {
+    let locks = parse_locks(&a.lock)?;
+    if let (None, Some(urdf)) = (&a.scenario, &a.urdf) {
+        if !urdf.is_file() {
+            return Err(CliError::Input(format!(
+                "{}: no such URDF file",
+                urdf.display()
+            )));
+        }
+        let (sc, text) = Scenario::for_urdf(urdf, &locks, &a.set).map_err(CliError::input)?;
+        let dir = a
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("out").join(&sc.name));
+        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep)?);
+        std::fs::write(dir.join("scenario.toml"), text)
+            .map_err(|e| CliError::Failure(format!("{}: cannot write: {e}", dir.display())))?;
+        report.push_str(&format!(
+            "\n  scenario written to {} (edit a copy and run `simulate` on it)",
+            dir.join("scenario.toml").display()
+        ));
+        report.push('\n');
+    } else if a.scenario.as_deref().unwrap_or("paper") == "paper" {
         let base = a.out.clone().unwrap_or_else(|| PathBuf::from("out"));
         for (name, _) in BUILTINS {
             let sc = Scenario::builtin(name, &a.set)
                 .expect("built-in exists")
                 .map_err(CliError::input)?;
+            let sc = with_overrides(sc, a.urdf.as_deref(), &locks);
             report.push_str(&run_one(&sc, &base.join(name), a.cutoff_sweep)?);
             report.push('\n');
         }
     } else {
-        let sc = match Scenario::builtin(&a.scenario, &a.set) {
+        let name = a.scenario.as_deref().unwrap_or("paper");
+        let sc = match Scenario::builtin(name, &a.set) {
             Some(r) => r.map_err(CliError::input)?,
             None => {
-                let p = Path::new(&a.scenario);
+                let p = Path::new(name);
                 if !p.exists() {
                     return Err(CliError::Input(format!(
-                        "{}: no such scenario file (built-ins: paper, {})",
-                        a.scenario,
+                        "{}: no such scenario file (built-ins: paper, {}; or --urdf FILE)",
+                        name,
                         BUILTINS.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
                     )));
                 }
                 Scenario::from_path(p, &a.set).map_err(CliError::input)?
             }
         };
+        let sc = with_overrides(sc, a.urdf.as_deref(), &locks);
         let dir = a
             .out
             .clone()

@@ -124,6 +124,8 @@ pub struct Coordinate {
     pub lower: Option<f64>,
     /// Upper limit (`None`: unlimited).
     pub upper: Option<f64>,
+    /// `<limit velocity>` (rad/s or m/s; `None`: absent or not positive).
+    pub velocity_limit: Option<f64>,
     /// Viscous friction `fv` (N m s/rad or N s/m), URDF `<dynamics damping>`.
     pub viscous: f64,
     /// Coulomb friction `fc` (N m or N), URDF `<dynamics friction>`.

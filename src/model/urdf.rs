@@ -374,6 +374,8 @@ struct RawJoint {
     axis: Vector3<f64>,
     /// `<limit>` present: its lower and upper (`None`: unlimited on that side).
     limit: Option<(Option<f64>, Option<f64>)>,
+    /// `<limit velocity>` when present, positive and finite.
+    velocity_limit: Option<f64>,
     damping: f64,
     friction: f64,
     mimic: Option<RawMimic>,
@@ -634,6 +636,12 @@ fn read_joint(
             .vec3(a, "xyz")?
             .ok_or_else(|| ctx.missing_attribute(a, "xyz"))?,
     };
+    let velocity_limit = match ctx.child(node, "limit")? {
+        None => None,
+        Some(l) => ctx
+            .number(l, "velocity")?
+            .filter(|v| v.is_finite() && *v > 0.0),
+    };
     let limit = match ctx.child(node, "limit")? {
         None => None,
         Some(l) => {
@@ -681,6 +689,7 @@ fn read_joint(
         child,
         axis,
         limit,
+        velocity_limit,
         damping,
         friction,
         mimic,
@@ -1419,6 +1428,7 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
             continuous,
             lower,
             upper,
+            velocity_limit: j.velocity_limit,
             viscous: j.damping,
             coulomb: j.friction,
             armature,

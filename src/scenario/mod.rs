@@ -8,6 +8,7 @@
 //! The scenario types are plain data (serde, unknown keys rejected); every number a simulation
 //! depends on is in the file, so a run is reproducible from it alone.
 
+pub mod any_urdf;
 pub mod output;
 pub mod run;
 pub mod sweep;
@@ -52,6 +53,22 @@ pub enum ScenarioError {
     /// The scenario's URDF failed to load.
     #[error(transparent)]
     Model(#[from] crate::error::ModelError),
+    /// The plant lost tracking or its state blew up (a plant or controller fault: exit 1).
+    #[error(
+        "{scenario}: the plant lost tracking: joint '{joint}' at t = {t:.3} s: {what}; {hint}"
+    )]
+    Diverged {
+        /// Scenario name.
+        scenario: String,
+        /// The joint that lost tracking first.
+        joint: String,
+        /// Time (s).
+        t: f64,
+        /// What was seen.
+        what: String,
+        /// Which settings to change.
+        hint: String,
+    },
     /// Writing outputs failed.
     #[error("{path}: cannot write: {reason}")]
     Write {
@@ -71,6 +88,10 @@ pub struct RobotSpec {
     /// Frame of the force (tool); absent: the default frame.
     #[serde(default)]
     pub frame: Option<String>,
+    /// Joints locked at a position (`lock = { panda_finger_joint1 = 0.0 }`), as `--lock`: each
+    /// becomes a fixed joint, and the trajectory has one value per remaining joint.
+    #[serde(default)]
+    pub lock: BTreeMap<String, f64>,
 }
 
 /// How the true plant differs from the URDF.
@@ -95,6 +116,14 @@ pub struct SimSpec {
     pub control_dt: f64,
     /// RK4 integration step (s), finer than the control period.
     pub sim_dt: f64,
+    /// Largest tracking error `|q − q_ref|` (rad, or m for a prismatic joint) before the run is
+    /// stopped as diverged (exit 1, naming the joint).
+    #[serde(default = "default_max_tracking_error")]
+    pub max_tracking_error: f64,
+}
+
+fn default_max_tracking_error() -> f64 {
+    0.5
 }
 
 /// The measurement model.
@@ -125,16 +154,50 @@ pub struct TrajectorySpec {
     pub offset: Vec<f64>,
 }
 
-/// The joint controller on the SERD (Fig. 2).
+/// Which joint controller a scenario runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Inverse-dynamics PD on the nominal model ([`crate::control::ComputedTorqueController`]):
+    /// the default, it works on any arm.
+    #[default]
+    ComputedTorque,
+    /// The paper's PD on the SERD with a disturbance observer (Fig. 2,
+    /// [`crate::control::SerdController`]), `M_n = diag M(q0)`: the paper's scenarios.
+    Dob,
+}
+
+/// The joint controller.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
-    /// Natural frequency of each joint's double-integrator loop (rad/s), critically damped.
+    /// `computed_torque` (default) or `dob` (the paper's Fig. 2).
+    #[serde(default)]
+    pub kind: ControllerKind,
+    /// Natural frequency of each joint's error loop (rad/s), critically damped.
+    #[serde(default = "default_controller_omega")]
     pub omega: f64,
-    /// Cutoff of the controller's disturbance observer (Hz).
-    pub dob_cutoff_hz: f64,
-    /// Its order (1 or 2).
-    pub dob_order: u32,
+    /// Cutoff of the controller's disturbance observer (Hz; `kind = "dob"` only, default 20).
+    #[serde(default)]
+    pub dob_cutoff_hz: Option<f64>,
+    /// Its order (1 or 2; `kind = "dob"` only, default 1).
+    #[serde(default)]
+    pub dob_order: Option<u32>,
+}
+
+fn default_controller_omega() -> f64 {
+    30.0
+}
+
+impl Default for ControllerSpec {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::ComputedTorque,
+            omega: default_controller_omega(),
+            dob_cutoff_hz: None,
+            dob_order: None,
+        }
+    }
 }
 
 /// Environment contact (parry), acting on the tool frame.
@@ -201,7 +264,8 @@ pub struct Scenario {
     pub sensor: SensorSpec,
     /// Joint trajectory (ignored by the hybrid task, which plans in Cartesian space).
     pub trajectory: Option<TrajectorySpec>,
-    /// Joint controller.
+    /// Joint controller (default: computed torque at 30 rad/s).
+    #[serde(default)]
     pub controller: ControllerSpec,
     /// The sensorless estimator.
     pub estimator: EstimatorConfig,
@@ -335,6 +399,67 @@ impl Scenario {
         Some(Self::from_toml(text, name, &base, sets))
     }
 
+    /// The built-in scenario for any URDF (`simulate --urdf U`, see [`any_urdf`]), with `locks`
+    /// applied and `--set` overrides on top. Returns the scenario and its TOML text (overrides
+    /// included).
+    ///
+    /// # Errors
+    /// The URDF's errors, a robot without a moving joint, or a bad override.
+    pub fn for_urdf(
+        urdf: &Path,
+        locks: &BTreeMap<String, f64>,
+        sets: &[String],
+    ) -> Result<(Scenario, String), ScenarioError> {
+        let opts = crate::model::BuildOptions {
+            locks: locks.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+            ..Default::default()
+        };
+        let file = urdf.display().to_string();
+        let model = crate::model::Model::from_urdf_file(&file, &opts)?;
+        if model.dof() == 0 {
+            return Err(ScenarioError::Invalid {
+                path: file,
+                field: "robot".into(),
+                reason: "the URDF has no moving joint to simulate".into(),
+            });
+        }
+        let abs = std::fs::canonicalize(urdf).unwrap_or_else(|_| urdf.to_path_buf());
+        let text = any_urdf::scenario_text(&model, &abs, locks);
+        let sc = Self::from_toml(&text, &file, Path::new(""), sets)?;
+        // the file written beside the outputs: the generator's comments, then the scenario as
+        // run (overrides applied), so that `simulate scenario.toml` repeats the run exactly
+        let header: String = text
+            .lines()
+            .take_while(|l| l.starts_with('#'))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let body = toml::to_string(&sc).map_err(|e| ScenarioError::Parse {
+            path: file.clone(),
+            reason: e.to_string(),
+        })?;
+        Ok((sc, format!("{header}{body}")))
+    }
+
+    /// The scenario's URDF loaded with its `robot.lock` joints fixed.
+    ///
+    /// # Errors
+    /// The URDF's own errors (a locked joint that does not exist, a value outside its limits).
+    pub fn load_model(&self) -> Result<crate::model::Model, ScenarioError> {
+        let opts = crate::model::BuildOptions {
+            locks: self
+                .robot
+                .lock
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect(),
+            ..Default::default()
+        };
+        Ok(crate::model::Model::from_urdf_file(
+            &self.urdf_path().display().to_string(),
+            &opts,
+        )?)
+    }
+
     /// The URDF path, resolved.
     pub fn urdf_path(&self) -> PathBuf {
         let p = Path::new(&self.robot.urdf);
@@ -366,6 +491,45 @@ impl Scenario {
         if !(s.sim_dt > 0.0 && s.sim_dt <= s.control_dt) {
             return bad("sim.sim_dt", "must be positive and at most control_dt");
         }
+        let ticks = s.duration / s.control_dt;
+        if ticks > run::MAX_TICKS {
+            return bad(
+                "sim.duration",
+                &format!(
+                    "{} s at control_dt {} s is {ticks:.2e} ticks, above the limit of {:.0e} (the run keeps its trace in memory): shorten it or split it",
+                    s.duration, s.control_dt, run::MAX_TICKS
+                ),
+            );
+        }
+        if !(s.max_tracking_error.is_finite() && s.max_tracking_error > 0.0) {
+            return bad("sim.max_tracking_error", "must be positive and finite");
+        }
+        let c = &self.controller;
+        if !(c.omega.is_finite() && c.omega > 0.0) {
+            return bad("controller.omega", "must be positive and finite (rad/s)");
+        }
+        if let Some(f) = c.dob_cutoff_hz {
+            if !(f.is_finite() && f > 0.0) {
+                return bad(
+                    "controller.dob_cutoff_hz",
+                    "must be positive and finite (Hz)",
+                );
+            }
+        }
+        for (k, v) in &self.robot.lock {
+            if !v.is_finite() {
+                return bad(&format!("robot.lock.{k}"), "must be a finite number");
+            }
+        }
+        if !(self.sensor.velocity_noise.is_finite() && self.sensor.velocity_noise >= 0.0) {
+            return bad("sensor.velocity_noise", "must be finite and >= 0 (rad/s)");
+        }
+        if !(self.sensor.position_noise.is_finite() && self.sensor.position_noise >= 0.0) {
+            return bad("sensor.position_noise", "must be finite and >= 0 (rad)");
+        }
+        if !(self.sensor.encoder_counts.is_finite() && self.sensor.encoder_counts >= 0.0) {
+            return bad("sensor.encoder_counts", "must be finite and >= 0");
+        }
         if self.trajectory.is_none() && self.hybrid.is_none() {
             return bad(
                 "trajectory",
@@ -380,6 +544,19 @@ impl Scenario {
                     "amplitude, omega, phase and offset need one value per joint",
                 );
             }
+            for (key, v) in [
+                ("amplitude", &t.amplitude),
+                ("omega", &t.omega),
+                ("phase", &t.phase),
+                ("offset", &t.offset),
+            ] {
+                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                    return bad(
+                        &format!("trajectory.{key}[{i}]"),
+                        &format!("{} is not a finite number", v[i]),
+                    );
+                }
+            }
         }
         if let Some(h) = &self.hybrid {
             if h.force_steps.is_empty() {
@@ -388,13 +565,33 @@ impl Scenario {
                     "needs at least one [time, force] step",
                 );
             }
-            if h.stiffness.is_nan() || h.stiffness <= 0.0 {
+            if !(h.stiffness.is_finite() && h.stiffness > 0.0) {
                 return bad("hybrid.stiffness", "must be positive");
+            }
+            for (key, v) in [("hybrid.normal", h.normal), ("hybrid.tangent", h.tangent)] {
+                let norm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                if !(norm.is_finite() && norm > 1e-9) {
+                    return bad(key, "must be a finite nonzero vector");
+                }
+            }
+            let finite = h.start.iter().all(|x| x.is_finite())
+                && [h.amplitude, h.omega, h.kp, h.ki]
+                    .iter()
+                    .all(|x| x.is_finite())
+                && h.force_steps.iter().flatten().all(|x| x.is_finite());
+            if !finite {
+                return bad(
+                    "hybrid",
+                    "start, amplitude, omega, kp, ki and force_steps must be finite numbers",
+                );
             }
         }
         if let Some(c) = &self.contact {
-            if c.stiffness.is_nan() || c.stiffness <= 0.0 {
-                return bad("contact.stiffness", "must be positive");
+            if !(c.stiffness.is_finite() && c.stiffness > 0.0) {
+                return bad("contact.stiffness", "must be positive and finite");
+            }
+            if !(c.damping.is_finite() && c.damping >= 0.0) {
+                return bad("contact.damping", "must be finite and >= 0");
             }
         }
         Ok(())

@@ -1,11 +1,14 @@
 //! Runs a scenario: plant, sensor, controller and estimator wired tick by tick (the only place
 //! where truth and estimates meet), recording a [`Trace`].
 
-use super::{Scenario, ScenarioError};
-use crate::control::{ik_velocity, inverse_kinematics, HybridForceController, SerdController};
+use super::{ControllerKind, Scenario, ScenarioError};
+use crate::control::{
+    ik_velocity, inverse_kinematics, ComputedTorqueController, HybridForceController,
+    SerdController,
+};
 use crate::dynamics::params::ParamMap;
 use crate::dynamics::{frame_jacobian, mass_matrix, Workspace};
-use crate::model::{BuildOptions, Model};
+use crate::model::Model;
 use crate::observer::filter::FilterOrder;
 use crate::observer::{Estimator, EstimatorConfig};
 use crate::sim::contact::{ContactParams, Environment, ToolShape};
@@ -130,8 +133,16 @@ fn plant_model(sc: &Scenario, nominal: &Model) -> Result<Model, ScenarioError> {
 /// A URDF or setting that does not work, naming it.
 pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, ScenarioError> {
     let start_wall = std::time::Instant::now();
-    let urdf = sc.urdf_path();
-    let nominal = Model::from_urdf_file(&urdf.display().to_string(), &BuildOptions::default())?;
+    let nominal = sc.load_model()?;
+    let mut warnings = nominal.warnings.clone();
+    if sc.controller.kind == ControllerKind::ComputedTorque
+        && (sc.controller.dob_cutoff_hz.is_some() || sc.controller.dob_order.is_some())
+    {
+        warnings.push(format!(
+            "{}: controller.dob_cutoff_hz and dob_order apply to controller.kind = \"dob\" only: the default computed-torque controller ignores them",
+            sc.name
+        ));
+    }
     let n = nominal.dof();
     let truth = plant_model(sc, &nominal)?;
     let frame = match &sc.robot.frame {
@@ -164,15 +175,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             }
         }
     };
-    if let Some(tr) = &sc.trajectory {
-        if tr.amplitude.len() != n {
-            return Err(invalid(
-                sc,
-                "trajectory.amplitude",
-                format!("expected {n} values (one per joint)"),
-            ));
-        }
-    }
+    check_trajectory(sc, &nominal)?;
     let hybrid = sc.hybrid.as_ref();
     let path = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
         let h = hybrid.expect("hybrid task");
@@ -233,11 +236,12 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             Some((env, tool))
         }
     };
+    let sim_dt = integration_step(sc, &truth, &q0, frame, &mut warnings)?;
     let mut sim = Simulator::new(
         truth.clone(),
         &q0,
         &qd0,
-        sc.sim.sim_dt,
+        sim_dt,
         frame,
         sc.force.clone(),
         env,
@@ -249,19 +253,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         sc.sensor.seed,
     );
 
-    // controller on the nominal model: M_n = diag M(q0)
-    let mut m = DMatrix::zeros(n, n);
-    mass_matrix(&nominal, &mut ws, &q0, &mut m);
-    let m_n: Vec<f64> = (0..n).map(|i| m[(i, i)]).collect();
-    let order = FilterOrder::from_number(sc.controller.dob_order)
-        .ok_or_else(|| invalid(sc, "controller.dob_order", "must be 1 or 2"))?;
-    let mut ctrl = SerdController::new(
-        &m_n,
-        sc.controller.omega,
-        sc.controller.dob_cutoff_hz,
-        order,
-    )
-    .map_err(|e| invalid(sc, "controller.dob_cutoff_hz", e.to_string()))?;
+    let mut ctrl = JointController::new(sc, &nominal, &q0, &mut ws)?;
     let mut force_loop = hybrid
         .map(|h| HybridForceController::new(Vector3::from(h.normal), h.stiffness, h.kp, h.ki));
 
@@ -286,7 +278,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             .as_ref()
             .map(|f| [f.start, f.end.min(sc.sim.duration)]),
         estimator_config: est_cfg.clone(),
-        warnings: nominal.warnings.clone(),
+        warnings,
         ..Default::default()
     };
     let mut q_m = vec![0.0; n];
@@ -294,6 +286,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     let mut qd_m = vec![0.0; n];
     let mut f_hat_prev = Vector3::zeros();
     let mut truth_ws = Workspace::new(&truth);
+    let rank = structural_rank(&truth, frame);
     let mut jac_true = DMatrix::zeros(6, n);
     for k in 0..=steps {
         let t = k as f64 * dt;
@@ -326,7 +319,12 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         } else {
             joint_ref(t, &mut q_ref, &mut qd_ref, &mut qdd_ref);
         }
-        u.copy_from_slice(ctrl.update(dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref));
+        if let Some(fault) =
+            tracking_fault(sc, &nominal, t, sim.q.as_slice(), sim.qd.as_slice(), &q_ref)
+        {
+            return Err(fault);
+        }
+        u.copy_from_slice(ctrl.update(&nominal, dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref));
         let e = estimator
             .step(t, &q_m, Some(&qd_m), &u)
             .map_err(|e| invalid(sc, "estimator", e.to_string()))?;
@@ -358,7 +356,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             frame,
             &mut jac_true,
         );
-        tr.sigma_min.push(translational_sigma_min(&jac_true));
+        tr.sigma_min.push(translational_sigma_min(&jac_true, rank));
         tr.tool_pos.push([pose.trans.x, pose.trans.y, pose.trans.z]);
         tr.path_ref.push([path_pt.x, path_pt.y, path_pt.z]);
         if k % 10 == 0 {
@@ -376,13 +374,262 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     Ok(tr)
 }
 
-/// Smallest singular value of the translational rows of a Jacobian (as many as the rank allows).
-pub fn translational_sigma_min(j: &DMatrix<f64>) -> f64 {
+/// The joint trajectory against the model: one value per joint, and the reference within each
+/// joint's position limits and `<limit velocity>` (a reference the arm may not follow is refused
+/// at load, naming the joint, rather than simulated).
+fn check_trajectory(sc: &Scenario, model: &Model) -> Result<(), ScenarioError> {
+    let Some(tr) = &sc.trajectory else {
+        return Ok(());
+    };
+    let n = model.dof();
+    if tr.amplitude.len() != n {
+        return Err(invalid(
+            sc,
+            "trajectory.amplitude",
+            format!(
+                "expected {n} values (one per joint: {})",
+                model.coord_names().join(", ")
+            ),
+        ));
+    }
+    if sc.hybrid.is_some() {
+        return Ok(()); // the hybrid task plans in Cartesian space; the offset only seeds its IK
+    }
+    for (j, c) in model.coords.iter().enumerate() {
+        let (a, w, o) = (tr.amplitude[j].abs(), tr.omega[j].abs(), tr.offset[j]);
+        let unit = if c.kind == crate::model::JointKind::Prismatic {
+            "m"
+        } else {
+            "rad"
+        };
+        if let Some(lo) = c.lower {
+            if o - a < lo - 1e-9 {
+                return Err(invalid(
+                    sc,
+                    &format!("trajectory.offset[{j}]"),
+                    format!(
+                        "joint '{}': offset - |amplitude| = {:.4} {unit} is below its lower limit {lo}",
+                        c.name,
+                        o - a
+                    ),
+                ));
+            }
+        }
+        if let Some(hi) = c.upper {
+            if o + a > hi + 1e-9 {
+                return Err(invalid(
+                    sc,
+                    &format!("trajectory.offset[{j}]"),
+                    format!(
+                        "joint '{}': offset + |amplitude| = {:.4} {unit} is above its upper limit {hi}",
+                        c.name,
+                        o + a
+                    ),
+                ));
+            }
+        }
+        if let Some(v) = c.velocity_limit {
+            if a * w > v * (1.0 + 1e-9) {
+                return Err(invalid(
+                    sc,
+                    &format!("trajectory.amplitude[{j}]"),
+                    format!(
+                        "joint '{}': peak speed |amplitude * omega| = {:.4} {unit}/s exceeds its <limit velocity> {v}",
+                        c.name,
+                        a * w
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Most RK4 steps a run may take (a 7-joint arm takes about a minute of CPU per 1e7).
+pub const MAX_RK4_STEPS: f64 = 5e7;
+
+/// Most control ticks a run may record (its trace is kept in memory).
+pub const MAX_TICKS: f64 = 2e6;
+
+/// The RK4 step: `sim.sim_dt`, or finer where the plant's friction or contact is too stiff for it
+/// (with a warning saying so); refuses a run whose step count exceeds [`MAX_RK4_STEPS`].
+fn integration_step(
+    sc: &Scenario,
+    truth: &Model,
+    q0: &[f64],
+    frame: usize,
+    warnings: &mut Vec<String>,
+) -> Result<f64, ScenarioError> {
+    let contact = sc.contact.as_ref().map(|c| (c.stiffness, c.damping));
+    let limit = crate::sim::stable_step(truth, q0, frame, contact);
+    let mut h = sc.sim.sim_dt;
+    if limit.max_step < h {
+        let per_tick = (sc.sim.control_dt / limit.max_step).ceil();
+        h = sc.sim.control_dt / per_tick;
+        warnings.push(format!(
+            "{}: sim.sim_dt = {} s is too coarse for the plant's {} (fastest rate {:.3e} 1/s at the start): integrating at {:.3e} s ({per_tick} RK4 steps per tick); set sim.sim_dt <= {:.3e} to silence this",
+            sc.name,
+            sc.sim.sim_dt,
+            limit.cause,
+            1.0 / limit.max_step,
+            h,
+            h
+        ));
+    }
+    let steps = sc.sim.duration / h;
+    if steps > MAX_RK4_STEPS {
+        let field = if limit.max_step < sc.sim.sim_dt {
+            match limit.cause {
+                "contact stiffness" => "contact.stiffness",
+                "contact damping" => "contact.damping",
+                _ => "sim.sim_dt",
+            }
+        } else {
+            "sim.sim_dt"
+        };
+        return Err(invalid(
+            sc,
+            field,
+            format!(
+                "{:.2e} RK4 steps ({} s at {h:.3e} s, set by the {}) exceed the limit of {MAX_RK4_STEPS:.0e}: shorten sim.duration, coarsen sim.sim_dt, or soften the {}",
+                steps, sc.sim.duration, if h < sc.sim.sim_dt { limit.cause } else { "sim.sim_dt" }, limit.cause
+            ),
+        ));
+    }
+    Ok(h)
+}
+
+/// The scenario's joint controller, on the nominal model (one per run: the size difference of
+/// the variants costs nothing).
+#[allow(clippy::large_enum_variant)]
+enum JointController {
+    ComputedTorque(ComputedTorqueController),
+    Dob(SerdController),
+}
+
+impl JointController {
+    fn new(
+        sc: &Scenario,
+        nominal: &Model,
+        q0: &[f64],
+        ws: &mut Workspace,
+    ) -> Result<Self, ScenarioError> {
+        let c = &sc.controller;
+        Ok(match c.kind {
+            ControllerKind::ComputedTorque => {
+                JointController::ComputedTorque(ComputedTorqueController::new(nominal, c.omega))
+            }
+            ControllerKind::Dob => {
+                // the paper's nominal inertia: M_n = diag M(q0)
+                let n = nominal.dof();
+                let mut m = DMatrix::zeros(n, n);
+                mass_matrix(nominal, ws, q0, &mut m);
+                let m_n: Vec<f64> = (0..n).map(|i| m[(i, i)]).collect();
+                let order = FilterOrder::from_number(c.dob_order.unwrap_or(1))
+                    .ok_or_else(|| invalid(sc, "controller.dob_order", "must be 1 or 2"))?;
+                JointController::Dob(
+                    SerdController::new(&m_n, c.omega, c.dob_cutoff_hz.unwrap_or(20.0), order)
+                        .map_err(|e| invalid(sc, "controller.dob_cutoff_hz", e.to_string()))?,
+                )
+            }
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn update(
+        &mut self,
+        nominal: &Model,
+        h: f64,
+        q: &[f64],
+        qd: &[f64],
+        q_ref: &[f64],
+        qd_ref: &[f64],
+        qdd_ref: &[f64],
+    ) -> &[f64] {
+        match self {
+            JointController::ComputedTorque(c) => c.update(nominal, q, qd, q_ref, qd_ref, qdd_ref),
+            JointController::Dob(c) => c.update(h, q, qd, q_ref, qd_ref, qdd_ref),
+        }
+    }
+}
+
+/// Divergence detection: a non-finite or exploding plant state, or a joint whose tracking error
+/// exceeds `sim.max_tracking_error`, stops the run with what lost tracking, where and when, and
+/// which settings to change (a plant or controller fault, not the estimator's).
+fn tracking_fault(
+    sc: &Scenario,
+    model: &Model,
+    t: f64,
+    q: &[f64],
+    qd: &[f64],
+    q_ref: &[f64],
+) -> Option<ScenarioError> {
+    let limit = sc.sim.max_tracking_error;
+    let (k, err) = q
+        .iter()
+        .zip(q_ref)
+        .map(|(a, b)| (a - b).abs())
+        .enumerate()
+        .find(|(k, e)| !e.is_finite() || *e > limit || !qd[*k].is_finite() || qd[*k].abs() > 1e4)?;
+    let joint = &model.coords[k].name;
+    let what = if err.is_finite() && qd[k].is_finite() && err > limit {
+        format!("|q - q_ref| = {err:.3} > sim.max_tracking_error = {limit}")
+    } else {
+        format!(
+            "the plant state exploded (q = {:.3e}, dq = {:.3e})",
+            q[k], qd[k]
+        )
+    };
+    let hint = match sc.controller.kind {
+        ControllerKind::ComputedTorque => format!(
+            "lower the trajectory's amplitude or omega, raise controller.omega (now {}), or shorten sim.control_dt (now {} s)",
+            sc.controller.omega, sc.sim.control_dt
+        ),
+        ControllerKind::Dob => format!(
+            "the paper's DOB controller (M_n = diag M(q0)) does not hold this arm: try controller.kind = \"computed_torque\", or lower controller.dob_cutoff_hz (now {}), the trajectory's amplitude or omega, or sim.control_dt (now {} s)",
+            sc.controller.dob_cutoff_hz.unwrap_or(20.0), sc.sim.control_dt
+        ),
+    };
+    Some(ScenarioError::Diverged {
+        scenario: sc.name.clone(),
+        joint: joint.clone(),
+        t,
+        what,
+        hint,
+    })
+}
+
+/// The number of independent directions a frame's origin can move in (the rank of its
+/// translational Jacobian at generic configurations, at most 3): 2 for a planar arm.
+pub fn structural_rank(model: &Model, frame: usize) -> usize {
+    use rand::{Rng, SeedableRng};
+    let n = model.dof();
+    let mut ws = Workspace::new(model);
+    let mut jac = DMatrix::zeros(6, n);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut q = vec![0.0; n];
+    let mut rank = 0;
+    for _ in 0..8 {
+        q.iter_mut()
+            .for_each(|v| *v = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+        frame_jacobian(model, &mut ws, &q, frame, &mut jac);
+        let jv = nalgebra::Matrix3xX::from_fn(n, |r, c| jac[(r, c)]);
+        let sv = jv.singular_values();
+        let top = sv.max();
+        rank = rank.max(sv.iter().filter(|s| **s > 1e-9 * top).count());
+    }
+    rank.clamp(1, 3)
+}
+
+/// Smallest singular value of the translational rows of a Jacobian among the first `rank` (the
+/// frame's [`structural_rank`]: a planar arm's out-of-plane direction, zero everywhere, is not a
+/// singularity of its motion).
+pub fn translational_sigma_min(j: &DMatrix<f64>, rank: usize) -> f64 {
     let n = j.ncols();
     let a = nalgebra::Matrix3::from_fn(|r, c| (0..n).map(|k| j[(r, k)] * j[(c, k)]).sum::<f64>());
     let mut e = a.symmetric_eigenvalues();
     e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
-    e[3.min(n).max(1) - 1].max(0.0).sqrt()
+    e[rank.clamp(1, 3) - 1].max(0.0).sqrt()
 }
 
 /// True and initial values of the adapted parameters.

@@ -265,6 +265,77 @@ impl Simulator {
     }
 }
 
+/// The fastest rates the plant's RK4 integrates at a configuration, and the step they allow.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepLimit {
+    /// Largest step (s) keeping `h·rate ≤ 1` for every rate below (RK4 is stable to
+    /// `h·λ ≈ 2.8` on the real and imaginary axes: a factor ~2.8 of margin for the configuration
+    /// dependence of `M(q)`).
+    pub max_step: f64,
+    /// What sets it: `"joint friction"` or `"contact stiffness"`/`"contact damping"`.
+    pub cause: &'static str,
+}
+
+/// The step the plant's stiff parts allow at `q`: joint friction (viscous `f_v` plus the smoothed
+/// Coulomb slope `f_c/ε`, a damping rate `λ_max(D^½ M⁻¹ D^½)`), and a penalty contact of
+/// stiffness `k` and damping `d` at `frame` (rates `√(k/m)` and `d/m`, `1/m = λ_max(J M⁻¹ Jᵀ)`
+/// the frame's lightest effective mass).
+pub fn stable_step(
+    model: &Model,
+    q: &[f64],
+    frame: usize,
+    contact: Option<(f64, f64)>,
+) -> StepLimit {
+    let n = model.dof();
+    let mut ws = Workspace::new(model);
+    let mut m = DMatrix::zeros(n, n);
+    crate::dynamics::mass_matrix(model, &mut ws, q, &mut m);
+    let Some(minv) = m.clone().cholesky().map(|c| c.inverse()) else {
+        return StepLimit {
+            max_step: f64::INFINITY,
+            cause: "joint friction",
+        };
+    };
+    let mut best = StepLimit {
+        max_step: f64::INFINITY,
+        cause: "joint friction",
+    };
+    if model.friction {
+        let d: Vec<f64> = model
+            .coords
+            .iter()
+            .map(|c| {
+                (c.viscous + c.coulomb / model.coulomb_smoothing)
+                    .max(0.0)
+                    .sqrt()
+            })
+            .collect();
+        let a = DMatrix::from_fn(n, n, |r, c| d[r] * minv[(r, c)] * d[c]);
+        let rate = a.symmetric_eigenvalues().max();
+        if rate > 0.0 {
+            best.max_step = 2.0 / rate;
+        }
+    }
+    if let Some((k, damping)) = contact {
+        let mut jac = DMatrix::zeros(6, n);
+        frame_jacobian(model, &mut ws, q, frame, &mut jac);
+        let jv = jac.rows(0, 3).into_owned();
+        let inv_mass = (&jv * &minv * jv.transpose()).symmetric_eigenvalues().max();
+        for (rate, cause) in [
+            ((k * inv_mass).sqrt() / 2.0, "contact stiffness"),
+            (damping * inv_mass / 2.0, "contact damping"),
+        ] {
+            if rate > 0.0 && 1.0 / rate < best.max_step {
+                best = StepLimit {
+                    max_step: 1.0 / rate,
+                    cause,
+                };
+            }
+        }
+    }
+    best
+}
+
 /// Encoder quantisation and velocity noise, seeded.
 #[derive(Debug)]
 pub struct Sensor {
