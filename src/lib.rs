@@ -20,6 +20,8 @@
 //! - [`control`], [`sim`], [`scenario`]: controllers, the simulated plant with parry contact, and
 //!   the scenario files that reproduce the paper's figures.
 //! - [`io`]: the joint-log format.
+//! - [`check`]: the model's identities (regressor, mass matrix, ABA, Jacobians) checked on any
+//!   URDF, for `sensorless check`.
 //!
 //! Conventions are fixed once: 6-vectors flatten as `[linear; angular]`, inertial parameters per
 //! body are `m, mx, my, mz, ixx, ixy, iyy, ixz, iyz, izz` about the body frame origin (Pinocchio's
@@ -27,6 +29,7 @@
 
 pub use nalgebra;
 
+pub mod check;
 pub mod cli;
 pub mod contact;
 pub mod control;

@@ -8,6 +8,7 @@ mod common;
 mod common_sim;
 
 mod bad_input;
+mod cli_check;
 mod cli_contacts;
 mod cli_estimate;
 mod cli_geometry;

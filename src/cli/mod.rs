@@ -7,6 +7,7 @@
 
 mod bench;
 mod calibrate;
+mod check;
 mod contacts;
 mod estimate;
 mod eval;
@@ -79,6 +80,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Time the hot paths (median ns per call).
     Bench(bench::BenchArgs),
+    /// Check the model's identities (regressor, mass matrix, ABA, Jacobians) on a URDF.
+    Check(check::CheckArgs),
 }
 
 /// Options shared by every command that reads a URDF.
@@ -255,6 +258,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Check(a) => check::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
