@@ -288,33 +288,10 @@ fn criterion_benches(c: &mut Criterion, cases: &mut [Case]) {
     }
 }
 
-/// This thread's CPU time (s): what other processes on a busy machine take does not count.
-#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+/// This thread's CPU time (s): what other processes on a busy machine take does not count
+/// (the one clock of `sensorless bench`, from the `cpu-time` crate).
 fn cpu_seconds() -> f64 {
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: i64,
-    }
-    extern "C" {
-        fn clock_gettime(clk_id: i32, tp: *mut Timespec) -> i32;
-    }
-    let mut ts = Timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec (64-bit Linux layout); 3 = CLOCK_THREAD_CPUTIME_ID.
-    let rc = unsafe { clock_gettime(3, &mut ts) };
-    assert_eq!(rc, 0, "clock_gettime");
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-/// Wall time elsewhere.
-#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
-fn cpu_seconds() -> f64 {
-    use std::sync::OnceLock;
-    static T0: OnceLock<Instant> = OnceLock::new();
-    T0.get_or_init(Instant::now).elapsed().as_secs_f64()
+    sensorless::cli::thread_cpu_seconds()
 }
 
 /// Median ns per call of each of `f` and `g` (thread CPU time), their batches interleaved so that

@@ -30,6 +30,7 @@
 pub use nalgebra;
 
 pub mod check;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod contact;
 pub mod control;
@@ -39,7 +40,10 @@ pub mod geometry;
 pub mod io;
 pub mod model;
 pub mod observer;
+#[cfg(feature = "sim")]
 pub mod plot;
+#[cfg(feature = "sim")]
 pub mod scenario;
+#[cfg(feature = "sim")]
 pub mod sim;
 pub mod spatial;

@@ -63,7 +63,8 @@ const PATHS: [&str; 6] = [
 /// Which clock times the batches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Clock {
-    /// The calling thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`, Linux); wall time elsewhere.
+    /// The calling thread's CPU time (`CLOCK_THREAD_CPUTIME_ID` on Linux); wall time where the
+    /// platform has no thread clock.
     Cpu,
     /// Wall-clock time.
     Wall,
@@ -79,32 +80,10 @@ impl Default for Clock {
     }
 }
 
-#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
-fn thread_cpu_seconds() -> f64 {
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: i64,
-    }
-    extern "C" {
-        fn clock_gettime(clk_id: i32, tp: *mut Timespec) -> i32;
-    }
-    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-    let mut ts = Timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec (64-bit Linux layout); the call only writes it.
-    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
-fn thread_cpu_seconds() -> f64 {
-    f64::NAN
+/// This thread's CPU time (s), from the `cpu-time` crate (`CLOCK_THREAD_CPUTIME_ID` on Linux);
+/// NaN where the platform has none (the stopwatch then falls back to wall time).
+pub fn thread_cpu_seconds() -> f64 {
+    cpu_time::ThreadTime::try_now().map_or(f64::NAN, |t| t.as_duration().as_secs_f64())
 }
 
 /// A running stopwatch on the chosen clock.

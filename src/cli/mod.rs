@@ -15,6 +15,8 @@ mod identify;
 mod inspect;
 mod simulate;
 
+pub use bench::thread_cpu_seconds;
+
 use crate::model::{BuildOptions, Model};
 use clap::{Args, Parser, Subcommand};
 use nalgebra::Vector3;
