@@ -16,6 +16,7 @@ mod cli_identify;
 mod cli_model;
 mod cli_simulate;
 mod cli_simulate_any;
+mod cli_simulate_files;
 mod data_safety;
 mod dynamics;
 mod estimation;

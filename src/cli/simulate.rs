@@ -38,15 +38,97 @@ pub struct SimulateArgs {
     pub cutoff_sweep: bool,
 }
 
-/// Runs one scenario into `dir`, returning a one-line summary.
-fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
+/// The files a run of `simulate` writes into its folder (plus the figures `fig*.svg|png` and the
+/// files an earlier run's `summary.json` lists): what a rerun removes before it writes, so that
+/// no output of an earlier run (a `--cutoff-sweep`, a figure of another scenario) is left beside
+/// the new ones. Other files in the folder are not touched.
+const OUTPUT_FILES: [&str; 9] = [
+    "log.csv",
+    "timeseries.csv",
+    "estimator.toml",
+    "summary.json",
+    "scenario.toml",
+    "robot.urdf",
+    "cutoff_sweep.csv",
+    "cutoff_sweep.svg",
+    "cutoff_sweep.png",
+];
+
+/// Removes what an earlier run wrote into `dir`; returns the names removed.
+fn clear_previous_outputs(dir: &Path) -> Result<Vec<String>, CliError> {
+    let mut names: Vec<String> = OUTPUT_FILES.iter().map(|s| s.to_string()).collect();
+    if let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
+            for key in ["files", "plots"] {
+                for f in v[key].as_array().into_iter().flatten() {
+                    if let Some(f) = f.as_str() {
+                        // only plain names inside the folder
+                        if Path::new(f).file_name().is_some_and(|n| n == f) {
+                            names.push(f.to_string());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.starts_with("fig") && (n.ends_with(".svg") || n.ends_with(".png")) {
+                names.push(n);
+            }
+        }
+    }
+    names.sort();
+    names.dedup();
+    let mut removed = Vec::new();
+    for n in names {
+        let p = dir.join(&n);
+        if p.is_file() {
+            std::fs::remove_file(&p).map_err(|e| {
+                CliError::Failure(format!(
+                    "{}: cannot remove the earlier run's output: {e}",
+                    p.display()
+                ))
+            })?;
+            removed.push(n);
+        }
+    }
+    Ok(removed)
+}
+
+/// A number for people: 4 significant digits (the files keep full precision).
+fn human(v: &serde_json::Value) -> String {
+    match v.as_f64() {
+        None => "n/a".into(),
+        Some(x) if x == 0.0 || !x.is_finite() => format!("{x}"),
+        Some(x) => {
+            let digits = (3 - x.abs().log10().floor() as i32).clamp(0, 12) as usize;
+            format!("{x:.digits$}")
+        }
+    }
+}
+
+/// Runs one scenario into `dir`, returning a one-line summary. `scenario_text`: the scenario
+/// file to write beside the outputs (the any-URDF built-in).
+fn run_one(
+    sc: &Scenario,
+    dir: &Path,
+    sweep: bool,
+    scenario_text: Option<&str>,
+) -> Result<String, CliError> {
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(1000),
         indicatif::ProgressDrawTarget::stderr(),
     );
-    bar.set_message(sc.name.clone());
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {percent:>3}% elapsed {elapsed}, ETA {eta}",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(format!("simulate {}", sc.name));
     let started = std::time::Instant::now();
     let tr = run_scenario(sc, |f| {
         if started.elapsed().as_secs_f64() > 1.0 {
@@ -65,14 +147,49 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
     for w in &tr.warnings {
         eprintln!("warning: {w}");
     }
+    let removed = clear_previous_outputs(dir)?;
+    let mut written: Vec<String> = Vec::new();
     let contact_window = contact_window(&tr);
     let steps = sc.hybrid.as_ref().map(|h| h.force_steps.as_slice());
     let sum = summary(&tr, sc.sim.duration, steps, contact_window);
     write_log(&tr, &dir.join("log.csv")).map_err(CliError::failure)?;
+    written.push("log.csv".into());
     write_timeseries(&tr, &dir.join("timeseries.csv")).map_err(CliError::failure)?;
-    write_estimator_toml(&tr, &sc.urdf_path(), &dir.join("estimator.toml"))
+    written.push("timeseries.csv".into());
+    // the URDF estimate needs: a built-in's embedded file beside the outputs, else the file's
+    // normalised absolute path
+    let urdf_ref = match sc.embedded_urdf_text() {
+        Some(text) => {
+            crate::scenario::output::write(&dir.join("robot.urdf"), text)
+                .map_err(CliError::failure)?;
+            written.push("robot.urdf".into());
+            "robot.urdf".to_string()
+        }
+        None => {
+            let p = sc.urdf_path();
+            std::fs::canonicalize(&p).unwrap_or(p).display().to_string()
+        }
+    };
+    write_estimator_toml(&tr, &urdf_ref, &sc.robot.lock, &dir.join("estimator.toml"))
         .map_err(CliError::failure)?;
-    let plots = write_plots(&tr, dir).map_err(CliError::failure)?;
+    written.push("estimator.toml".into());
+    if let Some(text) = scenario_text {
+        crate::scenario::output::write(&dir.join("scenario.toml"), text)
+            .map_err(CliError::failure)?;
+        written.push("scenario.toml".into());
+    }
+    // file names inside `dir` (summary.json travels with its folder)
+    let plots: Vec<String> = write_plots(&tr, dir)
+        .map_err(CliError::failure)?
+        .iter()
+        .map(|p| {
+            Path::new(p)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_else(|| p.clone())
+        })
+        .collect();
+    written.extend(plots.iter().cloned());
     let mut sum = sum;
     sum["plots"] = serde_json::json!(plots);
     if sweep {
@@ -84,6 +201,11 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
         let points =
             crate::scenario::sweep::cutoff_sweep(&tr, &model, window).map_err(CliError::input)?;
         crate::scenario::sweep::write_sweep(&points, &sc.name, dir).map_err(CliError::failure)?;
+        for f in ["cutoff_sweep.csv", "cutoff_sweep.svg", "cutoff_sweep.png"] {
+            if dir.join(f).is_file() {
+                written.push(f.into());
+            }
+        }
         let best = points
             .iter()
             .min_by(|a, b| a.relative_error.total_cmp(&b.relative_error));
@@ -91,42 +213,64 @@ fn run_one(sc: &Scenario, dir: &Path, sweep: bool) -> Result<String, CliError> {
             sum["cutoff_sweep_best"] = serde_json::json!({"cutoff_hz": b.cutoff_hz, "filter_order": b.order, "tau_ext_relative_rmse": b.relative_error});
         }
     }
+    written.push("summary.json".into());
+    sum["files"] = serde_json::json!(written);
     let text = serde_json::to_string_pretty(&sum).map_err(CliError::failure)?;
-    std::fs::write(dir.join("summary.json"), text + "\n")
-        .map_err(|e| CliError::Failure(e.to_string()))?;
+    crate::scenario::output::write(&dir.join("summary.json"), &(text + "\n"))
+        .map_err(CliError::failure)?;
     let mut line = format!(
-        "{}: {:.2} s simulated in {:.3} s -> {}",
+        "{}: {:.2} s simulated in {:.3} s -> {}\n  wrote {}",
         sc.name,
         sc.sim.duration,
         tr.wall_time_s,
-        dir.display()
+        dir.display(),
+        written.join(", ")
     );
+    let stale: Vec<&String> = removed.iter().filter(|r| !written.contains(r)).collect();
+    if !stale.is_empty() {
+        line.push_str(&format!(
+            "\n  removed {} file(s) of an earlier run: {}",
+            stale.len(),
+            stale
+                .iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
     if let Some(p) = sum["params"].as_array() {
         for v in p {
             line.push_str(&format!(
-                "\n  {} true {} final {:.5}",
+                "\n  {} true {} final {}",
                 v["name"].as_str().unwrap_or(""),
-                v["true"],
-                v["final"].as_f64().unwrap_or(f64::NAN)
+                human(&v["true"]),
+                human(&v["final"])
             ));
         }
         if !p.is_empty() {
             line.push_str(&format!(
                 "\n  param_settle_time_s {}",
-                sum["param_settle_time_s"]
+                human(&sum["param_settle_time_s"])
             ));
         }
     }
     if let Some(f) = sum.get("force") {
         line.push_str(&format!(
-            "\n  force rmse {} N, tau_ext rmse {} N m",
-            f["rmse_n"], f["tau_ext_rmse_nm"]
+            "\n  force rmse {} N ({} % of its RMS), tau_ext rmse {} N m",
+            human(&f["rmse_n"]),
+            human(&serde_json::json!(f["relative_rmse"]
+                .as_f64()
+                .map(|r| 100.0 * r))),
+            human(&f["tau_ext_rmse_nm"])
         ));
     }
     if let Some(h) = sum.get("hybrid") {
         line.push_str(&format!(
             "\n  hybrid: overshoot {} %, rise {} s, steady error {} N, position rmse {} m",
-            h["overshoot_pct"], h["rise_time_s"], h["steady_error_n"], h["position_rmse_m"]
+            human(&h["overshoot_pct"]),
+            human(&h["rise_time_s"]),
+            human(&h["steady_error_n"]),
+            human(&h["position_rmse_m"])
         ));
     }
     Ok(line)
@@ -200,9 +344,7 @@ pub fn run_cmd(a: &SimulateArgs) -> CliResult {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("out").join(&sc.name));
-        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep)?);
-        std::fs::write(dir.join("scenario.toml"), text)
-            .map_err(|e| CliError::Failure(format!("{}: cannot write: {e}", dir.display())))?;
+        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep, Some(&text))?);
         report.push_str(&format!(
             "\n  scenario written to {} (edit a copy and run `simulate` on it)",
             dir.join("scenario.toml").display()
@@ -215,7 +357,7 @@ pub fn run_cmd(a: &SimulateArgs) -> CliResult {
                 .expect("built-in exists")
                 .map_err(CliError::input)?;
             let sc = with_overrides(sc, a.urdf.as_deref(), &locks);
-            report.push_str(&run_one(&sc, &base.join(name), a.cutoff_sweep)?);
+            report.push_str(&run_one(&sc, &base.join(name), a.cutoff_sweep, None)?);
             report.push('\n');
         }
     } else {
@@ -239,7 +381,7 @@ pub fn run_cmd(a: &SimulateArgs) -> CliResult {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("out").join(&sc.name));
-        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep)?);
+        report.push_str(&run_one(&sc, &dir, a.cutoff_sweep, None)?);
         report.push('\n');
     }
     report.push_str(&format!(

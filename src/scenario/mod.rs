@@ -278,6 +278,31 @@ pub struct Scenario {
     /// Directory the URDF path is relative to (set on load).
     #[serde(skip)]
     pub base_dir: PathBuf,
+    /// The URDF text of a built-in scenario (its file name and contents), used instead of
+    /// reading `robot.urdf` while that key is the built-in's own.
+    #[serde(skip)]
+    pub embedded_urdf: Option<(&'static str, &'static str)>,
+}
+
+/// Why `name` cannot name an output folder `out/<name>/`, if it cannot: empty, `.` or `..`, a
+/// path separator, a drive or root prefix, a control character.
+fn bad_name(name: &str) -> Option<&'static str> {
+    if name.is_empty() {
+        return Some("is empty");
+    }
+    if name == "." || name == ".." {
+        return Some("is a relative folder");
+    }
+    if name.contains(['/', '\\', ':']) {
+        return Some("holds a path separator");
+    }
+    if name.chars().any(char::is_control) {
+        return Some("holds a control character");
+    }
+    if name.starts_with('.') {
+        return Some("starts with a dot (a hidden or relative folder)");
+    }
+    None
 }
 
 /// The built-in scenarios, shipped as TOML under `examples/`.
@@ -292,6 +317,13 @@ pub const BUILTINS: [(&str, &str); 3] = [
         include_str!("../../examples/paper_hybrid.toml"),
     ),
 ];
+
+/// The URDFs the built-in scenarios use, embedded as their TOML is: a built-in runs from any
+/// folder, the repository moved or absent. `(robot.urdf as the TOML writes it, file text)`.
+pub const BUILTIN_URDFS: [(&str, &str); 1] = [(
+    "../robots/planar_2link.urdf",
+    include_str!("../../robots/planar_2link.urdf"),
+)];
 
 /// Applies `KEY=VALUE` (dotted key, TOML value; a bare word is taken as a string) to a table.
 fn apply_set(table: &mut toml::Table, set: &str, path: &str) -> Result<(), ScenarioError> {
@@ -390,13 +422,14 @@ impl Scenario {
     /// is resolved against the crate's `examples/` directory.
     pub fn builtin(name: &str, sets: &[String]) -> Option<Result<Scenario, ScenarioError>> {
         let (_, text) = BUILTINS.iter().find(|(n, _)| *n == name)?;
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
-        let base = if dir.is_dir() {
-            dir
-        } else {
-            PathBuf::from("examples")
-        };
-        Some(Self::from_toml(text, name, &base, sets))
+        let base = PathBuf::from("examples");
+        Some(Self::from_toml(text, name, &base, sets).map(|mut sc| {
+            sc.embedded_urdf = BUILTIN_URDFS
+                .iter()
+                .find(|(p, _)| *p == sc.robot.urdf)
+                .map(|(p, t)| (*p, *t));
+            sc
+        }))
     }
 
     /// The built-in scenario for any URDF (`simulate --urdf U`, see [`any_urdf`]), with `locks`
@@ -454,10 +487,33 @@ impl Scenario {
                 .collect(),
             ..Default::default()
         };
-        Ok(crate::model::Model::from_urdf_file(
-            &self.urdf_path().display().to_string(),
-            &opts,
-        )?)
+        match self
+            .embedded_urdf
+            .filter(|(file, _)| *file == self.robot.urdf)
+        {
+            Some((file, text)) => {
+                let name = Path::new(file)
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                Ok(crate::model::Model::from_urdf_str(
+                    text,
+                    &format!("{name} (built-in)"),
+                    &opts,
+                )?)
+            }
+            None => Ok(crate::model::Model::from_urdf_file(
+                &self.urdf_path().display().to_string(),
+                &opts,
+            )?),
+        }
+    }
+
+    /// The embedded URDF text when the scenario is a built-in on its own robot.
+    pub fn embedded_urdf_text(&self) -> Option<&'static str> {
+        self.embedded_urdf
+            .filter(|(file, _)| *file == self.robot.urdf)
+            .map(|(_, t)| t)
     }
 
     /// The URDF path, resolved.
@@ -478,6 +534,15 @@ impl Scenario {
                 reason: reason.into(),
             })
         };
+        if let Some(reason) = bad_name(&self.name) {
+            return bad(
+                "name",
+                &format!(
+                    "'{}' {reason}: the output folder is out/<name>/, so a name is a plain file-name component (set `name = \"...\"` in the file)",
+                    self.name
+                ),
+            );
+        }
         let s = &self.sim;
         if !(s.duration.is_finite() && s.duration > 0.0) {
             return bad("sim.duration", "must be positive");

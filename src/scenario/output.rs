@@ -20,8 +20,8 @@ fn werr(path: &Path, e: impl std::fmt::Display) -> ScenarioError {
     }
 }
 
-fn write(path: &Path, text: &str) -> Result<(), ScenarioError> {
-    std::fs::write(path, text).map_err(|e| werr(path, e))
+pub(crate) fn write(path: &Path, text: &str) -> Result<(), ScenarioError> {
+    crate::io::atomic::write(path, text.as_bytes()).map_err(|e| werr(path, e))
 }
 
 /// The force metrics over the window where a force acts.
@@ -284,17 +284,29 @@ pub fn summary(
     out
 }
 
+/// A CSV header row through the csv crate's quoting (a joint named `a,b` or `say "hi"` stays
+/// one column), with its newline.
+fn csv_header(fields: &[String]) -> String {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // writing into a Vec cannot fail
+    let _ = w.write_record(fields);
+    let bytes = w.into_inner().unwrap_or_default();
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
 /// `log.csv`: the measured signals in the joint-log format.
 pub fn write_log(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
     let n = tr.joints.len();
     let mut s = String::with_capacity(tr.t.len() * n * 3 * 22);
-    s.push('t');
+    let mut fields = vec!["t".to_string()];
     for p in ["q", "dq", "tau"] {
         for j in &tr.joints {
-            let _ = write!(s, ",{p}.{j}");
+            fields.push(format!("{p}.{j}"));
         }
     }
-    s.push('\n');
+    s.push_str(&csv_header(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
         for v in [&tr.q_meas, &tr.dq_meas, &tr.tau] {
@@ -312,7 +324,7 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
     let n = tr.joints.len();
     let np = tr.param_names.len();
     let mut s = String::with_capacity(tr.t.len() * (8 * n + 12 + np) * 22);
-    s.push('t');
+    let mut fields = vec!["t".to_string()];
     for j in &tr.joints {
         for p in [
             "q",
@@ -323,21 +335,22 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
             "tau_ext_true",
             "tau_ext_hat",
         ] {
-            let _ = write!(s, ",{p}.{j}");
+            fields.push(format!("{p}.{j}"));
         }
     }
     for p in ["f_true", "f_hat"] {
         for a in ["x", "y", "z"] {
-            let _ = write!(s, ",{p}.{a}");
+            fields.push(format!("{p}.{a}"));
         }
     }
     if tr.f_ref.is_some() {
-        s.push_str(",f_ref.x,f_ref.y,f_ref.z");
+        fields.extend(["f_ref.x", "f_ref.y", "f_ref.z"].map(String::from));
     }
     for p in &tr.param_names {
-        let _ = write!(s, ",param.{p}");
+        fields.push(format!("param.{p}"));
     }
-    s.push_str(",sigma_min,contact,learning\n");
+    fields.extend(["sigma_min", "contact", "learning"].map(String::from));
+    s.push_str(&csv_header(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
         for j in 0..n {
@@ -378,7 +391,12 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
 }
 
 /// `estimator.toml`: the `[estimator]` table that makes `estimate` reproduce the run.
-pub fn write_estimator_toml(tr: &Trace, urdf: &Path, path: &Path) -> Result<(), ScenarioError> {
+pub fn write_estimator_toml(
+    tr: &Trace,
+    urdf: &str,
+    locks: &std::collections::BTreeMap<String, f64>,
+    path: &Path,
+) -> Result<(), ScenarioError> {
     #[derive(serde::Serialize)]
     struct File<'a> {
         estimator: &'a crate::observer::EstimatorConfig,
@@ -388,9 +406,13 @@ pub fn write_estimator_toml(tr: &Trace, urdf: &Path, path: &Path) -> Result<(), 
     })
     .map_err(|e| werr(path, e))?;
     let text = format!(
-        "# Estimator settings of scenario '{}': `sensorless estimate --urdf {} --log log.csv --config estimator.toml`\n# reproduces this run's tau_ext_hat and f_hat.\n{body}",
+        "# Estimator settings of scenario '{}': `sensorless estimate --urdf {}{} --log log.csv --config estimator.toml`\n# (run in this folder) reproduces this run's tau_ext_hat and f_hat.\n{body}",
         tr.name,
-        urdf.display()
+        urdf,
+        locks
+            .iter()
+            .map(|(k, v)| format!(" --lock {k}={v}"))
+            .collect::<String>()
     );
     write(path, &text)
 }

@@ -89,7 +89,7 @@ pub fn write_sweep(points: &[SweepPoint], name: &str, dir: &Path) -> Result<(), 
         let _ = writeln!(csv, "{},{},{}", p.cutoff_hz, p.order, p.relative_error);
     }
     let path = dir.join("cutoff_sweep.csv");
-    std::fs::write(&path, csv).map_err(|e| ScenarioError::Write {
+    crate::io::atomic::write(&path, csv.as_bytes()).map_err(|e| ScenarioError::Write {
         path: path.display().to_string(),
         reason: e.to_string(),
     })?;
