@@ -9,6 +9,7 @@ mod common_sim;
 
 mod bad_input;
 mod cli_check;
+mod cli_columns;
 mod cli_contacts;
 mod cli_estimate;
 mod cli_geometry;

@@ -12,6 +12,7 @@
 
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::io::atomic::{self, AtomicFile};
+use crate::io::columns::ColumnMap;
 use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
 use crate::model::Model;
 use crate::observer::adapt::Method;
@@ -116,6 +117,13 @@ pub struct EstimateArgs {
     /// Temporal filter of the contact localization.
     #[arg(long, value_enum, requires = "contacts")]
     pub contact_filter: Option<super::contacts::ContactFilterArg>,
+    /// Map the log's own column names onto ours: `KEY=PATTERN,...`, keys t, q, dq, tau;
+    /// `{i}` = 0-based joint index, `{name}` = joint name (e.g. `q=actual_q_{i},t=timestamp`).
+    #[arg(long, value_name = "KEY=PATTERN,...")]
+    pub columns: Option<String>,
+    /// Unit of the log's time column: ns, us, ms or s (default s).
+    #[arg(long, value_name = "ns|us|ms|s")]
+    pub time_unit: Option<String>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -363,6 +371,20 @@ pub fn run(a: &EstimateArgs) -> CliResult {
         false => None,
     };
     let joints = model.coord_names();
+    let map =
+        ColumnMap::parse(a.columns.as_deref(), a.time_unit.as_deref()).map_err(CliError::input)?;
+    if !map.is_identity() {
+        let reader = crate::io::columns::open(&a.log, &map, &joints).map_err(CliError::input)?;
+        return run_loop(
+            a,
+            &mut est,
+            &cfg,
+            reader,
+            a.log == "-",
+            contacts.as_mut(),
+            delay,
+        );
+    }
     if a.log == "-" {
         let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
             .map_err(CliError::input)?;

@@ -73,7 +73,7 @@ enum Command {
     /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
     Eval(eval::EvalArgs),
     /// Estimate external torques and forces from a joint log (CSV), causally.
-    Estimate(estimate::EstimateArgs),
+    Estimate(Box<estimate::EstimateArgs>),
     /// Contact and collision thresholds per joint from a contact-free log (TOML).
     Calibrate(calibrate::CalibrateArgs),
     /// Fit masses, friction or base parameters to a contact-free window of a joint log.
