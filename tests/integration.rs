@@ -7,6 +7,7 @@
 mod common;
 mod common_sim;
 
+mod bad_flags;
 mod bad_input;
 mod cli_check;
 mod cli_columns;
