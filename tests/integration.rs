@@ -19,6 +19,7 @@ mod cli_model;
 mod cli_simulate;
 mod cli_simulate_any;
 mod cli_simulate_files;
+mod contact_pipeline;
 mod data_safety;
 mod dynamics;
 mod estimation;

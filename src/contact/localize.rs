@@ -58,6 +58,11 @@ pub struct WrenchFit {
     pub gm: Vector3<f64>,
     /// `τ̂ᵀΣ⁻¹τ̂`.
     pub tt: f64,
+    /// Prior penalty added to every cost on this body (χ² units): the isolated body has 0, a
+    /// child a margin, so that a child is chosen only when it explains the torques clearly
+    /// better (a point on a child whose line of action meets the child's joint axis explains
+    /// whatever a point on the parent does).
+    pub penalty: f64,
 }
 
 /// The best force at one point and its cost.
@@ -84,6 +89,7 @@ impl WrenchFit {
             gf: g.fixed_rows::<3>(0).into_owned(),
             gm: g.fixed_rows::<3>(3).into_owned(),
             tt,
+            penalty: 0.0,
         }
     }
 
@@ -301,6 +307,7 @@ impl Localizer {
         (self.rand_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// The cost of a sample: its fit's weighted residual plus its surface's prior penalty.
     #[inline]
     fn eval(
         &self,
@@ -310,11 +317,12 @@ impl Localizer {
         sample: u32,
     ) -> Particle {
         let s = &surfaces[slot as usize].samples[sample as usize];
-        let pf = fits[slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
+        let f = &fits[slot as usize];
+        let pf = f.fit(&s.point, &s.normal, self.cfg.mu);
         Particle {
             slot,
             sample,
-            cost: pf.cost,
+            cost: pf.cost + f.penalty,
         }
     }
 
