@@ -173,3 +173,62 @@ fn a_full_stdout_is_exit_1_and_a_full_stderr_no_panic() {
     );
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_log_in_milliseconds_and_a_cutoff_above_nyquist_are_refused() {
+    let d = scratch("units");
+    let seconds = log_text(400);
+    let mut ms = String::new();
+    for (k, line) in seconds.lines().enumerate() {
+        if k == 0 {
+            ms.push_str(line);
+        } else {
+            let (t, rest) = line.split_once(',').unwrap();
+            ms.push_str(&format!("{},{rest}", t.parse::<f64>().unwrap() * 1e3));
+        }
+        ms.push('\n');
+    }
+    let log = d.join("ms.csv");
+    std::fs::write(&log, ms).unwrap();
+    let log = log.to_str().unwrap();
+    let o = run(&["estimate", "--urdf", URDF, "--log", log]);
+    assert_bad(&o, &["ms.csv", "'t'", "--time-unit ms"]);
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        log,
+        "--time-unit",
+        "ms",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // the same log in seconds passes the check
+    let s_log = d.join("s.csv");
+    std::fs::write(&s_log, &seconds).unwrap();
+    let s_log = s_log.to_str().unwrap();
+    let o = run(&["estimate", "--urdf", URDF, "--log", s_log]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // 1 kHz rows: Nyquist 500 Hz
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        s_log,
+        "--cutoff-hz",
+        "2000",
+    ]);
+    assert_bad(&o, &["--cutoff-hz 2000", "Nyquist", "500", "s.csv"]);
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        s_log,
+        "--cutoff-hz",
+        "50",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    std::fs::remove_dir_all(&d).unwrap();
+}

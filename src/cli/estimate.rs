@@ -121,7 +121,8 @@ pub struct EstimateArgs {
     /// `{i}` = 0-based joint index, `{name}` = joint name (e.g. `q=actual_q_{i},t=timestamp`).
     #[arg(long, value_name = "KEY=PATTERN,...")]
     pub columns: Option<String>,
-    /// Unit of the log's time column: ns, us, ms or s (default s).
+    /// Unit of the log's time column: ns, us, ms or s (default s; without it a log whose `t`
+    /// is in ms, us or ns is detected from Δq/Δt against `dq` and refused with a hint).
     #[arg(long, value_name = "ns|us|ms|s")]
     pub time_unit: Option<String>,
     #[command(flatten)]
@@ -546,13 +547,17 @@ fn run_loop<R: Read>(
             w.flush().map_err(|e| write_err(e, &out_name))?;
         }
         let mut k: u64 = 0;
+        let mut checks =
+            super::log_checks::LogChecks::new(log_name, a.time_unit.is_some(), cfg.cutoff_hz);
         loop {
             let more = reader
                 .next_into(&mut sample)
                 .map_err(|e| WriteEnd::Failed(CliError::input(e)))?;
             if !more {
+                checks.finish().map_err(WriteEnd::Failed)?;
                 break;
             }
+            checks.observe(&sample).map_err(WriteEnd::Failed)?;
             delay.apply(&mut sample);
             let dq = sample.has_dq.then(|| sample.dq.as_slice());
             let e = est

@@ -22,6 +22,7 @@ mod estimate;
 mod eval;
 mod identify;
 mod inspect;
+mod log_checks;
 mod simulate;
 
 pub use bench::thread_cpu_seconds;
