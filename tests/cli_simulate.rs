@@ -246,7 +246,12 @@ fn estimate_replays_the_simulation_from_its_log_and_estimator_toml() {
         let mut lines = text.lines();
         let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
         let rows = lines
-            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            // the contact truth columns hold a link name (or nothing): not compared here
+            .map(|l| {
+                l.split(',')
+                    .map(|v| v.parse().unwrap_or(f64::NAN))
+                    .collect()
+            })
             .collect();
         (head, rows)
     };

@@ -302,3 +302,115 @@ fn bad_scenario_values_are_refused_naming_the_key() {
         assert!(!err.contains("estimator"), "{set}: {err}");
     }
 }
+
+/// `examples/panda_push.toml`: pushes on links 3 to 7 in turn. The contact truth columns name
+/// the link pushed in each window, and agree with the true external torque through the point
+/// Jacobian computed independently by `eval` (τ = J_vᵀ f + J_ωᵀ (r × f) at the link origin);
+/// the estimate follows the true torque.
+#[test]
+fn pushes_on_links_are_written_as_contact_truth() {
+    let dir = out_dir("push");
+    let o = simulate(&[&repo("examples/panda_push.toml")], &dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut r = csv::Reader::from_path(dir.join("timeseries.csv")).unwrap();
+    let h = r.headers().unwrap().clone();
+    let col = |name: &str| {
+        h.iter()
+            .position(|c| c == name)
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    let rows: Vec<csv::StringRecord> = r.records().map(|x| x.unwrap()).collect();
+    let joints: Vec<String> = (1..=7).map(|j| format!("panda_joint{j}")).collect();
+    let num = |row: &csv::StringRecord, c: &str| row[col(c)].parse::<f64>().unwrap();
+    let (mut se, mut st) = (0.0, 0.0);
+    for (i, link) in (3..=7).enumerate() {
+        let name = format!("panda_link{link}");
+        let t0 = 1.5 + i as f64;
+        // every tick of the window names the link; none outside the pushes
+        for row in &rows {
+            let t = num(row, "t");
+            let l = &row[col("contact_true_link")];
+            if t >= t0 + 0.001 && t < t0 + 0.999 {
+                assert_eq!(l, name, "t = {t}");
+            }
+            if !(1.5..6.5).contains(&t) {
+                assert_eq!(l, "", "t = {t}");
+            }
+        }
+        // one tick in the window, checked against eval's Jacobian of the link
+        let row = rows.iter().find(|row| num(row, "t") >= t0 + 0.5).unwrap();
+        let q: Vec<String> = joints
+            .iter()
+            .map(|j| row[col(&format!("q.{j}"))].to_string())
+            .collect();
+        let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+            .args([
+                "eval",
+                &repo("robots/panda/panda.urdf"),
+                "--lock",
+                "panda_finger_joint1=0.02",
+            ])
+            .args(["--frame", &name, "--q", &q.join(",")])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let jac: Vec<Vec<f64>> = v["jacobian"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        let origin: Vec<f64> = v["frame"]["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let p: Vec<f64> = ["x", "y", "z"]
+            .iter()
+            .map(|a| num(row, &format!("contact_true.{a}")))
+            .collect();
+        let f: Vec<f64> = ["fx", "fy", "fz"]
+            .iter()
+            .map(|a| num(row, &format!("contact_true_{a}")))
+            .collect();
+        let rv = [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]];
+        let m = [
+            rv[1] * f[2] - rv[2] * f[1],
+            rv[2] * f[0] - rv[0] * f[2],
+            rv[0] * f[1] - rv[1] * f[0],
+        ];
+        for (k, j) in joints.iter().enumerate() {
+            let tau: f64 = (0..3)
+                .map(|a| jac[a][k] * f[a] + jac[a + 3][k] * m[a])
+                .sum();
+            let truth = num(row, &format!("tau_ext_true.{j}"));
+            assert!((tau - truth).abs() < 1e-6, "{name} {j}: {tau} vs {truth}");
+        }
+        // the estimate over the middle of the window
+        for row in rows.iter().filter(|row| {
+            let t = num(row, "t");
+            t > t0 + 0.1 && t < t0 + 0.9
+        }) {
+            for j in &joints {
+                let d =
+                    num(row, &format!("tau_ext_hat.{j}")) - num(row, &format!("tau_ext_true.{j}"));
+                se += d * d;
+                st += num(row, &format!("tau_ext_true.{j}")).powi(2);
+            }
+        }
+    }
+    let rel = (se / st).sqrt();
+    assert!(rel < 0.05, "tau_ext relative error {rel}");
+}

@@ -7,10 +7,8 @@
 mod common;
 mod common_sim;
 
-mod bad_flags;
 mod bad_input;
 mod cli_check;
-mod cli_columns;
 mod cli_contacts;
 mod cli_estimate;
 mod cli_geometry;
@@ -19,7 +17,6 @@ mod cli_model;
 mod cli_simulate;
 mod cli_simulate_any;
 mod cli_simulate_files;
-mod contact_pipeline;
 mod data_safety;
 mod dynamics;
 mod estimation;

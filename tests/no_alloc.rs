@@ -308,6 +308,9 @@ fn simulator_advance_allocates_nothing() {
         amplitude: [0.5, 0.5, 0.0],
         omega: 3.0,
         phase: 0.0,
+        // at a point on another link: the point-Jacobian path of the truth report
+        link: Some("wrist_2_link".into()),
+        point: [0.01, 0.02, 0.03],
     };
     let mut sim = Simulator::new(model.clone(), &q0, &qd0, 2.5e-4, frame, Some(profile), None);
     let tau = vec![0.5; n];

@@ -506,7 +506,7 @@ pub fn run(a: &BenchArgs) -> CliResult {
         }
         let r = bench_model(&model, timing)?;
         if !a.json {
-            note!("bench: {name} ({f}, {} dof) done", model.dof());
+            eprintln!("bench: {name} ({f}, {} dof) done", model.dof());
         }
         results.push((name, model.dof(), r));
     }

@@ -3,5 +3,4 @@
 //! never onto an input.
 
 pub mod atomic;
-pub mod columns;
 pub mod joint_log;

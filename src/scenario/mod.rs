@@ -269,8 +269,12 @@ pub struct Scenario {
     pub controller: ControllerSpec,
     /// The sensorless estimator.
     pub estimator: EstimatorConfig,
-    /// An external force profile at the frame.
+    /// An external force profile at the frame (or on its `link` at its `point`).
     pub force: Option<ForceProfile>,
+    /// More force profiles (`[[forces]]`), each at the frame or on its `link` at its `point`:
+    /// e.g. pushes on one link after another.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub forces: Vec<ForceProfile>,
     /// Environment contact.
     pub contact: Option<ContactSpec>,
     /// Hybrid position/force task.

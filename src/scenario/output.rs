@@ -350,6 +350,19 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
         fields.push(format!("param.{p}"));
     }
     fields.extend(["sigma_min", "contact", "learning"].map(String::from));
+    // the plant's truth of where the force acts (empty fields when none acts)
+    fields.extend(
+        [
+            "contact_true_link",
+            "contact_true.x",
+            "contact_true.y",
+            "contact_true.z",
+            "contact_true_fx",
+            "contact_true_fy",
+            "contact_true_fz",
+        ]
+        .map(String::from),
+    );
     s.push_str(&csv_header(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
@@ -379,13 +392,24 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
         for j in 0..np {
             let _ = write!(s, ",{}", RoundTrip(tr.theta[k * np + j]));
         }
-        let _ = writeln!(
+        let _ = write!(
             s,
             ",{},{},{}",
             RoundTrip(tr.sigma_min[k]),
             tr.contact[k] as u8,
             tr.learning[k] as u8
         );
+        match tr.contact_true.get(k).copied().flatten() {
+            Some(c) => {
+                let link = csv_header(&[tr.frame_names[c.frame].clone()]);
+                let _ = write!(s, ",{}", link.trim_end_matches('\n'));
+                for v in c.point.iter().chain(&c.force) {
+                    let _ = write!(s, ",{}", RoundTrip(*v));
+                }
+                s.push('\n');
+            }
+            None => s.push_str(",,,,,,,\n"),
+        }
     }
     write(path, &s)
 }

@@ -75,12 +75,28 @@ pub struct Trace {
     pub force_window: Option<[f64; 2]>,
     /// The estimator settings that reproduce the estimates from `log.csv`.
     pub estimator_config: EstimatorConfig,
+    /// Frame (URDF link) names, for the contact truth's frame indices.
+    pub frame_names: Vec<String>,
+    /// The plant's contact truth per tick: where the external force acts (`None`: no force).
+    pub contact_true: Vec<Option<ContactTruthRow>>,
     /// Energy at each tick (J).
     pub energy: Vec<f64>,
     /// Wall-clock time of the run (s).
     pub wall_time_s: f64,
     /// The URDF's warnings (non-physical inertias, missing limits), for the caller to show.
     pub warnings: Vec<String>,
+}
+
+/// One tick of the plant's contact truth: the link frame touched, the world point, the force
+/// on the robot (world).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactTruthRow {
+    /// Frame index (into [`Trace::frame_names`]).
+    pub frame: usize,
+    /// Point of application, world (m).
+    pub point: [f64; 3],
+    /// Force on the robot, world (N).
+    pub force: [f64; 3],
 }
 
 fn invalid(sc: &Scenario, field: &str, reason: impl Into<String>) -> ScenarioError {
@@ -237,6 +253,34 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         }
     };
     let sim_dt = integration_step(sc, &truth, &q0, frame, &mut warnings)?;
+    for (i, p) in sc.force.iter().chain(&sc.forces).enumerate() {
+        if let Some(l) = &p.link {
+            let key = if sc.force.is_some() && i == 0 {
+                "force.link".to_string()
+            } else {
+                format!("forces[{}].link", i - usize::from(sc.force.is_some()))
+            };
+            nominal
+                .frame_id(l)
+                .map_err(|e| invalid(sc, &key, e.to_string()))?;
+        }
+        if !(p.start.is_finite()
+            && p.end.is_finite()
+            && p.omega.is_finite()
+            && p.phase.is_finite()
+            && p.offset
+                .iter()
+                .chain(&p.amplitude)
+                .chain(&p.point)
+                .all(|x| x.is_finite()))
+        {
+            return Err(invalid(
+                sc,
+                "force",
+                "every number of a force profile must be finite",
+            ));
+        }
+    }
     let mut sim = Simulator::new(
         truth.clone(),
         &q0,
@@ -246,6 +290,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         sc.force.clone(),
         env,
     );
+    for p in &sc.forces {
+        sim.add_profile(p.clone())
+            .map_err(|e| invalid(sc, "forces", e.to_string()))?;
+    }
     let mut sensor = Sensor::new(
         sc.sensor.encoder_counts,
         sc.sensor.velocity_noise,
@@ -275,8 +323,18 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         }),
         force_window: sc
             .force
-            .as_ref()
-            .map(|f| [f.start, f.end.min(sc.sim.duration)]),
+            .iter()
+            .chain(&sc.forces)
+            // the force metrics compare with the estimate at the frame: profiles elsewhere on
+            // the arm are scored by their τ_ext and the contact truth columns instead
+            .filter(|f| {
+                f.link
+                    .as_deref()
+                    .is_none_or(|l| l == nominal.frames[frame].name)
+            })
+            .map(|f| [f.start, f.end.min(sc.sim.duration)])
+            .reduce(|a, b| [a[0].min(b[0]), a[1].max(b[1])]),
+        frame_names: nominal.frames.iter().map(|f| f.name.clone()).collect(),
         estimator_config: est_cfg.clone(),
         warnings,
         ..Default::default()
@@ -342,6 +400,11 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         tr.tau_ext_true.extend_from_slice(rep.tau_ext.as_slice());
         tr.tau_ext_hat.extend_from_slice(e.tau_ext.as_slice());
         tr.f_true.push([rep.force.x, rep.force.y, rep.force.z]);
+        tr.contact_true.push(rep.truth.map(|c| ContactTruthRow {
+            frame: c.frame,
+            point: [c.point.x, c.point.y, c.point.z],
+            force: [c.force.x, c.force.y, c.force.z],
+        }));
         tr.f_hat.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
         tr.theta.extend_from_slice(e.theta.as_slice());
         tr.contact.push(e.contact);

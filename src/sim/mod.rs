@@ -19,8 +19,9 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-/// A force applied at a frame over a time window: `f(t) = offset + amplitude ⊙ sin(ω t + φ)`
-/// (world axes, acting on the robot), zero outside `[start, end)`.
+/// A force applied over a time window: `f(t) = offset + amplitude ⊙ sin(ω t + φ)` (world axes,
+/// acting on the robot), zero outside `[start, end)`; at the simulator's frame origin, or with
+/// `link` at `point` (link frame, m) on that link.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForceProfile {
@@ -40,6 +41,12 @@ pub struct ForceProfile {
     /// Phase (rad).
     #[serde(default)]
     pub phase: f64,
+    /// The URDF link the force acts on (absent: the scenario's frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
+    /// Point of application in that link's frame (m).
+    #[serde(default)]
+    pub point: [f64; 3],
 }
 
 impl ForceProfile {
@@ -66,6 +73,29 @@ pub struct StepReport {
     pub force: Vector3<f64>,
     /// The contact at the end of the tick.
     pub contact: ContactReport,
+    /// The plant's contact truth: the frame (URDF link) of the acting force, the world point it
+    /// acts at and the force (world, on the robot); `None` when no force acts. A force profile
+    /// on a link wins over the environment's contact at the tool when both act.
+    pub truth: Option<ContactTruth>,
+}
+
+/// Where the plant's external force acts (the simulator's truth, for scoring estimates).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactTruth {
+    /// Frame index of the link touched.
+    pub frame: usize,
+    /// Point of application, world (m).
+    pub point: Vector3<f64>,
+    /// Force on the robot there, world (N).
+    pub force: Vector3<f64>,
+}
+
+/// A force profile resolved onto the model: the frame of its link and the point in that frame.
+#[derive(Clone, Debug)]
+struct ActiveProfile {
+    profile: ForceProfile,
+    frame: usize,
+    point: Vector3<f64>,
 }
 
 /// The plant. Owns the true model and its state.
@@ -82,7 +112,7 @@ pub struct Simulator {
     /// Integration step (s).
     pub dt: f64,
     frame: usize,
-    profile: Option<ForceProfile>,
+    profiles: Vec<ActiveProfile>,
     env: Option<(Environment, ToolShape)>,
     k: [DVector<f64>; 4],
     kq: [DVector<f64>; 4],
@@ -91,12 +121,15 @@ pub struct Simulator {
     qdd: DVector<f64>,
     f_ext: Vec<Force>,
     jac: DMatrix<f64>,
+    jac_point: DMatrix<f64>,
     report: StepReport,
 }
 
 impl Simulator {
     /// A plant of the true `model` starting at `(q0, qd0)`, integrated with step `dt`, with an
-    /// optional force profile and environment acting at frame `frame`.
+    /// optional force profile and environment acting at frame `frame` (a profile naming a `link`
+    /// the model does not have acts at `frame`: resolve links with [`Simulator::add_profile`],
+    /// which says so).
     pub fn new(
         model: Model,
         q0: &[f64],
@@ -117,7 +150,7 @@ impl Simulator {
             qd: DVector::from_column_slice(qd0),
             dt,
             frame,
-            profile,
+            profiles: Vec::new(),
             env,
             k: [z.clone(), z.clone(), z.clone(), z.clone()],
             kq: [z.clone(), z.clone(), z.clone(), z.clone()],
@@ -126,15 +159,48 @@ impl Simulator {
             qdd: z.clone(),
             f_ext: vec![Force::ZERO; nb],
             jac: DMatrix::zeros(6, n),
+            jac_point: DMatrix::zeros(6, n),
             report: StepReport {
                 tau_ext: z,
                 force: Vector3::zeros(),
                 contact: ContactReport::default(),
+                truth: None,
             },
             model,
         };
+        if let Some(p) = profile {
+            let frame = p
+                .link
+                .as_deref()
+                .and_then(|l| s.model.frame_id(l).ok())
+                .unwrap_or(frame);
+            s.profiles.push(ActiveProfile {
+                point: Vector3::from(p.point),
+                profile: p,
+                frame,
+            });
+        }
         s.external(0.0, true);
         s
+    }
+
+    /// Adds a force profile (on its `link`, or at the simulator's frame).
+    ///
+    /// # Errors
+    /// A `link` the model does not have.
+    pub fn add_profile(&mut self, p: ForceProfile) -> Result<(), crate::error::UnknownName> {
+        let frame = match &p.link {
+            Some(l) => self.model.frame_id(l)?,
+            None => self.frame,
+        };
+        self.profiles.push(ActiveProfile {
+            point: Vector3::from(p.point),
+            profile: p,
+            frame,
+        });
+        let t = self.t;
+        self.external(t, true);
+        Ok(())
     }
 
     /// The true model.
@@ -151,11 +217,6 @@ impl Simulator {
             (&self.qs, &self.qds)
         };
         self.f_ext.iter_mut().for_each(|f| *f = Force::ZERO);
-        let mut force = self
-            .profile
-            .as_ref()
-            .map(|p| p.at(t))
-            .unwrap_or_else(Vector3::zeros);
         let pose = frame_jacobian(
             &self.model,
             &mut self.ws,
@@ -164,6 +225,7 @@ impl Simulator {
             &mut self.jac,
         );
         let mut contact = ContactReport::default();
+        let mut tool_force = Vector3::zeros();
         if let Some((env, tool)) = &self.env {
             let vel = frame_velocity(
                 &self.model,
@@ -173,22 +235,83 @@ impl Simulator {
                 self.frame,
             );
             contact = env.contact_force(tool, &pose.rot, &pose.trans, &vel.lin);
-            force += contact.force;
+            tool_force += contact.force;
+        }
+        if record {
+            self.report.tau_ext.fill(0.0);
+            self.report.truth = None;
+        }
+        let mut total = tool_force;
+        let mut truth: Option<ContactTruth> = None;
+        if contact.in_contact {
+            truth = Some(ContactTruth {
+                frame: self.frame,
+                point: contact.point,
+                force: contact.force,
+            });
+        }
+        // profiles: each at its link's point (kinematics of this state are in `ws` from the
+        // frame Jacobian above)
+        for ap in &self.profiles {
+            let f = ap.profile.at(t);
+            if f == Vector3::zeros() {
+                continue;
+            }
+            total += f;
+            let fr = &self.model.frames[ap.frame];
+            let Some(b) = fr.body else {
+                continue; // a link welded to the world: the force does not move the robot
+            };
+            let world = *self.ws.world_from_body(b);
+            // the point in body axes about the body origin, then the wrench there
+            let p_body = fr.placement.rot * ap.point + fr.placement.trans;
+            let f_body = world.rot.transpose() * f;
+            let w = Force::new(f_body, p_body.cross(&f_body));
+            self.f_ext[b] = Force::new(self.f_ext[b].lin + w.lin, self.f_ext[b].ang + w.ang);
+            if record {
+                let p_world = world.rot * p_body + world.trans;
+                if truth.is_none_or(|tr| tr.force.norm() < f.norm()) {
+                    truth = Some(ContactTruth {
+                        frame: ap.frame,
+                        point: p_world,
+                        force: f,
+                    });
+                }
+                // τ_ext = J_vᵀ f + J_ωᵀ (r × f), r from the link frame origin to the point
+                let link_pose = frame_jacobian(
+                    &self.model,
+                    &mut self.ws,
+                    q.as_slice(),
+                    ap.frame,
+                    &mut self.jac_point,
+                );
+                let m = (p_world - link_pose.trans).cross(&f);
+                for k in 0..self.model.dof() {
+                    self.report.tau_ext[k] += (0..3)
+                        .map(|r| self.jac_point[(r, k)] * f[r] + self.jac_point[(r + 3, k)] * m[r])
+                        .sum::<f64>();
+                }
+            }
         }
         let fr = &self.model.frames[self.frame];
-        if let Some(b) = fr.body {
-            // the force acts at the frame origin: wrench about the body origin, body axes
+        if let (Some(b), true) = (fr.body, tool_force != Vector3::zeros()) {
+            // the environment's force acts at the frame origin: wrench about the body origin,
+            // body axes
             let rot = self.ws.world_from_body(b).rot;
-            let f_body = rot.transpose() * force;
-            self.f_ext[b] = Force::new(f_body, fr.placement.trans.cross(&f_body));
+            let f_body = rot.transpose() * tool_force;
+            let w = Force::new(f_body, fr.placement.trans.cross(&f_body));
+            self.f_ext[b] = Force::new(self.f_ext[b].lin + w.lin, self.f_ext[b].ang + w.ang);
         }
         if record {
             let n = self.model.dof();
             for k in 0..n {
-                self.report.tau_ext[k] = (0..3).map(|r| self.jac[(r, k)] * force[r]).sum();
+                self.report.tau_ext[k] += (0..3)
+                    .map(|r| self.jac[(r, k)] * tool_force[r])
+                    .sum::<f64>();
             }
-            self.report.force = force;
+            self.report.force = total;
             self.report.contact = contact;
+            self.report.truth = truth;
         }
     }
 
