@@ -20,6 +20,7 @@ mod cli_simulate_files;
 mod data_safety;
 mod dynamics;
 mod estimation;
+mod large_models;
 mod proptest_models;
 mod reference;
 mod regressor;

@@ -233,7 +233,9 @@ impl Trajectory {
     }
 }
 
-/// Times one estimator configuration along `traj` (after 2000 warm-up ticks).
+/// Times one estimator configuration along `traj`, after 2000 warm-up ticks or 0.5 s of them,
+/// whichever comes first (a 100-joint model's base-parameter RLS tick takes ~50 ms: 2000 of them
+/// were minutes of warm-up).
 fn time_estimator(
     model: &Model,
     cfg: &EstimatorConfig,
@@ -242,7 +244,8 @@ fn time_estimator(
 ) -> Result<f64, CliError> {
     let mut est = Estimator::new(model, cfg).map_err(CliError::failure)?;
     let mut k: u64 = 0;
-    for _ in 0..2000 {
+    let warm_up = Stopwatch::start(timing.clock);
+    while k < 2000 && warm_up.elapsed() < 0.5 {
         let (t, q, qd, tau) = traj.sample(k);
         est.step(t, q, Some(qd), tau).map_err(CliError::failure)?;
         k += 1;

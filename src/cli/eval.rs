@@ -34,6 +34,9 @@ pub struct EvalArgs {
     pub model: ModelArgs,
 }
 
+/// The most matrix entries `eval` prints (about 500 MB of JSON; a 1 500-joint chain).
+const MAX_EVAL_ENTRIES: usize = 25_000_000;
+
 /// Runs `eval`.
 pub fn run(a: &EvalArgs) -> CliResult {
     let model = a.model.load(&a.urdf)?;
@@ -47,6 +50,16 @@ pub fn run(a: &EvalArgs) -> CliResult {
             .map_err(|e| CliError::Input(format!("--frame: {e}")))?,
         None => model.default_frame(),
     };
+    // the output holds M (n×n), the regressor (n×nparams) and J (6×n) as JSON numbers
+    let entries = n * n + n * model.nparams() + 6 * n;
+    if entries > MAX_EVAL_ENTRIES {
+        return Err(CliError::Input(format!(
+            "eval: a {n}-joint model gives a {n}×{n} mass matrix and a {n}×{} regressor, \
+             {entries} numbers in all, over the limit of {MAX_EVAL_ENTRIES} that eval prints \
+             (use the library, or lock joints with --lock)",
+            model.nparams()
+        )));
+    }
     let mut ws = Workspace::new(&model);
     let mut tau = DVector::zeros(n);
     inverse_dynamics(&model, &mut ws, &q, &dq, &ddq, None, tau.as_mut_slice());

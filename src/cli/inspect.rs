@@ -1,7 +1,7 @@
 //! `sensorless inspect`: what the model is, in words or JSON.
 
 use super::{print_json, CliResult, ModelArgs};
-use crate::dynamics::params::{base_parameter_counts, ParamMap};
+use crate::dynamics::params::BaseParameters;
 use crate::geometry::PackagePaths;
 use crate::model::{Collision, CollisionGeometry, JointKind, Model};
 use clap::Args;
@@ -114,7 +114,8 @@ impl<'a> CollisionListing<'a> {
 /// Runs `inspect`.
 pub fn run(a: &InspectArgs) -> CliResult {
     let model = a.model.load(&a.urdf)?;
-    let (rank, rank_f) = base_parameter_counts(&model, RANK_SEED);
+    // refused (with the reason printed) above the size guard: the rest of the summary stands
+    let base = BaseParameters::compute(&model, RANK_SEED);
     let frame_parent = |body: Option<usize>| body.map(|b| model.bodies[b].name.clone());
     let mut joints = Vec::new();
     for (bi, b) in model.bodies.iter().enumerate() {
@@ -176,7 +177,10 @@ pub fn run(a: &InspectArgs) -> CliResult {
             "default_frame": model.frames[model.default_frame()].name,
             "bodies": model.bodies.iter().map(|b| json!({"name": b.name, "mass": b.inertia.mass, "params": b.inertia.to_params()})).collect::<Vec<_>>(),
             "nparams": model.nparams(),
-            "base_parameters": {"inertial": rank, "with_friction": rank_f},
+            "base_parameters": match &base {
+                Ok(b) => json!({"inertial": b.inertial, "with_friction": b.with_friction}),
+                Err(e) => json!({"inertial": null, "with_friction": null, "not_computed": e.to_string()}),
+            },
             "gravity": [model.gravity.x, model.gravity.y, model.gravity.z],
             "warnings": model.warnings,
         });
@@ -256,14 +260,22 @@ pub fn run(a: &InspectArgs) -> CliResult {
         "  default frame: {}",
         model.frames[model.default_frame()].name
     );
-    let _ = writeln!(
-        out,
-        "  base parameters: {rank} identifiable combinations of {} inertial parameters ({rank_f} with friction)",
-        10 * model.nbodies()
-    );
-    let base = ParamMap::base(&model, RANK_SEED);
-    for d in &base.descriptions {
-        let _ = writeln!(out, "    {d}");
+    match &base {
+        Ok(b) => {
+            let _ = writeln!(
+                out,
+                "  base parameters: {} identifiable combinations of {} inertial parameters ({} with friction)",
+                b.inertial,
+                10 * model.nbodies(),
+                b.with_friction
+            );
+            for d in &b.map.descriptions {
+                let _ = writeln!(out, "    {d}");
+            }
+        }
+        Err(e) => {
+            let _ = writeln!(out, "  {e}");
+        }
     }
     if !model.warnings.is_empty() {
         let _ = writeln!(out, "  warnings:");

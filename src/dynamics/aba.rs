@@ -70,12 +70,7 @@ pub fn forward_dynamics(
     check_len(model, q, "forward_dynamics q");
     check_len(model, qd, "forward_dynamics qd");
     check_len(model, tau, "forward_dynamics tau");
-    if model
-        .bodies
-        .iter()
-        .enumerate()
-        .any(|(i, b)| b.is_mimic() || model.coords[b.coord].body != i)
-    {
+    if needs_dense_solve(model) {
         return forward_dynamics_dense(model, ws, q, qd, tau, f_ext, qdd);
     }
     update_local_poses(model, ws, q);
@@ -131,6 +126,16 @@ pub fn forward_dynamics(
         qdd[b.coord] = acc;
         ws.a[i] = a.add(&b.subspace().scale(acc));
     }
+}
+
+/// Whether the model couples several bodies to one coordinate (mimic followers), which ABA's
+/// recursion does not express: forward dynamics then solves `M q̈ = τ − h` densely.
+pub(crate) fn needs_dense_solve(model: &Model) -> bool {
+    model
+        .bodies
+        .iter()
+        .enumerate()
+        .any(|(i, b)| b.is_mimic() || model.coords[b.coord].body != i)
 }
 
 /// `M q̈ = τ − h` solved densely (models with mimic joints).

@@ -183,7 +183,8 @@ pub struct Workspace {
     pub(crate) sm: Vec<Motion>,
     pub(crate) sm2: Vec<Motion>,
     pub(crate) mark: Vec<usize>,
-    /// Joint-space scratch.
+    /// Joint-space scratch: the mass matrix of the dense forward dynamics (`dof × dof` for a
+    /// model with mimic followers, empty otherwise: 800 MB at 10 000 joints).
     pub(crate) mass: DMatrix<f64>,
     pub(crate) tmp: DVector<f64>,
     pub(crate) tmp2: DVector<f64>,
@@ -216,7 +217,11 @@ impl Workspace {
             sm: vec![Motion::ZERO; nb],
             sm2: vec![Motion::ZERO; nb],
             mark: vec![usize::MAX; nb],
-            mass: DMatrix::zeros(n, n),
+            mass: if aba::needs_dense_solve(model) {
+                DMatrix::zeros(n, n)
+            } else {
+                DMatrix::zeros(0, 0)
+            },
             tmp: DVector::zeros(n),
             tmp2: DVector::zeros(n),
         }

@@ -7,6 +7,10 @@
 //! [`ParamMap::friction`], [`ParamMap::subset`] (any parameters by name), [`ParamMap::base`] (the
 //! identifiable combinations, by QR with column pivoting), and [`ParamMap::combine`].
 
+mod base;
+
+pub use base::{base_parameter_counts, BaseParameters, BaseTooLarge, MAX_BASE_COLUMNS};
+
 use super::{torque_regressor, Workspace};
 use crate::error::UnknownName;
 use crate::model::Model;
@@ -256,77 +260,6 @@ impl ParamMap {
             }
         }
     }
-
-    /// The base parameters: the identifiable combinations of the inertial parameters (gravity
-    /// in force), from a QR decomposition with column pivoting of the regressor stacked over
-    /// random states. θ_B = π₁ + K·π₂ (π₁ the independent columns, K = R₁₁⁻¹R₁₂); the map puts θ_B on
-    /// the independent entries and zero on the dependent ones, which gives the same torques.
-    /// Friction and armature stay fixed at the model's values.
-    pub fn base(model: &Model, seed: u64) -> ParamMap {
-        let nin = PARAMS_PER_BODY * model.nbodies();
-        let w = stacked_regressor(model, seed, 0);
-        let wi = w.columns(0, nin).into_owned();
-        let rank = numerical_rank(&wi);
-        let qr = wi.clone().col_piv_qr();
-        let r = qr.r();
-        let mut perm: Vec<usize> = (0..nin).collect();
-        // Recover the permutation by applying it to an index row.
-        let mut idx = DMatrix::from_fn(1, nin, |_, c| c as f64);
-        qr.p().permute_columns(&mut idx);
-        for c in 0..nin {
-            perm[c] = idx[(0, c)] as usize;
-        }
-        let r11 = r.view((0, 0), (rank, rank)).into_owned();
-        let r12 = r.view((0, rank), (rank, nin - rank)).into_owned();
-        let k = r11
-            .solve_upper_triangular(&r12)
-            .unwrap_or_else(|| DMatrix::zeros(rank, nin - rank));
-        let names = model.param_names();
-        let pi = model.params();
-        let mut entries = Vec::new();
-        let mut descriptions = Vec::new();
-        for b in 0..rank {
-            let i = perm[b];
-            let mut text = format!("base.{b} = {}", names[i]);
-            let mut nominal = pi[i];
-            for d in 0..(nin - rank) {
-                let c = k[(b, d)];
-                if c.abs() > 1e-9 {
-                    let j = perm[rank + d];
-                    text.push_str(&format!(
-                        " {} {:.6}·{}",
-                        if c < 0.0 { "-" } else { "+" },
-                        c.abs(),
-                        names[j]
-                    ));
-                    nominal += c * pi[j];
-                }
-            }
-            descriptions.push(text);
-            entries.push((
-                format!("base.{b}"),
-                vec![(i, 1.0)],
-                ThetaKind::Base,
-                nominal,
-            ));
-        }
-        let mut map = Self::from_selection(
-            model,
-            entries
-                .iter()
-                .map(|(n, c, k, _)| (n.clone(), c.clone(), *k))
-                .collect(),
-        );
-        // dependent inertial parameters are folded into the base ones: zero them in b
-        for d in rank..nin {
-            map.offset[perm[d]] = 0.0;
-        }
-        for (j, e) in entries.iter().enumerate() {
-            map.nominal[j] = e.3;
-        }
-        map.descriptions = descriptions;
-        map
-    }
 }
 
 /// A small deterministic generator (SplitMix64) for the random states of the rank computation:
@@ -426,15 +359,6 @@ pub fn numerical_rank(w: &DMatrix<f64>) -> usize {
     let smax = sv.iter().cloned().fold(0.0, f64::max);
     let tol = smax * (w.nrows().max(w.ncols()) as f64) * f64::EPSILON;
     sv.iter().filter(|&&s| s > tol).count()
-}
-
-/// The number of identifiable parameter combinations: `(inertial only, with friction)`.
-pub fn base_parameter_counts(model: &Model, seed: u64) -> (usize, usize) {
-    let nin = PARAMS_PER_BODY * model.nbodies();
-    let w = stacked_regressor(&model.with_friction(true), seed, 0);
-    let inertial = numerical_rank(&w.columns(0, nin).into_owned());
-    let with_friction = numerical_rank(&w);
-    (inertial, with_friction)
 }
 
 /// Projects a body's 10-vector onto the physical set: mass at least `min_mass`, inertia about the
