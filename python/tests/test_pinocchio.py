@@ -37,8 +37,17 @@ def pair(path):
         model = pin.buildReducedModel(model, ids, pin.neutral(model))
     names = [model.names[i] for i in range(1, model.njoints)]
     assert names == ours.joint_names, "same coordinates in the same order"
-    assert model.nq == ours.nq
+    assert model.nv == ours.nq
     return ours, model, model.createData()
+
+
+def pin_q(model, q):
+    """Pinocchio's configuration of our q: a continuous joint is (cos q, sin q) there."""
+    out = []
+    for i in range(1, model.njoints):
+        k = model.joints[i].idx_v
+        out += [np.cos(q[k]), np.sin(q[k])] if model.joints[i].nq == 2 else [q[k]]
+    return np.array(out)
 
 
 def states(model, count=5, seed=1):
@@ -58,21 +67,21 @@ def close(a, b):
 def test_rnea_crba_regressor_match_pinocchio(path):
     ours, model, data = pair(path)
     for q, dq, ddq in states(ours):
-        ok, err = close(ours.rnea(q, dq, ddq), pin.rnea(model, data, q, dq, ddq))
+        ok, err = close(ours.rnea(q, dq, ddq), pin.rnea(model, data, pin_q(model, q), dq, ddq))
         assert ok, f"rnea differs by {err}"
-        m = pin.crba(model, data, q)
+        m = pin.crba(model, data, pin_q(model, q))
         m = np.triu(m) + np.triu(m, 1).T
         ok, err = close(ours.crba(q), m)
         assert ok, f"crba differs by {err}"
-        ok, err = close(ours.gravity(q), pin.computeGeneralizedGravity(model, data, q))
+        ok, err = close(ours.gravity(q), pin.computeGeneralizedGravity(model, data, pin_q(model, q)))
         assert ok, f"gravity differs by {err}"
-        y_pin = pin.computeJointTorqueRegressor(model, data, q, dq, ddq)
+        y_pin = pin.computeJointTorqueRegressor(model, data, pin_q(model, q), dq, ddq)
         y = ours.regressor(q, dq, ddq)
         assert y.shape == y_pin.shape
         ok, err = close(y, y_pin)
         assert ok, f"regressor differs by {err}"
         tau = ours.rnea(q, dq, ddq)
-        ok, err = close(ours.aba(q, dq, tau), pin.aba(model, data, q, dq, tau))
+        ok, err = close(ours.aba(q, dq, tau), pin.aba(model, data, pin_q(model, q), dq, tau))
         assert ok, f"aba differs by {err}"
 
 
@@ -82,7 +91,7 @@ def test_frame_jacobian_and_pose_match_pinocchio(path):
     frame = ours.default_frame
     fid = model.getFrameId(frame)
     for q, _, _ in states(ours, 3, seed=2):
-        pin.computeJointJacobians(model, data, q)
+        pin.computeJointJacobians(model, data, pin_q(model, q))
         pin.updateFramePlacements(model, data)
         j = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         ok, err = close(ours.frame_jacobian(frame, q), j)
