@@ -42,7 +42,6 @@ impl ContactRun {
     /// An unreadable or invalid thresholds file, or collision geometry that cannot be loaded.
     pub fn new(
         model: &Model,
-        urdf: &str,
         model_args: &ModelArgs,
         thresholds: Option<&str>,
         filter: Option<ContactFilterArg>,
@@ -68,7 +67,7 @@ impl ContactRun {
                 None
             }
         };
-        let surfaces = load_surfaces(model, urdf, model_args)?;
+        let surfaces = load_surfaces(model, model_args)?;
         let mut cfg = ContactConfig::default();
         cfg.localize = LocalizeConfig {
             filter: match filter {
@@ -150,9 +149,21 @@ impl ContactRun {
 
 /// The link surfaces of `model` from its URDF's `<collision>` elements.
 fn load_surfaces(
-    _model: &Model,
-    _urdf: &str,
-    _model_args: &ModelArgs,
+    model: &Model,
+    model_args: &ModelArgs,
 ) -> Result<Vec<crate::contact::surface::LinkSurface>, CliError> {
-    Ok(Vec::new())
+    use crate::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+    let opts = crate::geometry::GeometryOptions {
+        packages: model_args.package_paths()?,
+        ..Default::default()
+    };
+    let geo = crate::geometry::RobotGeometry::build(model, &opts).map_err(CliError::input)?;
+    let surfaces = robot_surfaces(model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    if surfaces.is_empty() {
+        eprintln!(
+            "warning: {}: no <collision> geometry on any moving link: --contacts detects and isolates (contact_link) but cannot locate the point",
+            model.file
+        );
+    }
+    Ok(surfaces)
 }

@@ -354,7 +354,6 @@ pub fn run(a: &EstimateArgs) -> CliResult {
     let mut contacts = match a.contacts {
         true => Some(super::contacts::ContactRun::new(
             &model,
-            &a.urdf,
             &a.model,
             a.thresholds.as_deref(),
             a.contact_filter,

@@ -58,6 +58,11 @@ pub struct WrenchFit {
     pub gm: Vector3<f64>,
     /// `τ̂ᵀΣ⁻¹τ̂`.
     pub tt: f64,
+    /// Prior penalty added to every cost on this body (χ² units): the isolated body has 0, a
+    /// child a margin, so that a child is chosen only when it explains the torques clearly
+    /// better (a point on a child whose line of action meets the child's joint axis explains
+    /// whatever a point on the parent does).
+    pub penalty: f64,
 }
 
 /// The best force at one point and its cost.
@@ -84,6 +89,7 @@ impl WrenchFit {
             gf: g.fixed_rows::<3>(0).into_owned(),
             gm: g.fixed_rows::<3>(3).into_owned(),
             tt,
+            penalty: 0.0,
         }
     }
 
@@ -263,11 +269,13 @@ impl Localizer {
     /// A localizer with its buffers.
     pub fn new(cfg: LocalizeConfig) -> Self {
         let k = cfg.particles.max(4);
+        // the most a step evaluates: k moves and the redraws, or the descent's walks
+        let evals = (k + k / 16 + 1).max(4 * (1 + cfg.descent_steps * NEIGHBOURS));
         Self {
             cfg,
             particles: Vec::with_capacity(k),
-            next: Vec::with_capacity(k),
-            weights: Vec::with_capacity(k),
+            next: Vec::with_capacity(evals),
+            weights: Vec::with_capacity(evals),
             active: Vec::with_capacity(64),
             clusters: Vec::with_capacity(k),
             rng: 0x9E37_79B9_7F4A_7C15,
@@ -301,6 +309,7 @@ impl Localizer {
         (self.rand_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// The cost of a sample: its fit's weighted residual plus its surface's prior penalty.
     #[inline]
     fn eval(
         &self,
@@ -310,11 +319,12 @@ impl Localizer {
         sample: u32,
     ) -> Particle {
         let s = &surfaces[slot as usize].samples[sample as usize];
-        let pf = fits[slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
+        let f = &fits[slot as usize];
+        let pf = f.fit(&s.point, &s.normal, self.cfg.mu);
         Particle {
             slot,
             sample,
-            cost: pf.cost,
+            cost: pf.cost + f.penalty,
         }
     }
 

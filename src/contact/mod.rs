@@ -29,6 +29,32 @@ use thresholds::{CalibrateConfig, JointSeries, Thresholds};
 
 pub use localize::FilterKind;
 
+/// A point force `f` (world) at `p` (world) on `body` as joint torques `J_pᵀ f`, at `q`
+/// (for tests, benchmarks and synthetic logs). `rows` and `ws` are scratch for `model`.
+pub fn point_force_torques(
+    model: &Model,
+    ws: &mut Workspace,
+    rows: &mut JointRows,
+    q: &[f64],
+    body: usize,
+    p: &Vector3<f64>,
+    f: &Vector3<f64>,
+    out: &mut [f64],
+) {
+    forward_kinematics(model, ws, q);
+    rows.update(model, ws);
+    rows.torques(body, p, f, out);
+}
+
+/// Prior penalty (χ² units) of a point on a child of the isolated body: the child is chosen only
+/// when it explains the torques this much better (the 99 % level of a χ² with 2 degrees of
+/// freedom, the surface coordinates).
+pub const CHILD_PENALTY: f64 = 9.2;
+
+/// Contact level over the largest residual of the window for the default thresholds (learnt
+/// from one second of motion, which rarely shows the fastest motion of the log).
+pub const DEFAULT_MARGIN: f64 = 3.0;
+
 /// What the pipeline says about one sample.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ContactEstimate {
@@ -371,17 +397,18 @@ impl ContactPipeline {
         forward_kinematics(&self.model, &mut self.ws, q);
         self.rows.update(&self.model, &self.ws);
         self.candidates.clear();
-        let push = |b: usize, this: &mut Self| {
+        let push = |b: usize, penalty: f64, this: &mut Self| {
             if let Some(s) = this.slot_of_body[b] {
                 let x = *this.ws.world_from_body(b);
                 this.fits[s as usize] = this.rows.fit(b, &x.rot, &x.trans, tau_ext, &this.inv_var);
+                this.fits[s as usize].penalty = penalty;
                 this.candidates.push(s);
             }
         };
-        push(iso_body, self);
+        push(iso_body, 0.0, self);
         for k in 0..self.children[iso_body].len() {
             let c = self.children[iso_body][k];
-            push(c, self);
+            push(c, CHILD_PENALTY, self);
         }
         let Some(loc) = self
             .localizer
@@ -435,7 +462,10 @@ impl ContactPipeline {
                 &names,
                 &auto.t,
                 &auto.series,
-                &CalibrateConfig::default(),
+                &CalibrateConfig {
+                    margin: DEFAULT_MARGIN,
+                    ..Default::default()
+                },
                 None,
             ) {
                 Ok((th, report)) => {

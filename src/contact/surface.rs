@@ -8,6 +8,7 @@
 //! `to_trimesh`, or a mesh's own triangles), area-weighted, from a fixed seed so that a run is
 //! reproducible.
 
+use crate::geometry::{BodyGeometry, RobotGeometry};
 use nalgebra::Vector3;
 use parry3d_f64::math::Vector as PVector;
 use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape, TriMesh};
@@ -291,6 +292,67 @@ fn neighbour_graph(samples: &[SurfacePoint]) -> Vec<[u32; NEIGHBOURS]> {
         out.push(row);
     }
     out
+}
+
+impl LinkSurface {
+    /// Samples a body's collision geometry (area-uniform points of [`BodyGeometry`], normals
+    /// from the shapes), about `spacing` metres apart, at most `max_samples`.
+    ///
+    /// Returns `None` when the body has no collision shape.
+    pub fn from_geometry(
+        link: &str,
+        body: usize,
+        geo: &BodyGeometry,
+        spacing: f64,
+        max_samples: usize,
+    ) -> Option<LinkSurface> {
+        let area = geo.area();
+        if geo.is_empty() || area.is_nan() || area <= 0.0 {
+            return None;
+        }
+        let count = ((area / (spacing * spacing)).ceil() as usize).clamp(64, max_samples.max(64));
+        let mut rng = StdRng::seed_from_u64(0x5eed_0000 + body as u64);
+        let mut samples = Vec::with_capacity(count);
+        while samples.len() < count {
+            let s = geo.sample_surface(&mut rng)?;
+            samples.push(SurfacePoint {
+                point: s.point,
+                normal: s.normal,
+            });
+        }
+        let neighbours = neighbour_graph(&samples);
+        Some(LinkSurface {
+            link: link.to_string(),
+            body,
+            samples,
+            neighbours,
+            spacing: (area / count as f64).sqrt(),
+        })
+    }
+}
+
+/// Default spacing of the surface samples (m): below the 2 cm localization target with room
+/// for the noise.
+pub const DEFAULT_SPACING: f64 = 0.006;
+
+/// Default cap on samples per body.
+pub const DEFAULT_MAX_SAMPLES: usize = 4000;
+
+/// The surfaces of every moving body of `model` that has collision geometry.
+pub fn robot_surfaces(
+    model: &crate::model::Model,
+    geo: &RobotGeometry,
+    spacing: f64,
+    max_samples: usize,
+) -> Vec<LinkSurface> {
+    model
+        .bodies()
+        .iter()
+        .enumerate()
+        .filter_map(|(i, b)| {
+            LinkSurface::from_geometry(&b.name, i, geo.body(i), spacing, max_samples)
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -371,6 +371,29 @@ pub enum ThresholdsError {
 }
 
 impl Thresholds {
+    /// The same constant levels on every joint (tests and benchmarks).
+    pub fn constant(names: &[String], scale: f64, contact: f64, collision: f64) -> Thresholds {
+        let lvl = |c| Level {
+            constant: c,
+            per_velocity: 0.0,
+            per_acceleration: 0.0,
+        };
+        Thresholds {
+            cutoff_hz: None,
+            acceleration_filter_hz: CalibrateConfig::default().acceleration_filter_hz,
+            release_s: 0.02,
+            joint: names
+                .iter()
+                .map(|n| JointThreshold {
+                    name: n.clone(),
+                    scale: lvl(scale),
+                    contact: lvl(contact),
+                    collision: lvl(collision),
+                })
+                .collect(),
+        }
+    }
+
     /// Reads a thresholds file for the coordinates `names` (every joint must be present; the
     /// file's order does not matter).
     ///
