@@ -359,3 +359,50 @@ fn simulator_advance_allocates_nothing() {
         });
     }
 }
+
+/// `ContactPipeline::step` in contact (detect, isolate, locate on the Panda's collision meshes),
+/// after the contact was first found (that first tick searches every sample into preallocated
+/// buffers too, and is checked as well).
+#[test]
+fn contact_pipeline_allocates_nothing_on_the_panda() {
+    use sensorless::contact::localize::JointRows;
+    use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+    use sensorless::contact::thresholds::Thresholds;
+    use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline, FilterKind};
+    let opts = sensorless::model::BuildOptions {
+        locks: vec![("panda_finger_joint1".to_string(), 0.0)],
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &opts).unwrap();
+    let geo = sensorless::geometry::RobotGeometry::build(&model, &Default::default()).unwrap();
+    let surfaces = robot_surfaces(&model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    let last = surfaces.last().unwrap();
+    let (body, sp) = (last.body, last.samples[7]);
+    let n = model.dof();
+    for filter in [FilterKind::Particle, FilterKind::Descent] {
+        let mut cfg = ContactConfig::default();
+        cfg.localize.filter = filter;
+        let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
+        let mut pipe = ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg);
+        let mut ws = Workspace::new(&model);
+        let mut rows = JointRows::new(&model);
+        let mut tau = vec![0.0; n];
+        for k in 0..60 {
+            let (t, q, qd, _) = sample(&model, &mut ws, k);
+            sensorless::dynamics::forward_kinematics(&model, &mut ws, &q);
+            let x = *ws.world_from_body(body);
+            let p = x.rot * sp.point + x.trans;
+            let f = x.rot * (-sp.normal * 20.0);
+            point_force_torques(&model, &mut ws, &mut rows, &q, body, &p, &f, &mut tau);
+            if k < 10 {
+                tau.fill(0.0);
+            }
+            assert_no_alloc(
+                &format!("ContactPipeline::step {filter:?} (tick {k})"),
+                || {
+                    pipe.step(t, &q, &qd, &tau);
+                },
+            );
+        }
+    }
+}
