@@ -17,6 +17,7 @@ mod cli_model;
 mod cli_simulate;
 mod cli_simulate_any;
 mod cli_simulate_files;
+mod bad_flags;
 mod data_safety;
 mod dynamics;
 mod estimation;

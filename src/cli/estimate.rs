@@ -408,20 +408,27 @@ fn channel_delay(a: &EstimateArgs) -> Result<ChannelDelay, CliError> {
 
 /// The header of the output CSV.
 fn header(est: &Estimator, wrench: bool) -> String {
-    let mut h = String::from("t,fx,fy,fz");
+    let mut fields: Vec<String> = ["t", "fx", "fy", "fz"].map(String::from).to_vec();
     if wrench {
-        h.push_str(",mx,my,mz");
+        fields.extend(["mx", "my", "mz"].map(String::from));
     }
     for c in &est.model().coords {
-        h.push_str(",tau_ext.");
-        h.push_str(&c.name);
+        fields.push(format!("tau_ext.{}", c.name));
     }
     for p in est.param_names() {
-        h.push_str(",param.");
-        h.push_str(p);
+        fields.push(format!("param.{p}"));
     }
-    h.push_str(",sigma_min,contact,learning,cutoff_hz\n");
-    h
+    fields.extend(["sigma_min", "contact", "learning", "cutoff_hz"].map(String::from));
+    // through the csv crate: a joint or link name with a comma, quote or newline is quoted, so
+    // the header stays as wide as the rows
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let ok = w.write_record(&fields).is_ok();
+    match w.into_inner() {
+        Ok(bytes) if ok => String::from_utf8(bytes).unwrap_or_default(),
+        _ => fields.join(",") + "\n",
+    }
 }
 
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
