@@ -7,6 +7,7 @@
 mod common;
 mod common_sim;
 
+mod bad_flags;
 mod bad_input;
 mod cli_check;
 mod cli_contacts;
@@ -17,7 +18,6 @@ mod cli_model;
 mod cli_simulate;
 mod cli_simulate_any;
 mod cli_simulate_files;
-mod bad_flags;
 mod data_safety;
 mod dynamics;
 mod estimation;
