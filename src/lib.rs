@@ -6,6 +6,22 @@
 //! observer sees in free motion, and their difference is the external torque, mapped to a force at
 //! any frame through the Jacobian.
 //!
+//! In five lines — a model from a URDF, an estimator, one control tick:
+//!
+//! ```
+//! use sensorless::model::{BuildOptions, Model};
+//! use sensorless::observer::{Estimator, EstimatorConfig};
+//! let model = Model::from_urdf_file("robots/ur5.urdf", &BuildOptions::default())?;
+//! let mut estimator = Estimator::new(&model, &EstimatorConfig::default())?;
+//! let e = estimator.step(0.0, &[0.1; 6], Some(&[0.0; 6]), &[0.0; 6])?;
+//! println!("tau_ext {} force {:?}", e.tau_ext, &e.wrench[..3]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! The same from Python (`pip install ./python`; `sensorless.Estimator(model).run(t, q, dq, tau)`
+//! takes a whole log) and from the command line (`sensorless estimate --urdf U --log L`): see
+//! README.
+//!
 //! The crate is layered, imports flowing one way:
 //!
 //! ```text

@@ -572,7 +572,7 @@ pub fn run(a: &BenchArgs) -> CliResult {
         }
         let r = bench_model(&model, timing)?;
         if !a.json {
-            eprintln!("bench: {name} ({f}, {} dof) done", model.dof());
+            note!("bench: {name} ({f}, {} dof) done", model.dof());
         }
         results.push((name, model.dof(), r));
     }

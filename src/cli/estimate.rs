@@ -12,6 +12,7 @@
 
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::io::atomic::{self, AtomicFile};
+use crate::io::columns::ColumnMap;
 use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
 use crate::model::Model;
 use crate::observer::adapt::Method;
@@ -71,7 +72,7 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "T|auto", allow_hyphen_values = true)]
     pub learn_until: Option<String>,
     /// Cutoff of the observers' low-pass (Hz); default: chosen from the data.
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub cutoff_hz: Option<f64>,
     /// Order of the observers' low-pass: 1 or 2.
     #[arg(long, value_name = "1|2")]
@@ -93,10 +94,10 @@ pub struct EstimateArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<String>,
     /// Gain γ of the gradient law (1/s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub gamma: Option<f64>,
-    /// RLS forgetting factor per millisecond (1 = none).
-    #[arg(long)]
+    /// RLS forgetting factor per millisecond, in [0.9, 1] (1 = none).
+    #[arg(long, allow_negative_numbers = true)]
     pub forgetting: Option<f64>,
     /// Also plot τ̂_ext per joint and the force over time into this SVG file.
     #[arg(long, value_name = "FILE.svg")]
@@ -116,6 +117,14 @@ pub struct EstimateArgs {
     /// Temporal filter of the contact localization.
     #[arg(long, value_enum, requires = "contacts")]
     pub contact_filter: Option<super::contacts::ContactFilterArg>,
+    /// Map the log's own column names onto ours: `KEY=PATTERN,...`, keys t, q, dq, tau;
+    /// `{i}` = 0-based joint index, `{name}` = joint name (e.g. `q=actual_q_{i},t=timestamp`).
+    #[arg(long, value_name = "KEY=PATTERN,...")]
+    pub columns: Option<String>,
+    /// Unit of the log's time column: ns, us, ms or s (default s; without it a log whose `t`
+    /// is in ms, us or ns is detected from Δq/Δt against `dq` and refused with a hint).
+    #[arg(long, value_name = "ns|us|ms|s")]
+    pub time_unit: Option<String>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -128,6 +137,16 @@ pub(super) fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliErro
     let table: toml::Table = text
         .parse()
         .map_err(|e| CliError::Input(format!("{path}: invalid TOML: {e}")))?;
+    if table.contains_key("estimator") {
+        // a table spelt almost like `[estimator]` beside it is a typo whose settings would be lost
+        for (key, v) in &table {
+            if key != "estimator" && v.is_table() && edit_distance(key, "estimator") <= 3 {
+                return Err(CliError::Input(format!(
+                    "{path}: table [{key}]: not a table the estimator reads (did you mean [estimator]? its settings would be ignored)"
+                )));
+            }
+        }
+    }
     let (value, what) = match table.get("estimator") {
         Some(v) => (v.clone(), "[estimator]"),
         None => (toml::Value::Table(table.clone()), "the file"),
@@ -142,6 +161,22 @@ pub(super) fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliErro
         ))
     })?;
     Ok((cfg, learn_until_set))
+}
+
+/// Levenshtein distance between two short names (for "did you mean").
+pub(crate) fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
 }
 
 /// Applies `--fit FILE`: fitted values of adapted parameters become their initial values; the
@@ -173,16 +208,22 @@ fn apply_fit(
     let adapted = build_param_map(&model, &cfg.adapt).map_err(bad)?;
     let mut rest = Vec::new();
     for p in &fit.params {
-        if !p.value.is_finite() {
+        if !p.value.is_finite() || p.value.abs() > 1e9 {
             return Err(CliError::Input(format!(
-                "--fit {path}: parameter '{}' = {} is not finite",
+                "--fit {path}: parameter '{}' = {} is out of range (finite, |value| <= 1e9)",
+                p.name, p.value
+            )));
+        }
+        if p.name.ends_with(".mass") && p.value < 0.0 {
+            return Err(CliError::Input(format!(
+                "--fit {path}: parameter '{}' = {}: a mass cannot be negative",
                 p.name, p.value
             )));
         }
         if let Some(j) = adapted.names.iter().position(|n| *n == p.name) {
             let now = adapted.nominal[j];
             if is_base(&p.name) && (now - p.nominal).abs() > 1e-6 * now.abs().max(1.0) {
-                eprintln!(
+                note!(
                     "warning: --fit {path}: '{}' has nominal {} in the fit but {} with this URDF: the fit was made on another model",
                     p.name, p.nominal, now
                 );
@@ -337,13 +378,36 @@ pub fn run(a: &EstimateArgs) -> CliResult {
                 "--payload {p}: expected MASS or MASS,CX,CY,CZ with MASS >= 0"
             )));
         }
+        if v[0] > 1e4 || v[1..].iter().any(|c| c.abs() > 100.0) {
+            return Err(CliError::Input(format!(
+                "--payload {p}: out of range: MASS at most 1e4 kg, each COM coordinate within 100 m of the frame"
+            )));
+        }
         cfg.payload = Some(v);
     }
     if let Some(g) = a.gamma {
+        if !(g.is_finite() && g > 0.0 && g <= 1e12) {
+            return Err(CliError::Input(format!(
+                "--gamma {g}: expected a positive gain (1/s), at most 1e12"
+            )));
+        }
         cfg.gamma = g;
     }
     if let Some(f) = a.forgetting {
+        // per millisecond: 0.9 already forgets 1 - 0.9^1000 of the past within a second
+        if !(f.is_finite() && (0.9..=1.0).contains(&f)) {
+            return Err(CliError::Input(format!(
+                "--forgetting {f}: expected a factor per millisecond in [0.9, 1] (1 = no forgetting)"
+            )));
+        }
         cfg.forgetting = f;
+    }
+    if let Some(t) = a.rms_from {
+        if !t.is_finite() {
+            return Err(CliError::Input(format!(
+                "--rms-from {t}: expected a finite time in s"
+            )));
+        }
     }
     let model = match &a.fit {
         Some(path) => apply_fit(model, &mut cfg, path, learn_until_set)?,
@@ -362,6 +426,20 @@ pub fn run(a: &EstimateArgs) -> CliResult {
         false => None,
     };
     let joints = model.coord_names();
+    let map =
+        ColumnMap::parse(a.columns.as_deref(), a.time_unit.as_deref()).map_err(CliError::input)?;
+    if !map.is_identity() {
+        let reader = crate::io::columns::open(&a.log, &map, &joints).map_err(CliError::input)?;
+        return run_loop(
+            a,
+            &mut est,
+            &cfg,
+            reader,
+            a.log == "-",
+            contacts.as_mut(),
+            delay,
+        );
+    }
     if a.log == "-" {
         let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
             .map_err(CliError::input)?;
@@ -389,7 +467,7 @@ fn channel_delay(a: &EstimateArgs) -> Result<ChannelDelay, CliError> {
                 .map(|f| f.delay_s)
                 .unwrap_or(0.0);
             if d != 0.0 {
-                eprintln!(
+                note!(
                     "estimate: delay {:+.1} ms of tau behind q, dq, from --fit {path}",
                     1e3 * d
                 );
@@ -433,7 +511,7 @@ fn header(est: &Estimator, wrench: bool) -> String {
 
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
     let (hz, order, sigma) = est.bandwidth();
-    eprintln!(
+    note!(
         "estimate: cutoff {hz:.4} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
         order.number(),
         samples.min(cfg.warmup_samples as u64)
@@ -476,13 +554,17 @@ fn run_loop<R: Read>(
             w.flush().map_err(|e| write_err(e, &out_name))?;
         }
         let mut k: u64 = 0;
+        let mut checks =
+            super::log_checks::LogChecks::new(log_name, a.time_unit.is_some(), cfg.cutoff_hz);
         loop {
             let more = reader
                 .next_into(&mut sample)
                 .map_err(|e| WriteEnd::Failed(CliError::input(e)))?;
             if !more {
+                checks.finish().map_err(WriteEnd::Failed)?;
                 break;
             }
+            checks.observe(&sample).map_err(WriteEnd::Failed)?;
             delay.apply(&mut sample);
             let dq = sample.has_dq.then(|| sample.dq.as_slice());
             let e = est
@@ -587,7 +669,7 @@ impl Record {
                     nf += 1;
                 }
             }
-            eprintln!(
+            note!(
                 "estimate: over t >= {t0} ({total} rows): RMS of tau_ext over all joints {:.4} N m; RMS of |f| {:.4} N over the {nf} rows with sigma_min >= 0.1 m",
                 (st / nt.max(1) as f64).sqrt(),
                 (sf / nf.max(1) as f64).sqrt()

@@ -76,6 +76,44 @@ pub fn run(a: &EvalArgs) -> CliResult {
     let jdqd = frame_jdot_qd(&model, &mut ws, &q, &dq, frame);
     let mut y = DMatrix::zeros(n, model.nparams());
     torque_regressor(&model, &mut ws, &q, &dq, &ddq, &mut y);
+    // overflowing inputs (`--dq 1e200`) give infinite or NaN results: refuse them, naming the
+    // input of largest magnitude, rather than print `null`
+    let mut results: Vec<(&str, &[f64])> = vec![
+        ("tau", tau.as_slice()),
+        ("mass_matrix", m.as_slice()),
+        ("gravity", g.as_slice()),
+        ("coriolis", c.as_slice()),
+        ("friction", tf.as_slice()),
+        ("jacobian", j.as_slice()),
+    ];
+    let mut qdd = DVector::zeros(n);
+    let tau_in = match &a.tau {
+        Some(t) => {
+            let tau_in = parse_joint_vector(Some(t), "--tau", &model)?;
+            forward_dynamics(&model, &mut ws, &q, &dq, &tau_in, None, qdd.as_mut_slice());
+            results.push(("ddq", qdd.as_slice()));
+            Some(tau_in)
+        }
+        None => None,
+    };
+    if let Some((what, _)) = results
+        .iter()
+        .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
+    {
+        let big = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let mut inputs = vec![("--q", big(&q)), ("--dq", big(&dq)), ("--ddq", big(&ddq))];
+        if let Some(t) = &tau_in {
+            inputs.push(("--tau", big(t)));
+        }
+        let (flag, size) =
+            inputs
+                .iter()
+                .copied()
+                .fold(("--q", -1.0), |a, b| if b.1 > a.1 { b } else { a });
+        return Err(CliError::Input(format!(
+            "eval: {what} is not finite at this state (it overflows): {flag} has |value| {size:e}; give values of physical size"
+        )));
+    }
     let params = model.params();
     let rot = DMatrix::from_fn(3, 3, |r, c| pose.rot[(r, c)]);
     let mut out = json!({
@@ -100,10 +138,7 @@ pub fn run(a: &EvalArgs) -> CliResult {
         "params": params.as_slice(),
         "param_names": model.param_names(),
     });
-    if let Some(t) = &a.tau {
-        let tau_in = parse_joint_vector(Some(t), "--tau", &model)?;
-        let mut qdd = DVector::zeros(n);
-        forward_dynamics(&model, &mut ws, &q, &dq, &tau_in, None, qdd.as_mut_slice());
+    if tau_in.is_some() {
         out["ddq"] = json!(qdd.as_slice());
     }
     print_json(&out)

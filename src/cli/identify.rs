@@ -39,10 +39,10 @@ pub struct IdentifyArgs {
     #[arg(long)]
     pub json: bool,
     /// Cutoff of the zero-phase low-pass applied to the equations (Hz).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     pub filter_hz: f64,
     /// Relative regularisation toward the URDF's values.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value_t = 1e-6, allow_negative_numbers = true)]
     pub regularization: f64,
     /// Keep every fitted body physically consistent (pseudo-inertia positive definite); with
     /// `base`, every inertial parameter is fitted (the base parameters follow).
@@ -90,6 +90,18 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             }
         }
     }
+    if !(a.filter_hz.is_finite() && a.filter_hz > 0.0) {
+        return Err(CliError::Input(format!(
+            "--filter-hz {}: expected a positive frequency",
+            a.filter_hz
+        )));
+    }
+    if !(a.regularization.is_finite() && (0.0..=1e6).contains(&a.regularization)) {
+        return Err(CliError::Input(format!(
+            "--regularization {}: expected a relative weight in [0, 1e6]",
+            a.regularization
+        )));
+    }
     if let (Some(f), Some(u)) = (a.from, a.until) {
         if u <= f {
             return Err(CliError::Input(format!(
@@ -119,11 +131,11 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             .map_err(|e| CliError::Input(format!("{}: cannot read: {e}", a.urdf)))?;
         let (edited, skipped) = fitted_urdf(&text, &a.urdf, &model, &fit)?;
         for s in &skipped {
-            eprintln!("warning: {out}: {s}");
+            note!("warning: {out}: {s}");
         }
         crate::io::atomic::write(std::path::Path::new(out), edited.as_bytes())
             .map_err(CliError::failure)?;
-        eprintln!("identify: wrote {out}");
+        note!("identify: wrote {out}");
     }
     if a.json {
         let v = serde_json::to_value(fit.to_file(&model)).map_err(CliError::failure)?;

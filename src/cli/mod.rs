@@ -5,6 +5,15 @@
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the file and the element,
 //! row or column at fault), 1 anything else.
 
+/// Writes one line to stderr, like `eprintln!`, but never panics: with stderr gone (`2>/dev/full`,
+/// a closed terminal) the line is dropped and the command goes on.
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 mod bench;
 mod calibrate;
 mod check;
@@ -13,6 +22,7 @@ mod estimate;
 mod eval;
 mod identify;
 mod inspect;
+mod log_checks;
 mod simulate;
 
 pub use bench::thread_cpu_seconds;
@@ -73,7 +83,7 @@ enum Command {
     /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
     Eval(eval::EvalArgs),
     /// Estimate external torques and forces from a joint log (CSV), causally.
-    Estimate(estimate::EstimateArgs),
+    Estimate(Box<estimate::EstimateArgs>),
     /// Contact and collision thresholds per joint from a contact-free log (TOML).
     Calibrate(calibrate::CalibrateArgs),
     /// Fit masses, friction or base parameters to a contact-free window of a joint log.
@@ -127,7 +137,16 @@ impl ModelArgs {
                 .ok_or_else(|| {
                     CliError::Input(format!("--lock {l}: '{value}' is not a finite number"))
                 })?;
-            opts.locks.push((name.trim().to_string(), v));
+            let name = name.trim().to_string();
+            if let Some((_, before)) = opts.locks.iter().find(|(n, _)| *n == name) {
+                if *before != v {
+                    return Err(CliError::Input(format!(
+                        "--lock {name}: given twice, as {before} and {v}: lock each joint once"
+                    )));
+                }
+                continue;
+            }
+            opts.locks.push((name, v));
         }
         if let Some(g) = &self.gravity {
             let v = parse_vector(g, "--gravity")?;
@@ -166,7 +185,7 @@ impl ModelArgs {
         let opts = self.build_options()?;
         let model = Model::from_urdf_file(path, &opts).map_err(CliError::input)?;
         for w in &model.warnings {
-            eprintln!("warning: {w}");
+            note!("warning: {w}");
         }
         Ok(model)
     }
@@ -262,18 +281,26 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(&a),
         Command::Check(a) => check::run(&a),
     };
+    // a stdout that could not be written (`> /dev/full`) fails the command, whichever wrote it
+    let result = result.and_then(|()| match STDOUT_ERROR.lock().map(|mut e| e.take()) {
+        Ok(Some(e)) => Err(CliError::Failure(format!("<stdout>: cannot write: {e}"))),
+        _ => Ok(()),
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(CliError::Input(m)) => {
-            eprintln!("error: {m}");
+            note!("error: {m}");
             ExitCode::from(2)
         }
         Err(CliError::Failure(m)) => {
-            eprintln!("error: {m}");
+            note!("error: {m}");
             ExitCode::from(1)
         }
     }
 }
+
+/// The first error writing stdout, other than a closed pipe; [`main`] turns it into exit 1.
+static STDOUT_ERROR: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
 
 /// Writes a JSON value to stdout, pretty-printed.
 pub(crate) fn print_json(v: &serde_json::Value) -> CliResult {
@@ -283,11 +310,18 @@ pub(crate) fn print_json(v: &serde_json::Value) -> CliResult {
     Ok(())
 }
 
-/// Writes text to stdout; a closed pipe (`| head`) is not an error worth a panic.
+/// Writes text to stdout. A closed pipe (`| head`) ends the output quietly; any other failure
+/// (`> /dev/full`) is recorded and makes the command exit 1 with a message (see [`main`]).
 pub(crate) fn emit(text: &str) {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
-    let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            if let Ok(mut slot) = STDOUT_ERROR.lock() {
+                slot.get_or_insert(e);
+            }
+        }
+    }
 }
 
 /// A matrix as a JSON array of rows.

@@ -3,4 +3,5 @@
 //! never onto an input.
 
 pub mod atomic;
+pub mod columns;
 pub mod joint_log;

@@ -133,6 +133,8 @@ pub struct SimSpec {
     pub reference: Reference,
     /// The force at the frame.
     pub force: ForceFn,
+    /// Where on the frame's link the force acts (frame axes, m; zero: the frame origin).
+    pub point: [f64; 3],
     /// Closed-loop bandwidth of the PD (rad/s): Kp = ω²·M_ii, Kd = 2ω·M_ii at the start pose.
     pub omega: f64,
 }
@@ -148,6 +150,7 @@ impl SimSpec {
             substeps: 10,
             reference,
             force: no_force(),
+            point: [0.0; 3],
             omega: 10.0,
         }
     }
@@ -164,24 +167,34 @@ pub struct SimLog {
     pub tau_ext: Vec<Vec<f64>>,
     /// True force at each sample.
     pub force: Vec<[f64; 3]>,
+    /// Where it acts at each sample (world, m).
+    pub point: Vec<[f64; 3]>,
     /// Smallest singular value of the frame's translational Jacobian at each sample (m).
     pub sigma: Vec<f64>,
 }
 
-/// `J_v(q)ᵀ f` and, optionally, σ_min of `J_v`.
+/// `J_p(q)ᵀ f` of the point `point` (frame axes) of the frame's link: `J_vᵀ f + J_ωᵀ (r × f)`,
+/// `r` the point's offset from the frame origin in world axes. Returns the point (world).
 fn jv_t_f(
     model: &Model,
     ws: &mut Workspace,
     jac: &mut DMatrix<f64>,
     q: &[f64],
     frame: usize,
+    point: &[f64; 3],
     f: &[f64; 3],
     out: &mut [f64],
-) {
-    frame_jacobian(model, ws, q, frame, jac);
+) -> [f64; 3] {
+    let pose = frame_jacobian(model, ws, q, frame, jac);
+    let r = pose.rot * nalgebra::Vector3::from(*point);
+    let m = r.cross(&nalgebra::Vector3::from(*f));
     for k in 0..model.dof() {
-        out[k] = (0..3).map(|r| jac[(r, k)] * f[r]).sum();
+        out[k] = (0..3)
+            .map(|i| jac[(i, k)] * f[i] + jac[(i + 3, k)] * m[i])
+            .sum();
     }
+    let p = pose.trans + r;
+    [p.x, p.y, p.z]
 }
 
 fn sigma_min_v(jac: &DMatrix<f64>) -> f64 {
@@ -217,6 +230,7 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
         samples: Vec::with_capacity(steps + 1),
         tau_ext: Vec::with_capacity(steps + 1),
         force: Vec::with_capacity(steps + 1),
+        point: Vec::with_capacity(steps + 1),
         sigma: Vec::with_capacity(steps + 1),
     };
     let mut g = vec![0.0; n];
@@ -244,7 +258,17 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
         }
         // truth at the sample
         let f = (spec.force)(t);
-        jv_t_f(model, &mut ws, &mut jac, &q, frame, &f, &mut text);
+        let p = jv_t_f(
+            model,
+            &mut ws,
+            &mut jac,
+            &q,
+            frame,
+            &spec.point,
+            &f,
+            &mut text,
+        );
+        log.point.push(p);
         log.sigma.push(sigma_min_v(&jac));
         log.tau_ext.push(text.clone());
         log.force.push(f);
@@ -263,7 +287,16 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
             let t0 = t + sub as f64 * h;
             let mut deriv = |tt: f64, q: &[f64], v: &[f64], dq: &mut [f64], dv: &mut [f64]| {
                 let f = (spec.force)(tt);
-                jv_t_f(model, &mut ws, &mut jac, q, frame, &f, &mut text);
+                jv_t_f(
+                    model,
+                    &mut ws,
+                    &mut jac,
+                    q,
+                    frame,
+                    &spec.point,
+                    &f,
+                    &mut text,
+                );
                 for i in 0..n {
                     tot[i] = tau[i] + text[i];
                 }

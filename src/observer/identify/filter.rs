@@ -14,6 +14,41 @@ pub fn zero_phase_lowpass(x: &mut [f64], cutoff_hz: f64, dt: f64) {
     c.run(x.iter_mut().rev());
 }
 
+/// [`zero_phase_lowpass`] of every row of `x` (each row one signal over the columns, in
+/// time order), all rows at once: the recursion runs across a column's contiguous entries, so
+/// the rows' independent filters vectorise instead of waiting on one another.
+pub fn zero_phase_lowpass_columns(x: &mut nalgebra::DMatrix<f64>, cutoff_hz: f64, dt: f64) {
+    let (w, len) = x.shape();
+    if len < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
+        return;
+    }
+    let c = Biquad::butterworth(cutoff_hz, dt);
+    let (mut z1, mut z2) = (vec![0.0; w], vec![0.0; w]);
+    let data = x.as_mut_slice();
+    let mut pass = |cols: &mut dyn Iterator<Item = &mut [f64]>| {
+        let mut first = true;
+        for col in cols {
+            if first {
+                // steady state of a constant input (unity DC gain)
+                for ((a, b), &x0) in z1.iter_mut().zip(z2.iter_mut()).zip(col.iter()) {
+                    *b = (c.b2 - c.a2) * x0;
+                    *a = (c.b1 - c.a1) * x0 + *b;
+                }
+                first = false;
+            }
+            for ((v, a), b) in col.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()) {
+                let x = *v;
+                let y = c.b0 * x + *a;
+                *a = c.b1 * x - c.a1 * y + *b;
+                *b = c.b2 * x - c.a2 * y;
+                *v = y;
+            }
+        }
+    };
+    pass(&mut data.chunks_exact_mut(w));
+    pass(&mut data.chunks_exact_mut(w).rev());
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Biquad {
     b0: f64,
@@ -81,5 +116,22 @@ mod tests {
             .collect();
         zero_phase_lowpass(&mut f, 5.0, dt);
         assert!(f[1000..4000].iter().all(|v| v.abs() < 1e-3));
+    }
+
+    #[test]
+    fn filtering_rows_at_once_equals_one_signal_at_a_time() {
+        let (w, len) = (5, 700);
+        let x = nalgebra::DMatrix::from_fn(w, len, |r, k| {
+            ((r + 1) as f64 * 0.013 * k as f64).sin() + r as f64
+        });
+        let mut all = x.clone();
+        zero_phase_lowpass_columns(&mut all, 7.0, 1e-3);
+        for r in 0..w {
+            let mut one: Vec<f64> = x.row(r).iter().cloned().collect();
+            zero_phase_lowpass(&mut one, 7.0, 1e-3);
+            for k in 0..len {
+                assert!((one[k] - all[(r, k)]).abs() < 1e-12, "row {r}, column {k}");
+            }
+        }
     }
 }

@@ -15,9 +15,9 @@
 //! A channel delay only moves the torque: the right-hand side is formed for every candidate delay
 //! at once while the regressor columns (the expensive part) are formed once.
 
-use super::filter::zero_phase_lowpass;
+use super::filter::zero_phase_lowpass_columns;
 use crate::dynamics::params::{random_state, SplitMix};
-use crate::dynamics::{momentum_regressors, ParamMap, Workspace};
+use crate::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
 use crate::io::joint_log::Sample;
 use crate::model::Model;
 use nalgebra::{DMatrix, DVector};
@@ -194,9 +194,9 @@ pub(super) fn accumulate(
         }
     };
 
-    let p = model.nparams();
     let mut ws = Workspace::new(model);
-    let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+    // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A
+    let mut mapped = MappedMomentumRegressors::new(model, setup.map);
     let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
     let (mut ypb, mut ybb) = (vec![0.0; n], vec![0.0; n]);
     let mut qd = vec![0.0; n];
@@ -210,38 +210,48 @@ pub(super) fn accumulate(
         let seg = usize::from(c0 >= setup.split);
         let (e0, e1) = (c0.saturating_sub(overlap), (c1 + overlap).min(m));
         let len = e1 - e0;
-        // per joint, column-major: pattern columns, the fixed part, then h·τ per delay
+        // per joint, one column per equation row: the pattern's θ entries, the fixed part, then
+        // h·τ per delay (a row's channels contiguous: the filter runs across them at once)
         let mut chans: Vec<DMatrix<f64>> = pattern
             .iter()
-            .map(|pat| DMatrix::zeros(len, pat.len() + 1 + nd))
+            .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, len))
             .collect();
         let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
         let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
         for r in e0..=e1 {
             let s = &win[r];
             velocity(i0 + r, &mut qd);
-            momentum_regressors(model, &mut ws, s.q.as_slice(), &qd, &mut yp, &mut yb);
-            setup.map.apply(&yp, &mut ypa, &mut ypb);
-            setup.map.apply(&yb, &mut yba, &mut ybb);
+            mapped.compute(
+                model,
+                &mut ws,
+                s.q.as_slice(),
+                &qd,
+                &mut ypa,
+                &mut ypb,
+                &mut yba,
+                &mut ybb,
+            );
             if r > e0 {
                 let k = r - 1;
-                let row = k - e0;
                 let h = s.t - win[k].t;
+                let (cp, cb) = (ypa.as_slice(), yba.as_slice());
+                let (pp, pb) = (prev_p.as_slice(), prev_b.as_slice());
                 for j in 0..n {
-                    let ch = &mut chans[j];
                     let pat = &pattern[j];
-                    for (i, &c) in pat.iter().enumerate() {
-                        ch[(row, i)] = (ypa[(j, c)] - prev_p[(j, c)])
-                            - 0.5 * h * (prev_b[(j, c)] + yba[(j, c)]);
+                    let mut col = chans[j].column_mut(k - e0);
+                    let col = col.as_mut_slice();
+                    for (dst, &c) in col.iter_mut().zip(pat) {
+                        let i = c * n + j;
+                        *dst = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
                     }
-                    ch[(row, pat.len())] = (ypb[j] - prev_pb[j]) - 0.5 * h * (prev_bb[j] + ybb[j]);
+                    col[pat.len()] = (ypb[j] - prev_pb[j]) - 0.5 * h * (prev_bb[j] + ybb[j]);
                     for (d, &delay) in setup.delays.iter().enumerate() {
                         let tau = if delay == 0.0 {
                             win[k].tau[j]
                         } else {
                             tau_at(samples, win[k].t + delay, j)
                         };
-                        ch[(row, pat.len() + 1 + d)] = h * tau;
+                        col[pat.len() + 1 + d] = h * tau;
                     }
                 }
             }
@@ -255,24 +265,25 @@ pub(super) fn accumulate(
         sg.m += kl;
         for j in 0..n {
             let pat = &pattern[j];
+            let np_j = pat.len();
             let ch = &mut chans[j];
+            zero_phase_lowpass_columns(ch, setup.filter_hz, h_med);
+            let row_scale: Vec<f64> = pat
+                .iter()
+                .map(|&c| setup.scale[c] / h_med)
+                .chain(std::iter::repeat_n(1.0 / h_med, 1 + nd))
+                .collect();
             for mut col in ch.column_iter_mut() {
-                zero_phase_lowpass(col.as_mut_slice(), setup.filter_hz, h_med);
+                col.component_mul_assign(&DVector::from_column_slice(&row_scale));
             }
-            for (i, &c) in pat.iter().enumerate() {
-                ch.column_mut(i).scale_mut(setup.scale[c] / h_med);
-            }
-            for i in pat.len()..pat.len() + 1 + nd {
-                ch.column_mut(i).scale_mut(1.0 / h_med);
-            }
-            let a = ch.view((k0, 0), (kl, pat.len()));
-            let at = a.transpose();
-            nsub[seg][j].gemm(1.0, &at, &a, 1.0);
-            let off = ch.view((k0, pat.len()), (kl, 1));
+            let core = ch.view((0, k0), (np_j + 1 + nd, kl));
+            let a = core.rows(0, np_j);
+            nsub[seg][j].gemm(1.0, &a, &a.transpose(), 1.0);
+            let off = core.row(np_j);
             for d in 0..nd {
-                let rhs = ch.view((k0, pat.len() + 1 + d), (kl, 1));
-                let y = rhs - off;
-                let ay = &at * &y;
+                let rhs = core.row(np_j + 1 + d);
+                let y = (rhs - off).transpose();
+                let ay = a * &y;
                 for (i, &c) in pat.iter().enumerate() {
                     sg.rj[d][j][c] += ay[i];
                 }

@@ -1,0 +1,278 @@
+//! The collision-handling pipeline (detect, isolate, locate) against the simulator's truth: a
+//! point force pushing into a link's collision surface of the Panda (its STL collision meshes)
+//! and of the primitive-geometry arm, while the arm moves; the estimator's `τ̂_ext` and the
+//! measured `q`, `q̇` are all the pipeline sees.
+
+use crate::common_sim::*;
+use nalgebra::Vector3;
+use sensorless::contact::surface::{
+    robot_surfaces, LinkSurface, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING,
+};
+use sensorless::contact::{ContactConfig, ContactPipeline, FilterKind};
+use sensorless::dynamics::{frame_pose, Workspace};
+use sensorless::geometry::{GeometryOptions, RobotGeometry};
+use sensorless::model::{BuildOptions, Model};
+use sensorless::observer::{Estimator, EstimatorConfig};
+
+/// One push: which link, where (link frame), how hard (world, on the robot).
+#[derive(Clone, Debug)]
+pub struct Push {
+    /// Link name.
+    pub link: String,
+    /// Point in the link frame.
+    pub point: Vector3<f64>,
+    /// Force (world, N).
+    pub force: Vector3<f64>,
+}
+
+/// What the pipeline made of one push.
+#[derive(Clone, Debug, Default)]
+pub struct PushScore {
+    /// Link name.
+    pub link: String,
+    /// True force crosses 5 N → collision ≥ 1 (s); None: never detected.
+    pub delay_s: Option<f64>,
+    /// Fraction of samples from 20 ms after detection to the end of the push with the right link.
+    pub isolation: f64,
+    /// Median ‖p̂ − p‖ over those samples (m).
+    pub median_error_m: f64,
+    /// RMS ‖f̂ − f‖ / ‖f‖ over those samples.
+    pub force_rel_rms: f64,
+    /// The same from 100 ms after detection (the observer settled).
+    pub force_rel_rms_settled: f64,
+    /// Samples flagged before the push (false positives).
+    pub false_positives: usize,
+    /// Median candidate count.
+    pub candidates: u32,
+}
+
+/// Loads a robot with its collision geometry and surface samples.
+pub fn robot(urdf: &str, locks: &[(&str, f64)]) -> (Model, RobotGeometry, Vec<LinkSurface>) {
+    let opts = BuildOptions {
+        locks: locks.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(urdf, &opts).expect("URDF loads");
+    let geo = RobotGeometry::build(&model, &GeometryOptions::default()).expect("geometry");
+    let surfaces = robot_surfaces(&model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    (model, geo, surfaces)
+}
+
+/// A push on `link` at a point of its collision surface drawn with seed `pick` (independent of
+/// the pipeline's samples), along the inward normal tilted by 0.2 of the normal force (inside
+/// a μ = 0.5 cone), of magnitude `newtons`, the arm at the reference pose `q0`.
+pub fn push_at(
+    model: &Model,
+    geo: &RobotGeometry,
+    q0: &[f64],
+    link: &str,
+    pick: u64,
+    newtons: f64,
+) -> Push {
+    use rand::SeedableRng;
+    let frame = model.frame_id(link).unwrap();
+    let body = model.frames[frame].body.expect("a moving link");
+    let mut rng = rand::rngs::StdRng::seed_from_u64(pick);
+    let s = geo
+        .body(body)
+        .sample_surface(&mut rng)
+        .expect("link has geometry");
+    let mut ws = Workspace::new(model);
+    let pose = frame_pose(model, &mut ws, q0, frame);
+    // the link frame is the body frame for a link moved by a joint
+    let n = pose.rot * s.normal;
+    let t = n.cross(&Vector3::new(0.3, 0.5, 0.8)).normalize();
+    Push {
+        link: link.to_string(),
+        point: s.point,
+        force: (-n + t * 0.2) * newtons,
+    }
+}
+
+/// Simulates `duration` s of motion about `q0` with the push on over `[t_on, t_off)` (a 10 ms
+/// ramp in), noise `dq_noise` (rad/s) on the logged velocity.
+pub fn simulate_push(
+    model: &Model,
+    q0: &[f64],
+    push: &Push,
+    t_on: f64,
+    t_off: f64,
+    duration: f64,
+    dq_noise: f64,
+) -> SimLog {
+    let n = model.dof();
+    let mut spec = SimSpec::new(
+        model.clone(),
+        &push.link,
+        duration,
+        sines_reference(q0.to_vec(), vec![0.15; n], vec![0.9, 1.7]),
+    );
+    let f = push.force;
+    spec.force = Box::new(move |t| {
+        if t < t_on || t >= t_off {
+            return [0.0; 3];
+        }
+        let s = ((t - t_on) / 0.01).min(1.0);
+        [f.x * s, f.y * s, f.z * s]
+    });
+    spec.point = [push.point.x, push.point.y, push.point.z];
+    spec.omega = 20.0;
+    let mut log = simulate(&spec);
+    if dq_noise > 0.0 {
+        crate::cli_contacts::add_velocity_noise(&mut log, dq_noise, 11);
+    }
+    log
+}
+
+/// Runs estimator + pipeline over the log (default thresholds: the first second of motion) and
+/// scores against the truth.
+pub fn score(
+    model: &Model,
+    surfaces: &[LinkSurface],
+    log: &SimLog,
+    push: &Push,
+    filter: FilterKind,
+) -> PushScore {
+    let mut est = Estimator::new(model, &EstimatorConfig::default()).unwrap();
+    let mut cfg = ContactConfig::default();
+    cfg.localize.filter = filter;
+    let mut pipe = ContactPipeline::new(model, surfaces.to_vec(), None, cfg);
+    let mut sc = PushScore {
+        link: push.link.clone(),
+        ..Default::default()
+    };
+    let fmag = push.force.norm();
+    let mut t_cross = None;
+    let mut t_det = None;
+    let (mut right, mut counted) = (0usize, 0usize);
+    let mut errs = Vec::new();
+    let mut ferr2 = 0.0;
+    let (mut ferr2_settled, mut n_settled) = (0.0, 0usize);
+    let mut cands = Vec::new();
+    for (k, s) in log.samples.iter().enumerate() {
+        let e = est
+            .step(s.t, s.q.as_slice(), Some(s.dq.as_slice()), s.tau.as_slice())
+            .unwrap();
+        let tau = e.tau_ext.as_slice().to_vec();
+        let c = pipe
+            .step(s.t, s.q.as_slice(), s.dq.as_slice(), &tau)
+            .clone();
+        let f = Vector3::from(log.force[k]);
+        let on = f.norm() > 0.0;
+        if f.norm() >= 5.0 && t_cross.is_none() {
+            t_cross = Some(s.t);
+        }
+        if !on && t_cross.is_none() && c.collision > 0 {
+            sc.false_positives += 1;
+        }
+        if t_cross.is_some() && t_det.is_none() && c.collision > 0 {
+            t_det = Some(s.t);
+        }
+        if let Some(td) = t_det {
+            if on && s.t >= td + 0.02 && f.norm() >= 0.99 * fmag {
+                counted += 1;
+                let name = c.body.map(|b| model.bodies()[b].name.clone());
+                if name.as_deref() == Some(push.link.as_str()) {
+                    right += 1;
+                    let p = Vector3::from(log.point[k]);
+                    errs.push((Vector3::from(c.point) - p).norm());
+                    let fe = (Vector3::from(c.force) - f).norm_squared() / (fmag * fmag);
+                    ferr2 += fe;
+                    if s.t >= td + 0.1 {
+                        ferr2_settled += fe;
+                        n_settled += 1;
+                    }
+                    cands.push(c.candidates);
+                }
+            }
+        }
+    }
+    sc.delay_s = t_det.zip(t_cross).map(|(d, c)| d - c);
+    sc.isolation = right as f64 / counted.max(1) as f64;
+    errs.sort_by(f64::total_cmp);
+    sc.median_error_m = errs.get(errs.len() / 2).copied().unwrap_or(f64::NAN);
+    sc.force_rel_rms = (ferr2 / right.max(1) as f64).sqrt();
+    sc.force_rel_rms_settled = (ferr2_settled / n_settled.max(1) as f64).sqrt();
+    cands.sort();
+    sc.candidates = cands.get(cands.len() / 2).copied().unwrap_or(0);
+    sc
+}
+
+/// The Panda at a pose away from singularities, its fingers locked.
+pub fn panda() -> (Model, RobotGeometry, Vec<LinkSurface>, Vec<f64>) {
+    let (m, g, s) = robot(
+        &repo("robots/panda/panda.urdf"),
+        &[("panda_finger_joint1", 0.0)],
+    );
+    (m, g, s, vec![0.2, -0.4, 0.1, -2.0, 0.2, 1.8, 0.6])
+}
+
+/// Pushes of 20 N for 0.5 s on each link, one log each; asserts the figures: no false
+/// positive, detection within 25 ms of the force crossing 5 N (noise 1e-3 rad/s on q̇), the
+/// right link on 95 % of the samples from 20 ms after detection, the median point error, and
+/// (where `force_identifiable`) the force within 10 % RMS once the observer settled (100 ms).
+fn check_pushes(
+    model: &Model,
+    geo: &RobotGeometry,
+    surfaces: &[LinkSurface],
+    q0: &[f64],
+    pushes: &[(&str, u64, f64, bool)],
+) {
+    let mut failures = Vec::new();
+    for &(link, pick, max_error, force_identifiable) in pushes {
+        let push = push_at(model, geo, q0, link, pick, 20.0);
+        let log = simulate_push(model, q0, &push, 1.5, 2.0, 2.05, 1e-3);
+        let sc = score(model, surfaces, &log, &push, FilterKind::Particle);
+        eprintln!("{sc:?}");
+        let mut bad = |ok: bool, what: &str| {
+            if !ok {
+                failures.push(format!("{}: {what}: {sc:?}", sc.link));
+            }
+        };
+        bad(sc.false_positives == 0, "false positives");
+        bad(sc.delay_s.is_some_and(|d| d <= 0.025), "delay");
+        bad(sc.isolation >= 0.95, "isolation");
+        bad(sc.median_error_m <= max_error, "location");
+        // the force is checked where the torques determine it (5+ joints upstream on the
+        // Panda); elsewhere it is reported above, not asserted (see the README's figures)
+        if force_identifiable {
+            bad(sc.force_rel_rms_settled <= 0.1, "force");
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn panda_pushes_on_links_3_to_7_are_isolated_and_located() {
+    let (model, geo, surfaces, q0) = panda();
+    check_pushes(
+        &model,
+        &geo,
+        &surfaces,
+        &q0,
+        &[
+            ("panda_link3", 3, 0.05, false),
+            ("panda_link4", 4, 0.05, false),
+            ("panda_link5", 5, 0.02, true),
+            ("panda_link6", 6, 0.02, true),
+            ("panda_link7", 7, 0.02, true),
+        ],
+    );
+}
+
+#[test]
+fn primitive_arm_pushes_are_isolated_and_located() {
+    let (model, geo, surfaces) = robot(&repo("robots/primitive_arm.urdf"), &[]);
+    let q0 = vec![0.3, 0.5, -0.8, 0.4, 0.6, 0.2];
+    check_pushes(
+        &model,
+        &geo,
+        &surfaces,
+        &q0,
+        &[
+            ("forearm", 1, 0.05, false),
+            ("wrist2", 2, 0.02, false),
+            ("flange", 3, 0.02, false),
+        ],
+    );
+}
