@@ -79,7 +79,7 @@ fn case(name: &'static str, urdf: &str, locks: &[(&str, f64)]) -> Case {
     assert_eq!(peer.joint_count(), model.dof(), "{name}: dof");
     let frame = model.default_frame();
     let peer_target = peer
-        .link_id(&model.frames[frame].name)
+        .link_id(&model.frames()[frame].name)
         .expect("frame in dynibo");
     let (q, qd, qdd) = sensorless::dynamics::params::interior_state(&model);
     let mut ws = Workspace::new(&model);

@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     torque_regressor(&model, &mut ws, &q, &qd, &qdd, &mut y);
     println!(
         "robot {} ({} coordinates: {})",
-        model.name,
+        model.name(),
         n,
         model.coord_names().join(", ")
     );

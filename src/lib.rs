@@ -25,8 +25,11 @@
 //! The crate is layered, imports flowing one way:
 //!
 //! ```text
-//! cli -> scenario -> sim -> { observer, control } -> dynamics -> model -> spatial
+//! cli -> scenario -> { sim, control, observer } -> dynamics -> model -> spatial
 //! ```
+//!
+//! (`scenario` wires the simulated plant, the controller and the estimator tick by tick; the
+//! observers never see the simulator.)
 //!
 //! - [`spatial`]: 6-D motion/force algebra on stack types (`lin`/`ang` pairs of `Vector3`).
 //! - [`model`]: an immutable [`model::Model`] built once from a URDF.

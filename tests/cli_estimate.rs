@@ -625,7 +625,7 @@ fn identify_friction_and_estimate_with_the_identified_urdf() {
     let text = std::fs::read_to_string(&fitted).unwrap();
     assert_eq!(text.matches("<dynamics").count(), 2, "{text}");
     let m = load(s(&fitted));
-    for c in &m.coords {
+    for c in m.coords() {
         assert!((c.viscous / 0.3 - 1.0).abs() < 0.03 && (c.coulomb / 0.2 - 1.0).abs() < 0.03);
     }
     // estimate: without friction, with the identified URDF, with friction adaptation
@@ -842,7 +842,7 @@ fn wrench_columns_and_payload() {
     let dir = temp_dir("payload");
     let model = load(&planar_urdf());
     let tool = model.frame_id("tool").unwrap();
-    let plant = sensorless::observer::estimator::with_payload(&model, tool, &[0.5]).unwrap();
+    let plant = model.with_payload(tool, &[0.5]).unwrap();
     let spec = SimSpec::new(plant, "tool", 4.0, paper_reference());
     let log = simulate(&spec);
     let path = dir.join("log.csv");
@@ -1152,4 +1152,97 @@ fn panda_online_friction_adaptation_stays_bounded() {
         rms < 0.5,
         "online friction adaptation: τ̂_ext RMS {rms} N m over the last 30 %"
     );
+}
+
+/// The planar log with white noise of `sigma` rad/s on the measured velocities (seeded).
+fn noisy_copy(l: &Shared, name: &str, sigma: f64) -> PathBuf {
+    let mut log = l.log.clone();
+    // a small deterministic Gaussian source (Box–Muller on SplitMix64)
+    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut uniform = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for smp in &mut log.samples {
+        for v in smp.dq.iter_mut() {
+            let (u1, u2) = (uniform().max(1e-300), uniform());
+            *v += sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        }
+    }
+    let dir = temp_dir(name);
+    let path = dir.join("log.csv");
+    log.write(&path, true);
+    path
+}
+
+/// Issue 12: the data-chosen cutoff must be exactly what `--cutoff-hz` with the reported value
+/// gives (same order too, issue 14 fault 4): every row from the end of the warm-up on is
+/// identical, byte for byte, for both observers.
+#[test]
+fn automatic_cutoff_equals_the_explicit_flag_at_the_reported_value() {
+    let log = noisy_copy(planar_force_log(), "auto_vs_explicit", 1e-3);
+    let dir = log.parent().unwrap().to_path_buf();
+    for observer in ["dob", "momentum"] {
+        let auto_out = dir.join(format!("auto_{observer}.csv"));
+        let o = run(&[
+            "estimate",
+            "--urdf",
+            &planar_urdf(),
+            "--log",
+            s(&log),
+            "--frame",
+            "tool",
+            "--observer",
+            observer,
+            "--out",
+            s(&auto_out),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let err = stderr(&o);
+        let hz: f64 = err
+            .split("cutoff ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no cutoff reported: {err}"));
+        assert!(
+            (3.0..30.0).contains(&hz),
+            "1e-3 rad/s of noise puts the cutoff near 10 Hz, not {hz}"
+        );
+        let explicit_out = dir.join(format!("explicit_{observer}.csv"));
+        let o = run(&[
+            "estimate",
+            "--urdf",
+            &planar_urdf(),
+            "--log",
+            s(&log),
+            "--frame",
+            "tool",
+            "--observer",
+            observer,
+            "--cutoff-hz",
+            &hz.to_string(),
+            "--out",
+            s(&explicit_out),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let a = std::fs::read_to_string(&auto_out).unwrap();
+        let b = std::fs::read_to_string(&explicit_out).unwrap();
+        let (a, b): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+        assert_eq!(a.len(), b.len());
+        // header + the 200 warm-up rows (provisional: emitted before the choice)
+        let warmup = 200;
+        assert!(a.len() > 10 * warmup);
+        for (i, (x, y)) in a.iter().zip(&b).enumerate().skip(warmup + 1) {
+            assert_eq!(x, y, "{observer}: row {i} differs");
+        }
+        // and the warm-up rows really were provisional (the test can fail)
+        assert_ne!(
+            a[2], b[2],
+            "{observer}: the first rows ran at the 80 Hz start"
+        );
+    }
 }

@@ -329,9 +329,9 @@ fn inspect_json_summary() {
     assert_eq!(joints[0]["parent"], "base_link");
     assert_eq!(joints[0]["child"], "link1");
     let model = load(&repo("robots/planar_2link.urdf"), true);
-    assert_eq!(joints[1]["lower"].as_f64(), model.coords[1].lower);
-    assert_eq!(joints[1]["upper"].as_f64(), model.coords[1].upper);
-    assert!(model.coords[1].lower.is_some_and(|l| l < -6.0));
+    assert_eq!(joints[1]["lower"].as_f64(), model.coords()[1].lower);
+    assert_eq!(joints[1]["upper"].as_f64(), model.coords()[1].upper);
+    assert!(model.coords()[1].lower.is_some_and(|l| l < -6.0));
     let links = v["links"].as_array().unwrap();
     let lnames: Vec<&str> = links.iter().map(|l| l["name"].as_str().unwrap()).collect();
     assert_eq!(

@@ -135,7 +135,7 @@ fn forward_dynamics_with_mimic_solves_the_dense_system() {
             .bodies()
             .iter()
             .enumerate()
-            .any(|(i, b)| model.coords[b.coord].body != i),
+            .any(|(i, b)| model.coords()[b.coord].body != i),
         "the Panda has a mimic follower body"
     );
     let n = model.dof();
@@ -174,7 +174,7 @@ fn jacobian_matches_finite_differences_of_kinematics() {
         let n = model.dof();
         let mut ws = Workspace::new(&model);
         let mut rng = rng(15);
-        let frames: Vec<usize> = (0..model.frames.len()).collect();
+        let frames: Vec<usize> = (0..model.frames().len()).collect();
         assert!(frames.contains(&model.default_frame()));
         for s in 0..4 {
             let q = random_q(&model, &mut rng);
@@ -195,7 +195,7 @@ fn jacobian_matches_finite_differences_of_kinematics() {
                     &j,
                     &fdj,
                     1e-6,
-                    &format!("{name} s{s}: J of frame {}", model.frames[f].name),
+                    &format!("{name} s{s}: J of frame {}", model.frames()[f].name),
                 );
             }
         }
@@ -210,7 +210,7 @@ fn jdot_qd_matches_finite_differences_of_the_jacobian() {
         let mut rng = rng(16);
         for s in 0..4 {
             let (q, qd, _) = random_state(&model, &mut rng);
-            for f in 0..model.frames.len() {
+            for f in 0..model.frames().len() {
                 let jp = jacobian(&model, &mut ws, &axpy(&q, h, &qd), f);
                 let jm = jacobian(&model, &mut ws, &axpy(&q, -h, &qd), f);
                 let expected = mat_vec(&((jp - jm) / (2.0 * h)), &qd);
@@ -220,7 +220,7 @@ fn jdot_qd_matches_finite_differences_of_the_jacobian() {
                     &got,
                     &expected,
                     1e-6,
-                    &format!("{name} s{s}: J̇q̇ of frame {}", model.frames[f].name),
+                    &format!("{name} s{s}: J̇q̇ of frame {}", model.frames()[f].name),
                 );
             }
         }
@@ -234,7 +234,7 @@ fn frame_velocity_is_jacobian_times_qd() {
         let mut rng = rng(17);
         for s in 0..4 {
             let (q, qd, _) = random_state(&model, &mut rng);
-            for f in 0..model.frames.len() {
+            for f in 0..model.frames().len() {
                 let j = jacobian(&model, &mut ws, &q, f);
                 let expected = mat_vec(&j, &qd);
                 let v = frame_velocity(&model, &mut ws, &q, &qd, f);
@@ -243,7 +243,7 @@ fn frame_velocity_is_jacobian_times_qd() {
                     &got,
                     &expected,
                     1e-12,
-                    &format!("{name} s{s}: velocity of frame {}", model.frames[f].name),
+                    &format!("{name} s{s}: velocity of frame {}", model.frames()[f].name),
                 );
             }
         }
@@ -621,7 +621,7 @@ fn fixed_joint_merge_leaves_the_dynamics_unchanged() {
         let ms = from_str(split, "split.urdf", &opts);
         let mono = from_str(single, "single.urdf", &opts);
         assert_eq!(ms.nbodies(), 2, "{what}: A2 merged");
-        assert_eq!(ms.frames.len(), 4, "{what}: every link is a frame");
+        assert_eq!(ms.frames().len(), 4, "{what}: every link is a frame");
         assert_vec_close(
             ms.params().as_slice(),
             mono.params().as_slice(),
@@ -827,7 +827,10 @@ fn beta_has_friction_with_the_right_sign() {
     // planar_3link has friction: β(friction on) − β(friction off) = −τ_f(q̇).
     let on = load(&repo("robots/planar_3link.urdf"), true);
     let off = on.with_friction(false);
-    assert!(on.coords.iter().all(|c| c.viscous > 0.0 && c.coulomb > 0.0));
+    assert!(on
+        .coords()
+        .iter()
+        .all(|c| c.viscous > 0.0 && c.coulomb > 0.0));
     let n = on.dof();
     let mut ws = Workspace::new(&on);
     let mut rng = rng(33);
@@ -847,8 +850,8 @@ fn beta_has_friction_with_the_right_sign() {
         assert_vec_close(&diff, &tf, 1e-12, &format!("s{s}: friction in β"));
         assert_vec_close(&p1, &p0, 1e-14, &format!("s{s}: friction not in p"));
         for k in 0..n {
-            let expected = on.coords[k].viscous * qd[k]
-                + on.coords[k].coulomb * (qd[k] / on.coulomb_smoothing).tanh();
+            let expected = on.coords()[k].viscous * qd[k]
+                + on.coords()[k].coulomb * (qd[k] / on.coulomb_smoothing()).tanh();
             assert_close(tf[k], expected, 1e-12, &format!("s{s}: τ_f[{k}]"));
         }
     }
@@ -857,13 +860,10 @@ fn beta_has_friction_with_the_right_sign() {
 #[test]
 fn armature_adds_to_the_mass_matrix_diagonal() {
     let model = armature_model(true);
-    assert_eq!(model.coords[0].armature, Some(0.0002 * 400.0));
-    assert_eq!(model.coords[1].armature, None);
-    assert_eq!(model.coords[2].armature, Some(0.001 * 25.0));
-    let mut plain = model.clone();
-    for c in plain.coords.iter_mut() {
-        c.armature = None;
-    }
+    assert_eq!(model.coords()[0].armature, Some(0.0002 * 400.0));
+    assert_eq!(model.coords()[1].armature, None);
+    assert_eq!(model.coords()[2].armature, Some(0.001 * 25.0));
+    let plain = model.without_armature();
     let mut ws = Workspace::new(&model);
     let mut rng = rng(34);
     for s in 0..STATES {
@@ -912,7 +912,7 @@ fn gravity_vector_is_configurable() {
         ..Default::default()
     };
     let built = load_with(&repo("robots/ur5.urdf"), &opts);
-    assert_eq!(built.gravity, Vector3::new(1.0, 2.0, -3.0));
+    assert_eq!(built.gravity(), Vector3::new(1.0, 2.0, -3.0));
 }
 
 /// `Model::with_params` rebuilds the aligned frames the mass matrix runs in: the mass matrix of a

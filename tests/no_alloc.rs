@@ -224,17 +224,12 @@ fn estimator_allocates_nothing(what: &str, model: &Model, cfg: &EstimatorConfig)
     let mut est = Estimator::new(model, cfg).unwrap();
     let mut ws = Workspace::new(model);
     let samples: Vec<_> = (0..400).map(|k| sample(model, &mut ws, k)).collect();
-    for (t, q, qd, tau) in &samples[..50] {
-        est.step(*t, q, Some(qd), tau).unwrap();
-    }
-    // past the automatic-bandwidth window (200 samples) and several parameter snapshots
-    for (k, (t, q, qd, tau)) in samples[50..].iter().enumerate() {
-        assert_no_alloc(
-            &format!("{what}: Estimator::step (tick {})", 50 + k),
-            || {
-                est.step(*t, q, Some(qd), tau).unwrap();
-            },
-        );
+    // from the first sample (M_n fixed there), past the automatic-bandwidth window (200
+    // samples, then the warm-up replay) and several parameter snapshots
+    for (k, (t, q, qd, tau)) in samples.iter().enumerate() {
+        assert_no_alloc(&format!("{what}: Estimator::step (tick {k})"), || {
+            est.step(*t, q, Some(qd), tau).unwrap();
+        });
     }
     // q̇ differentiated from q
     let (t, q, _, tau) = sample(model, &mut ws, 400);
@@ -243,7 +238,7 @@ fn estimator_allocates_nothing(what: &str, model: &Model, cfg: &EstimatorConfig)
     });
 }
 
-fn configs() -> Vec<(&'static str, EstimatorConfig)> {
+fn configs(n: usize) -> Vec<(&'static str, EstimatorConfig)> {
     let cfg = |adapt: &[&str], method, observer| EstimatorConfig {
         adapt: adapt.iter().map(|s| s.to_string()).collect(),
         method,
@@ -269,6 +264,22 @@ fn configs() -> Vec<(&'static str, EstimatorConfig)> {
             cfg(&["masses"], Method::Rls, ObserverKind::Momentum),
         ),
         (
+            "friction, given M_n, learning until 0.3 s",
+            EstimatorConfig {
+                nominal_inertia: Some(vec![0.5; n]),
+                learn_until: Some(sensorless::observer::LearnUntil::Time(0.3)),
+                ..cfg(&["friction"], Method::Rls, ObserverKind::Dob)
+            },
+        ),
+        (
+            "fixed cutoff, first order, momentum observer",
+            EstimatorConfig {
+                cutoff_hz: Some(15.0),
+                filter_order: Some(1),
+                ..cfg(&[], Method::Rls, ObserverKind::Momentum)
+            },
+        ),
+        (
             "fixed cutoff, masses, gradient, wrench",
             EstimatorConfig {
                 cutoff_hz: Some(20.0),
@@ -282,7 +293,7 @@ fn configs() -> Vec<(&'static str, EstimatorConfig)> {
 #[test]
 fn estimator_tick_allocates_nothing_on_the_panda() {
     let model = panda(true);
-    for (what, cfg) in configs() {
+    for (what, cfg) in configs(model.dof()) {
         estimator_allocates_nothing(&format!("panda, {what}"), &model, &cfg);
     }
 }
@@ -290,7 +301,7 @@ fn estimator_tick_allocates_nothing_on_the_panda() {
 #[test]
 fn estimator_tick_allocates_nothing_on_the_ur5() {
     let model = ur5();
-    for (what, cfg) in configs() {
+    for (what, cfg) in configs(model.dof()) {
         estimator_allocates_nothing(&format!("ur5, {what}"), &model, &cfg);
     }
 }

@@ -299,7 +299,7 @@ fn load(text: &str) -> Model {
 /// A state for the model: angles in [-π, π], slides in [-0.5, 0.5].
 fn state(model: &Model, raw: &[f64], scale: f64) -> Vec<f64> {
     model
-        .coords
+        .coords()
         .iter()
         .zip(raw)
         .map(|(c, r)| match c.kind {
@@ -400,7 +400,7 @@ proptest! {
         let model = load(&text);
         let n = model.dof();
         let q = state(&model, &rq, 1.0);
-        let frame = ((frame_sel * model.frames.len() as f64) as usize).min(model.frames.len() - 1);
+        let frame = ((frame_sel * model.frames().len() as f64) as usize).min(model.frames().len() - 1);
         let mut ws = Workspace::new(&model);
         let mut j = DMatrix::zeros(6, n);
         frame_jacobian(&model, &mut ws, &q, frame, &mut j);
@@ -423,7 +423,7 @@ proptest! {
                 prop_assert!(
                     (j[(r, c)] - fd[r]).abs() < 1e-6 * (1.0 + j.column(c).amax()),
                     "J[{r},{c}] = {} vs finite difference {} (frame {})\n{text}",
-                    j[(r, c)], fd[r], model.frames[frame].name
+                    j[(r, c)], fd[r], model.frames()[frame].name
                 );
             }
         }
@@ -449,7 +449,7 @@ proptest! {
         names_a.sort();
         names_b.sort();
         prop_assert_eq!(names_a, names_b);
-        prop_assert_eq!(parted.frames.len(), merged.frames.len() + 1);
+        prop_assert_eq!(parted.frames().len(), merged.frames().len() + 1);
         let n = merged.dof();
         let (q, qd) = (state(&merged, &rq, 1.0), state(&merged, &rqd, 2.0));
         let (mut qb, mut qdb) = (vec![0.0; n], vec![0.0; n]);
@@ -474,7 +474,7 @@ proptest! {
         inverse_dynamics(&parted, &mut wb, &qb, &qdb, &qdb, None, &mut tb);
         let tb: Vec<f64> = perm.iter().map(|&k| tb[k]).collect();
         prop_assert!(rel_err(&tb, &ta) < 1e-10, "τ merged vs split");
-        for (fi, fr) in merged.frames.iter().enumerate() {
+        for (fi, fr) in merged.frames().iter().enumerate() {
             let fj = parted.frame_id(&fr.name).unwrap();
             let a = frame_pose(&merged, &mut wa, &q, fi);
             let b = frame_pose(&parted, &mut wb, &qb, fj);
@@ -499,14 +499,14 @@ proptest! {
         let n = model.dof();
         let (q, qd) = (state(&model, &rq, 1.0), state(&model, &rqd, 2.0));
         let mut q_turned = q.clone();
-        for (k, c) in model.coords.iter().enumerate() {
+        for (k, c) in model.coords().iter().enumerate() {
             if c.continuous {
                 q_turned[k] += std::f64::consts::TAU * f64::from(turns[k]);
             }
         }
         let mut q_wrapped = q_turned.clone();
         model.wrap_angles(&mut q_wrapped);
-        for (k, c) in model.coords.iter().enumerate() {
+        for (k, c) in model.coords().iter().enumerate() {
             if c.continuous {
                 prop_assert!(q_wrapped[k] > -std::f64::consts::PI - 1e-12 && q_wrapped[k] <= std::f64::consts::PI + 1e-12);
                 // the same angle (or its twin across the ±π boundary)
@@ -566,14 +566,14 @@ fn the_generator_writes_what_it_is_asked() {
     };
     let m = load(&to_urdf(&spec));
     assert_eq!(m.dof(), 2);
-    assert_eq!(m.frames.len(), 4);
-    assert_eq!(m.coords[0].kind, JointKind::Prismatic);
-    assert!(m.coords[1].continuous);
+    assert_eq!(m.frames().len(), 4);
+    assert_eq!(m.coords()[0].kind, JointKind::Prismatic);
+    assert!(m.coords()[1].continuous);
     let split = load(&to_urdf_split(
         &spec,
         1,
         0.5,
         &Transform::from_xyz_rpy([0.1, 0.0, 0.0], [0.0, 0.0, 1.0]),
     ));
-    assert_eq!(split.frames.len(), 5);
+    assert_eq!(split.frames().len(), 5);
 }

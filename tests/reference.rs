@@ -221,7 +221,8 @@ fn panda_loads_with_a_mimic_finger() {
         .find(|b| b.joint_name == "panda_finger_joint2")
         .expect("panda_finger_joint2 is a body");
     assert_eq!(
-        model.coords[follower.coord].name, "panda_finger_joint1",
+        model.coords()[follower.coord].name,
+        "panda_finger_joint1",
         "the follower is driven by its leader"
     );
     assert_eq!(follower.multiplier, 1.0);
@@ -352,5 +353,5 @@ fn panda_locked_at_nonzero_opening_moves_the_fingers() {
 fn panda_arm_fixture_loads_as_7dof() {
     let model = load(&repo("tests/fixtures/reference/urdf/panda_arm.urdf"), true);
     assert_eq!(model.dof(), 7);
-    assert_eq!(model.frames[model.default_frame()].name, "panda_link8");
+    assert_eq!(model.frames()[model.default_frame()].name, "panda_link8");
 }

@@ -48,13 +48,13 @@ fn to_vec(v: &DVector<f64>) -> Vec<f64> {
 fn regressor_times_params_is_tau() {
     for (name, base) in models() {
         for friction in [true, false] {
-            for gravity in [base.gravity, Vector3::zeros()] {
+            for gravity in [base.gravity(), Vector3::zeros()] {
                 let model = base.with_friction(friction).with_gravity(gravity);
                 let what = format!("{name} friction={friction} g={gravity:?}");
                 let nf = if friction { 2 * model.dof() } else { 0 };
                 assert_eq!(
                     model.nparams(),
-                    10 * model.nbodies() + nf + model.narmature(),
+                    10 * model.nbodies() + nf + model.layout().armature_joints().len(),
                     "{what}: nparams"
                 );
                 assert_eq!(model.param_names().len(), model.nparams(), "{what}: names");

@@ -11,13 +11,13 @@
 //! frame Jacobian used), `contact` and `learning` (0/1), `cutoff_hz`.
 
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
+use crate::dynamics::params::build_param_map;
 use crate::io::atomic::{self, AtomicFile};
 use crate::io::columns::ColumnMap;
 use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
 use crate::model::Model;
 use crate::observer::adapt::Method;
 use crate::observer::align::ChannelDelay;
-use crate::observer::estimator::build_param_map;
 use crate::observer::identify::FitFile;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
 use clap::{Args, ValueEnum};
@@ -205,7 +205,7 @@ fn apply_fit(
         }
     }
     let bad = |e: EstimateError| CliError::Input(format!("--fit {path}: {e}"));
-    let adapted = build_param_map(&model, &cfg.adapt).map_err(bad)?;
+    let adapted = build_param_map(&model, &cfg.adapt).map_err(|e| bad(e.into()))?;
     let mut rest = Vec::new();
     for p in &fit.params {
         if !p.value.is_finite() || p.value.abs() > 1e9 {
@@ -242,7 +242,7 @@ fn apply_fit(
         return Ok(model);
     }
     let maps: Vec<String> = fit.map.iter().filter(|m| *m != "base").cloned().collect();
-    let map = build_param_map(&model, &maps).map_err(bad)?;
+    let map = build_param_map(&model, &maps).map_err(|e| bad(e.into()))?;
     let mut theta = map.nominal.clone();
     for p in rest {
         let j = map.names.iter().position(|n| *n == p.name).ok_or_else(|| {
@@ -512,7 +512,7 @@ fn header(est: &Estimator, wrench: bool) -> String {
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
     let (hz, order, sigma) = est.bandwidth();
     note!(
-        "estimate: cutoff {hz:.4} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
+        "estimate: cutoff {hz} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
         order.number(),
         samples.min(cfg.warmup_samples as u64)
     );

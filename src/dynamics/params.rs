@@ -13,9 +13,80 @@ pub use base::{base_parameter_counts, BaseParameters, BaseTooLarge, MAX_BASE_COL
 
 use super::{torque_regressor, Workspace};
 use crate::error::UnknownName;
-use crate::model::Model;
-use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
+use crate::model::{FrictionTerm, Model, Slot};
+use crate::spatial::SpatialInertia;
 use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+/// A parameter selection or a payload that does not fit the model; `key` names the setting
+/// (`adapt`, `payload`), the message is the one the estimator's settings error shows.
+#[derive(Debug, Error)]
+#[error("estimator setting `{key}`: {reason}")]
+pub struct SelectionError {
+    /// The setting at fault.
+    pub key: &'static str,
+    /// Why.
+    pub reason: String,
+}
+
+fn selection_err(key: &'static str, reason: impl Into<String>) -> SelectionError {
+    SelectionError {
+        key,
+        reason: reason.into(),
+    }
+}
+
+/// Builds the parameter map a list of names describes (`masses`, `inertial`, `friction`, `base`,
+/// or individual parameter names), rejecting overlaps.
+///
+/// # Errors
+/// [`SelectionError`] (`adapt`) naming the parameter or map at fault.
+pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, SelectionError> {
+    let mut maps = Vec::new();
+    let mut singles: Vec<&str> = Vec::new();
+    for n in names {
+        match n.as_str() {
+            "masses" => maps.push(ParamMap::masses(model)),
+            "inertial" => maps.push(ParamMap::inertial(model)),
+            "friction" => {
+                if !model.friction {
+                    return Err(selection_err(
+                        "adapt",
+                        "friction cannot be adapted with --no-friction",
+                    ));
+                }
+                maps.push(ParamMap::friction(model))
+            }
+            "base" => maps.push(ParamMap::base(model, 0x5eed)),
+            "" => {}
+            other => singles.push(other),
+        }
+    }
+    if !singles.is_empty() {
+        maps.push(
+            ParamMap::subset(model, &singles).map_err(|e| selection_err("adapt", e.to_string()))?,
+        );
+    }
+    // reject overlaps (e.g. masses and inertial) with a message rather than a panic
+    let mut used = vec![false; model.nparams()];
+    for m in &maps {
+        for col in &m.columns {
+            for &(i, _) in col {
+                if used[i] {
+                    return Err(selection_err(
+                        "adapt",
+                        format!(
+                            "parameter {} is adapted by two maps",
+                            model.param_names()[i]
+                        ),
+                    ));
+                }
+                used[i] = true;
+            }
+        }
+    }
+    Ok(ParamMap::combine(model, &maps))
+}
 
 /// A linear map `π = A·θ + b` with a sparse `A` (each θ touches a few entries of π).
 #[derive(Clone, Debug)]
@@ -52,6 +123,53 @@ pub enum ThetaKind {
     Base,
 }
 
+impl ThetaKind {
+    /// What a slot of π is as an entry of θ (each slot adapted on its own).
+    pub fn of_slot(slot: Slot) -> ThetaKind {
+        match slot {
+            Slot::Inertial { body, k } => ThetaKind::Inertial(body, k),
+            Slot::Friction {
+                term: FrictionTerm::Viscous,
+                ..
+            } => ThetaKind::Viscous,
+            Slot::Friction {
+                term: FrictionTerm::Coulomb,
+                ..
+            } => ThetaKind::Coulomb,
+            Slot::Armature { .. } => ThetaKind::Armature,
+        }
+    }
+
+    /// The scale of a parameter of magnitude `value` (its URDF value, or the larger of that and
+    /// a starting value): the unit of the adapter's covariance and step clamp and of
+    /// identification's normal matrix and regularisation. Floors keep parameters the URDF sets
+    /// to zero adaptable: 0.1 for friction, 0.01 for armature, 1e-3 otherwise.
+    pub fn scale(self, value: f64) -> f64 {
+        let s = value.abs();
+        match self {
+            ThetaKind::Viscous | ThetaKind::Coulomb => s.max(0.1),
+            ThetaKind::Armature => s.max(0.01),
+            _ => s.max(1e-3),
+        }
+    }
+
+    /// The physical range `[lower, upper]` of a parameter of URDF value `nominal` and scale
+    /// `scale` (infinite: unbounded). Masses stay positive and within three orders of magnitude
+    /// of the URDF (data that no mass explains must not drive θ to infinity); friction and
+    /// armature are non-negative and below 1000 scales; inertial and base entries are bounded by
+    /// the physical projection of their body instead.
+    pub fn bounds(self, nominal: f64, scale: f64) -> (f64, f64) {
+        match self {
+            ThetaKind::Mass(_) => {
+                let m = nominal.abs().max(1e-3);
+                (1e-3 * m, 1e3 * m)
+            }
+            ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => (0.0, 1e3 * scale),
+            ThetaKind::Inertial(..) | ThetaKind::Base => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+}
+
 /// One entry of θ while a map is built: its name, its column of A, its kind.
 type Entry = (String, Vec<(usize, f64)>, ThetaKind);
 
@@ -84,12 +202,13 @@ impl ParamMap {
     /// Every inertial parameter of every body (`<link>.m`, `<link>.mx`, …).
     pub fn inertial(model: &Model) -> ParamMap {
         let names = model.param_names();
-        let entries = (0..PARAMS_PER_BODY * model.nbodies())
+        let layout = model.layout();
+        let entries = (0..layout.inertial_len())
             .map(|i| {
                 (
                     names[i].clone(),
                     vec![(i, 1.0)],
-                    ThetaKind::Inertial(i / PARAMS_PER_BODY, i % PARAMS_PER_BODY),
+                    ThetaKind::of_slot(layout.slot(i)),
                 )
             })
             .collect();
@@ -106,9 +225,12 @@ impl ParamMap {
             .filter(|(_, b)| b.inertia.mass > 0.0)
             .map(|(i, b)| {
                 let p = b.inertia.to_params();
-                let col = (0..PARAMS_PER_BODY)
-                    .filter(|&k| p[k] != 0.0)
-                    .map(|k| (PARAMS_PER_BODY * i + k, p[k] / b.inertia.mass))
+                let col = model
+                    .layout()
+                    .body(i)
+                    .zip(p)
+                    .filter(|&(_, pk)| pk != 0.0)
+                    .map(|(slot, pk)| (slot, pk / b.inertia.mass))
                     .collect();
                 (format!("{}.mass", b.name), col, ThetaKind::Mass(i))
             })
@@ -119,22 +241,21 @@ impl ParamMap {
     /// Viscous and Coulomb friction per coordinate (`<joint>.fv`, `<joint>.fc`); empty when the
     /// model has friction off.
     pub fn friction(model: &Model) -> ParamMap {
-        let mut entries = Vec::new();
-        if model.friction {
-            let o = model.friction_offset();
-            for (k, c) in model.coords.iter().enumerate() {
-                entries.push((
-                    format!("{}.fv", c.name),
-                    vec![(o + 2 * k, 1.0)],
-                    ThetaKind::Viscous,
-                ));
-                entries.push((
-                    format!("{}.fc", c.name),
-                    vec![(o + 2 * k + 1, 1.0)],
-                    ThetaKind::Coulomb,
-                ));
-            }
-        }
+        let layout = model.layout();
+        let entries = layout
+            .friction_range()
+            .map(|i| {
+                let slot = layout.slot(i);
+                let Slot::Friction { joint, term } = slot else {
+                    unreachable!("friction_range holds friction slots")
+                };
+                (
+                    format!("{}.{}", model.coords[joint].name, term.suffix()),
+                    vec![(i, 1.0)],
+                    ThetaKind::of_slot(slot),
+                )
+            })
+            .collect();
         Self::from_selection(model, entries)
     }
 
@@ -144,22 +265,13 @@ impl ParamMap {
     /// [`UnknownName`] for a name that is not a parameter.
     pub fn subset(model: &Model, names: &[&str]) -> Result<ParamMap, UnknownName> {
         let all = model.param_names();
-        let nin = PARAMS_PER_BODY * model.nbodies();
         let mut entries = Vec::new();
         for n in names {
             let i = all
                 .iter()
                 .position(|a| a == n)
                 .ok_or_else(|| UnknownName::new("parameter", n, all.iter().map(|s| s.as_str())))?;
-            let kind = if i < nin {
-                ThetaKind::Inertial(i / PARAMS_PER_BODY, i % PARAMS_PER_BODY)
-            } else if n.ends_with(".fv") {
-                ThetaKind::Viscous
-            } else if n.ends_with(".fc") {
-                ThetaKind::Coulomb
-            } else {
-                ThetaKind::Armature
-            };
+            let kind = ThetaKind::of_slot(model.layout().slot(i));
             entries.push((n.to_string(), vec![(i, 1.0)], kind));
         }
         Ok(Self::from_selection(model, entries))

@@ -20,7 +20,7 @@ use super::{
     check_len, coulomb_sign, expand, propagate, update_local_poses, velocity_step, BodyKin,
     Workspace,
 };
-use crate::model::Model;
+use crate::model::{FrictionTerm, Model, Slot};
 use crate::spatial::{Force, Motion, SpatialInertia, PARAMS_PER_BODY};
 use nalgebra::{DMatrix, Vector3};
 
@@ -168,7 +168,7 @@ pub fn torque_regressor(
             }
         }
     }
-    joint_columns(model, qd, Some(qdd), 1.0, y);
+    joint_columns(model, qd, JointRows::Torque(qdd), y);
 }
 
 /// The velocity pass of the momentum form: per body its velocity (`ws.v`) and gravity in its
@@ -216,33 +216,41 @@ fn for_each_support_pair(
     }
 }
 
-/// Friction and armature columns: `Y[k, fv] = sign·q̇`, `Y[k, fc] = sign·tanh(q̇/ε)`,
-/// `Y[k, ia] = x` with `x` = q̈ (torque regressor) or q̇ (momentum regressor, `qdd = None`).
-fn joint_columns(
-    model: &Model,
-    qd: &[f64],
-    qdd: Option<&[f64]>,
-    friction_sign: f64,
-    y: &mut DMatrix<f64>,
-) {
-    let mut col = model.friction_offset();
-    if model.friction {
-        for k in 0..model.dof() {
-            if friction_sign != 0.0 {
-                y[(k, col)] = friction_sign * qd[k];
-                y[(k, col + 1)] = friction_sign * coulomb_sign(qd[k], model.coulomb_smoothing);
+/// Which regressor the joint (friction and armature) columns are written for.
+#[derive(Clone, Copy, Debug)]
+enum JointRows<'a> {
+    /// `Y·π = τ`: friction `+fv·q̇ + fc·tanh(q̇/ε)`, armature `ia·q̈`.
+    Torque(&'a [f64]),
+    /// `Y_p·π = p`: no friction, armature momentum `ia·q̇`.
+    Momentum,
+    /// `Y_β·π = β`: friction `−fv·q̇ − fc·tanh(q̇/ε)`, no armature term.
+    Beta,
+}
+
+/// Friction and armature columns of one of the regressors (slots from [`Model::layout`]).
+fn joint_columns(model: &Model, qd: &[f64], rows: JointRows, y: &mut DMatrix<f64>) {
+    let layout = model.layout();
+    let sign = match rows {
+        JointRows::Torque(_) => 1.0,
+        JointRows::Momentum => 0.0,
+        JointRows::Beta => -1.0,
+    };
+    for k in 0..model.dof() {
+        if sign != 0.0 {
+            for (slot, term) in layout.joint_friction(k).zip(layout.friction_terms()) {
+                y[(k, slot)] = sign
+                    * match term {
+                        FrictionTerm::Viscous => qd[k],
+                        FrictionTerm::Coulomb => coulomb_sign(qd[k], model.coulomb_smoothing),
+                    };
             }
-            col += 2;
         }
-    }
-    for (k, c) in model.coords.iter().enumerate() {
-        if c.armature.is_some() {
-            y[(k, col)] = match qdd {
-                Some(a) => a[k],
-                None if friction_sign == 0.0 => qd[k],
-                None => 0.0,
+        if let Some(slot) = layout.armature(k) {
+            y[(k, slot)] = match rows {
+                JointRows::Torque(qdd) => qdd[k],
+                JointRows::Momentum => qd[k],
+                JointRows::Beta => 0.0,
             };
-            col += 1;
         }
     }
 }
@@ -278,15 +286,14 @@ pub fn momentum_regressors(
             ybs[base + c * n] += bj.multiplier * rb[c];
         }
     });
-    joint_columns(model, qd, None, 0.0, yp);
-    joint_columns(model, qd, None, -1.0, ybeta);
+    joint_columns(model, qd, JointRows::Momentum, yp);
+    joint_columns(model, qd, JointRows::Beta, ybeta);
 }
 
 /// Which joint parameter a θ entry (or the fixed offset) touches.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum JointParam {
-    Viscous,
-    Coulomb,
+    Friction(FrictionTerm),
     Armature,
 }
 
@@ -357,22 +364,12 @@ impl MappedMomentumRegressors {
             "MappedMomentumRegressors: the map is for {} parameters, the model has {np}",
             map.offset.len()
         );
-        let fo = model.friction_offset();
-        let nf = model.nfriction_params();
-        let arm: Vec<usize> = (0..model.dof())
-            .filter(|&k| model.coords[k].armature.is_some())
-            .collect();
+        let layout = model.layout();
         let joint_of = |i: usize| -> (usize, JointParam) {
-            if i < fo + nf {
-                let k = (i - fo) / 2;
-                let w = if (i - fo).is_multiple_of(2) {
-                    JointParam::Viscous
-                } else {
-                    JointParam::Coulomb
-                };
-                (k, w)
-            } else {
-                (arm[i - fo - nf], JointParam::Armature)
+            match layout.slot(i) {
+                Slot::Friction { joint, term } => (joint, JointParam::Friction(term)),
+                Slot::Armature { joint } => (joint, JointParam::Armature),
+                Slot::Inertial { .. } => unreachable!("joint_of: an inertial slot"),
             }
         };
         let mut per_body: Vec<Vec<(Option<usize>, [f64; PARAMS_PER_BODY])>> =
@@ -543,8 +540,10 @@ impl MappedMomentumRegressors {
             // Y_p: armature·q̇; Y_β: −fv·q̇ − fc·tanh(q̇/ε) (momentum_regressors' joint columns)
             let (vp, vb) = match w {
                 JointParam::Armature => (qd[k], 0.0),
-                JointParam::Viscous => (0.0, -qd[k]),
-                JointParam::Coulomb => (0.0, -coulomb_sign(qd[k], model.coulomb_smoothing)),
+                JointParam::Friction(FrictionTerm::Viscous) => (0.0, -qd[k]),
+                JointParam::Friction(FrictionTerm::Coulomb) => {
+                    (0.0, -coulomb_sign(qd[k], model.coulomb_smoothing))
+                }
             };
             match t {
                 Some(t) => {

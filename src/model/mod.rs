@@ -29,7 +29,10 @@
 
 mod aligned;
 mod collision;
+pub mod layout;
 mod urdf;
+
+pub use layout::{FrictionModel, FrictionTerm, ParamLayout, Slot};
 
 pub(crate) use aligned::AlignedBody;
 
@@ -37,7 +40,7 @@ pub use collision::{Collision, CollisionGeometry};
 pub use urdf::BuildOptions;
 
 use crate::error::{ModelError, UnknownName};
-use crate::spatial::{Motion, SpatialInertia, Transform, PARAMS_PER_BODY};
+use crate::spatial::{Motion, SpatialInertia, Transform};
 use nalgebra::{DVector, Vector3};
 
 /// Kind of a moving joint.
@@ -160,33 +163,36 @@ pub struct LinkInfo {
     pub collisions: Vec<Collision>,
 }
 
-/// The immutable robot model. See the [module docs](self).
+/// The immutable robot model. See the [module docs](self). Read-only from outside the crate:
+/// every field has an accessor; copies with other parameters, friction or gravity come from
+/// [`Model::with_params`], [`Model::with_friction`], [`Model::with_gravity`],
+/// [`Model::with_payload`], which keep the derived data (aligned bodies, [`ParamLayout`]) in step.
 #[derive(Clone, Debug)]
 pub struct Model {
     /// `<robot name>`.
-    pub name: String,
+    pub(crate) name: String,
     /// File it was read from (for messages).
-    pub file: String,
-    /// Moving bodies in topological order (`parent[i] < i`); read with [`Model::bodies`]. Not
-    /// public: [`Model::with_params`] makes a model with other inertias, and keeps `aligned` in
-    /// step.
+    pub(crate) file: String,
+    /// Moving bodies in topological order (`parent[i] < i`).
     pub(crate) bodies: Vec<Body>,
     /// The same bodies in zero-configuration-aligned frames, for the mass matrix (aligned.rs).
     pub(crate) aligned: Vec<AlignedBody>,
     /// Independent coordinates, depth-first from the root.
-    pub coords: Vec<Coordinate>,
+    pub(crate) coords: Vec<Coordinate>,
     /// Every URDF link as a frame, in URDF file order.
-    pub frames: Vec<Frame>,
+    pub(crate) frames: Vec<Frame>,
     /// Links as written in the URDF, in file order.
-    pub links: Vec<LinkInfo>,
+    pub(crate) links: Vec<LinkInfo>,
     /// Gravity in the root frame (m/s²).
-    pub gravity: Vector3<f64>,
+    pub(crate) gravity: Vector3<f64>,
     /// Whether joint friction (viscous + Coulomb) is part of the dynamics and of the regressor.
-    pub friction: bool,
+    pub(crate) friction: bool,
     /// Velocity scale of the smoothed Coulomb sign `tanh(q̇/ε)` (rad/s or m/s).
-    pub coulomb_smoothing: f64,
+    pub(crate) coulomb_smoothing: f64,
     /// Non-fatal findings (non-physical inertias, missing limits), one line each.
-    pub warnings: Vec<String>,
+    pub(crate) warnings: Vec<String>,
+    /// The layout of π (derived from the bodies, coordinates and friction).
+    pub(crate) layout: ParamLayout,
 }
 
 impl Model {
@@ -222,56 +228,110 @@ impl Model {
         &self.bodies
     }
 
+    /// `<robot name>`.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The file the model was read from (for messages).
+    pub fn file(&self) -> &str {
+        &self.file
+    }
+
+    /// Independent coordinates, depth-first from the root.
+    #[inline]
+    pub fn coords(&self) -> &[Coordinate] {
+        &self.coords
+    }
+
+    /// Every URDF link as a frame, in URDF file order.
+    #[inline]
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+
+    /// Links as written in the URDF, in file order.
+    pub fn links(&self) -> &[LinkInfo] {
+        &self.links
+    }
+
+    /// Gravity in the root frame (m/s²).
+    #[inline]
+    pub fn gravity(&self) -> Vector3<f64> {
+        self.gravity
+    }
+
+    /// Whether joint friction is part of the dynamics and of the regressor.
+    #[inline]
+    pub fn has_friction(&self) -> bool {
+        self.friction
+    }
+
+    /// The friction model of the dynamics and the regressor.
+    pub fn friction_model(&self) -> FrictionModel {
+        self.layout.friction_model()
+    }
+
+    /// Velocity scale of the smoothed Coulomb sign `tanh(q̇/ε)` (rad/s or m/s).
+    #[inline]
+    pub fn coulomb_smoothing(&self) -> f64 {
+        self.coulomb_smoothing
+    }
+
+    /// Non-fatal findings of the URDF (non-physical inertias, missing limits), one line each.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The layout of the full parameter vector π.
+    #[inline]
+    pub fn layout(&self) -> &ParamLayout {
+        &self.layout
+    }
+
+    /// The layout for these bodies, coordinates and friction switch.
+    pub(crate) fn layout_of(nbodies: usize, coords: &[Coordinate], friction: bool) -> ParamLayout {
+        let arm: Vec<bool> = coords.iter().map(|c| c.armature.is_some()).collect();
+        let fm = if friction {
+            FrictionModel::ViscousCoulomb
+        } else {
+            FrictionModel::None
+        };
+        ParamLayout::new(nbodies, &arm, fm)
+    }
+
     /// Number of moving bodies (≥ dof: mimic followers are bodies too).
     #[inline]
     pub fn nbodies(&self) -> usize {
         self.bodies.len()
     }
 
-    /// Number of parameters of the full parameter vector π: 10 per body, then `fv, fc` per
-    /// coordinate when friction is on, then one armature per coordinate that has one.
+    /// Number of parameters of the full parameter vector π ([`ParamLayout::len`]).
     pub fn nparams(&self) -> usize {
-        PARAMS_PER_BODY * self.nbodies() + self.nfriction_params() + self.narmature()
+        self.layout.len()
     }
 
-    /// Number of friction parameters (2 per coordinate, or 0 with friction off).
-    pub fn nfriction_params(&self) -> usize {
-        if self.friction {
-            2 * self.dof()
-        } else {
-            0
+    /// The value of joint `c`'s friction term.
+    fn friction_value(c: &Coordinate, term: FrictionTerm) -> f64 {
+        match term {
+            FrictionTerm::Viscous => c.viscous,
+            FrictionTerm::Coulomb => c.coulomb,
         }
     }
 
-    /// Number of coordinates with an armature parameter.
-    pub fn narmature(&self) -> usize {
-        self.coords.iter().filter(|c| c.armature.is_some()).count()
-    }
-
-    /// Index of the first friction parameter in π.
-    pub fn friction_offset(&self) -> usize {
-        PARAMS_PER_BODY * self.nbodies()
-    }
-
-    /// The full parameter vector π of this model (see [`Model::nparams`] for the layout).
+    /// The full parameter vector π of this model (layout: [`Model::layout`]).
     pub fn params(&self) -> DVector<f64> {
-        let mut p = DVector::zeros(self.nparams());
+        let l = &self.layout;
+        let mut p = DVector::zeros(l.len());
         for (i, b) in self.bodies.iter().enumerate() {
-            p.rows_mut(PARAMS_PER_BODY * i, PARAMS_PER_BODY)
-                .copy_from_slice(&b.inertia.to_params());
+            p.as_mut_slice()[l.body(i)].copy_from_slice(&b.inertia.to_params());
         }
-        let mut k = self.friction_offset();
-        if self.friction {
-            for c in &self.coords {
-                p[k] = c.viscous;
-                p[k + 1] = c.coulomb;
-                k += 2;
+        for (k, c) in self.coords.iter().enumerate() {
+            for (slot, &term) in l.joint_friction(k).zip(l.friction_terms()) {
+                p[slot] = Self::friction_value(c, term);
             }
-        }
-        for c in &self.coords {
-            if let Some(a) = c.armature {
-                p[k] = a;
-                k += 1;
+            if let (Some(slot), Some(a)) = (l.armature(k), c.armature) {
+                p[slot] = a;
             }
         }
         p
@@ -279,27 +339,9 @@ impl Model {
 
     /// Names of the parameters of π, as interfaces.md fixes them (`link.m`, `joint.fv`, ...).
     pub fn param_names(&self) -> Vec<String> {
-        const SUFFIX: [&str; PARAMS_PER_BODY] = [
-            "m", "mx", "my", "mz", "ixx", "ixy", "iyy", "ixz", "iyz", "izz",
-        ];
-        let mut names = Vec::with_capacity(self.nparams());
-        for b in &self.bodies {
-            for s in SUFFIX {
-                names.push(format!("{}.{}", b.name, s));
-            }
-        }
-        if self.friction {
-            for c in &self.coords {
-                names.push(format!("{}.fv", c.name));
-                names.push(format!("{}.fc", c.name));
-            }
-        }
-        for c in &self.coords {
-            if c.armature.is_some() {
-                names.push(format!("{}.ia", c.name));
-            }
-        }
-        names
+        let bodies: Vec<&str> = self.bodies.iter().map(|b| b.name.as_str()).collect();
+        let joints: Vec<&str> = self.coords.iter().map(|c| c.name.as_str()).collect();
+        self.layout.names(&bodies, &joints)
     }
 
     /// A copy of this model with parameters π replaced (same layout as [`Model::params`]).
@@ -315,33 +357,81 @@ impl Model {
             self.nparams()
         );
         let mut m = self.clone();
+        let l = &self.layout;
         for (i, b) in m.bodies.iter_mut().enumerate() {
-            b.inertia = SpatialInertia::from_params(
-                p.rows(PARAMS_PER_BODY * i, PARAMS_PER_BODY).as_slice(),
-            );
+            b.inertia = SpatialInertia::from_params(&p.as_slice()[l.body(i)]);
         }
         m.aligned = aligned::align(&m.bodies);
-        let mut k = m.friction_offset();
-        if m.friction {
-            for c in m.coords.iter_mut() {
-                c.viscous = p[k];
-                c.coulomb = p[k + 1];
-                k += 2;
+        for (k, c) in m.coords.iter_mut().enumerate() {
+            for (slot, &term) in l.joint_friction(k).zip(l.friction_terms()) {
+                match term {
+                    FrictionTerm::Viscous => c.viscous = p[slot],
+                    FrictionTerm::Coulomb => c.coulomb = p[slot],
+                }
             }
-        }
-        for c in m.coords.iter_mut() {
-            if c.armature.is_some() {
-                c.armature = Some(p[k]);
-                k += 1;
+            if let Some(slot) = l.armature(k) {
+                c.armature = Some(p[slot]);
             }
         }
         m
+    }
+
+    /// The model with a known payload rigidly added at frame `frame`: `[m]` or `[m, cx, cy, cz]`
+    /// (COM in frame axes).
+    ///
+    /// # Errors
+    /// [`crate::dynamics::params::SelectionError`] (`payload`) for a malformed payload or a frame
+    /// fixed to the base.
+    pub fn with_payload(
+        &self,
+        frame: usize,
+        payload: &[f64],
+    ) -> Result<Model, crate::dynamics::params::SelectionError> {
+        let err = |reason: String| crate::dynamics::params::SelectionError {
+            key: "payload",
+            reason,
+        };
+        if !(payload.len() == 1 || payload.len() == 4)
+            || payload.iter().any(|v| !v.is_finite())
+            || payload[0] < 0.0
+        {
+            return Err(err(
+                "expected MASS or MASS,CX,CY,CZ (finite, mass >= 0)".into()
+            ));
+        }
+        let com = if payload.len() == 4 {
+            Vector3::new(payload[1], payload[2], payload[3])
+        } else {
+            Vector3::zeros()
+        };
+        let f = &self.frames[frame];
+        let Some(b) = f.body else {
+            return Err(err(format!("frame '{}' is fixed to the base", f.name)));
+        };
+        let load = SpatialInertia::from_com(payload[0], &com, &nalgebra::Matrix3::zeros())
+            .transformed(&f.placement);
+        let mut pi = self.params();
+        let range = self.layout().body(b);
+        let cur = SpatialInertia::from_params(&pi.as_slice()[range.clone()]).add(&load);
+        pi.as_mut_slice()[range].copy_from_slice(&cur.to_params());
+        Ok(self.with_params(&pi))
     }
 
     /// A copy with joint friction enabled or removed (`--no-friction`).
     pub fn with_friction(&self, on: bool) -> Model {
         let mut m = self.clone();
         m.friction = on;
+        m.layout = Self::layout_of(m.bodies.len(), &m.coords, on);
+        m
+    }
+
+    /// A copy without armature (reflected rotor inertia) on any joint: π loses the `.ia` slots.
+    pub fn without_armature(&self) -> Model {
+        let mut m = self.clone();
+        for c in m.coords.iter_mut() {
+            c.armature = None;
+        }
+        m.layout = Self::layout_of(m.bodies.len(), &m.coords, m.friction);
         m
     }
 

@@ -1495,6 +1495,7 @@ fn assemble(robot: RawRobot, file: &str, opts: &BuildOptions) -> Result<Model, M
     Ok(Model {
         name: robot.name,
         file: file.to_string(),
+        layout: Model::layout_of(bodies.len(), &coords, opts.friction),
         aligned: super::aligned::align(&bodies),
         bodies,
         coords,

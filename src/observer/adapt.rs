@@ -78,12 +78,7 @@ impl Adapter {
     ) -> Self {
         let np = map.len();
         let scale = DVector::from_fn(np, |j, _| {
-            let s = theta0[j].abs().max(map.nominal[j].abs());
-            match map.kind[j] {
-                ThetaKind::Viscous | ThetaKind::Coulomb => s.max(0.1),
-                ThetaKind::Armature => s.max(0.01),
-                _ => s.max(1e-3),
-            }
+            map.kind[j].scale(theta0[j].abs().max(map.nominal[j].abs()))
         });
         let p = DMatrix::from_diagonal(&scale.map(|s| s * s));
         let p0_trace = p.trace();
@@ -122,6 +117,18 @@ impl Adapter {
     /// The RLS covariance (for snapshots).
     pub fn covariance(&self) -> &DMatrix<f64> {
         &self.p
+    }
+
+    /// Back to the state of [`new`](Self::new) with `theta0` (covariance, excitation and residual
+    /// levels included). Allocates nothing.
+    pub fn reset(&mut self, theta0: &DVector<f64>) {
+        self.theta.copy_from(theta0);
+        self.p.fill(0.0);
+        for j in 0..self.scale.len() {
+            self.p[(j, j)] = self.scale[j] * self.scale[j];
+        }
+        self.excitation.fill(0.0);
+        self.resid_var.fill(0.0);
     }
 
     /// Restores θ and the covariance from a snapshot.
@@ -231,14 +238,13 @@ impl Adapter {
         let mut touched_inertial = false;
         for j in 0..np {
             match self.map.kind[j] {
-                ThetaKind::Mass(_) => {
-                    // positive, and within three orders of magnitude of the URDF: data that no
-                    // mass explains (a wrong URDF, unrelated torques) must not drive θ to infinity
-                    let nominal = self.map.nominal[j].abs().max(1e-3);
-                    self.theta[j] = self.theta[j].clamp(1e-3 * nominal, 1e3 * nominal);
-                }
-                ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => {
-                    self.theta[j] = self.theta[j].clamp(0.0, 1e3 * self.scale[j]);
+                kind @ (ThetaKind::Mass(_)
+                | ThetaKind::Viscous
+                | ThetaKind::Coulomb
+                | ThetaKind::Armature) => {
+                    // the physical range (params.rs: one place for scales and bounds)
+                    let (lo, hi) = kind.bounds(self.map.nominal[j], self.scale[j]);
+                    self.theta[j] = self.theta[j].clamp(lo, hi);
                 }
                 ThetaKind::Inertial(..) => touched_inertial = true,
                 ThetaKind::Base => {}

@@ -1,5 +1,6 @@
 //! The per-joint disturbance observer (the paper's Fig. 1, eq. 2) and the generalized-momentum
-//! observer (De Luca et al.), both behind [`TorqueObserver`].
+//! observer (De Luca et al.) behind [`TorqueObserver`]. The DOB with the observer estimator at
+//! fixed parameters is [`super::observer_estimator::ObserverEstimator`] (with an empty map).
 
 use super::filter::{FilterOrder, InvalidCutoff, LowPass};
 
@@ -44,6 +45,15 @@ impl DisturbanceObserver {
             scratch: vec![0.0; n],
             out: vec![0.0; n],
         })
+    }
+
+    /// Sets the nominal inertia `M_n` (e.g. `diag M(q₀)` at the first sample); call
+    /// [`reset`](Self::reset) after. Allocates nothing.
+    ///
+    /// # Panics
+    /// If `m_n` does not have one entry per joint (a programming error).
+    pub fn set_nominal_inertia(&mut self, m_n: &[f64]) {
+        self.m_n.copy_from_slice(m_n);
     }
 
     /// Changes the cutoff, keeping the filter states.
@@ -103,69 +113,6 @@ impl DisturbanceObserver {
     /// The nominal inertia `M_n`.
     pub fn nominal_inertia(&self) -> &[f64] {
         &self.m_n
-    }
-}
-
-/// The paper's DOB + observer estimator with fixed parameters, seen as a [`TorqueObserver`]:
-/// `τ̂_ext = τ̂_d,model − τ̂_d = (s·Q)[p] − Q[β] − Q[τ]` (the `M_n` terms of both sides cancel when
-/// they are filtered alike, design.md). With a first-order `Q` of cutoff `K_O/2π` this is the
-/// momentum observer: one core, two faces. [`crate::observer::Estimator`] runs the same
-/// computation with the regressor in place of `p`, `β` so that it can adapt the parameters.
-#[derive(Debug, Clone)]
-pub struct FilteredObserver {
-    q_tau: LowPass,
-    q_p: LowPass,
-    q_b: LowPass,
-    prev_p: Vec<f64>,
-    prev_b: Vec<f64>,
-    out: Vec<f64>,
-}
-
-impl FilteredObserver {
-    /// An observer of `n` joints with low-pass `Q` of the given cutoff and order.
-    ///
-    /// # Errors
-    /// A cutoff that is not a positive finite frequency.
-    pub fn new(n: usize, cutoff_hz: f64, order: FilterOrder) -> Result<Self, InvalidCutoff> {
-        Ok(Self {
-            q_tau: LowPass::new(n, cutoff_hz, order)?,
-            q_p: LowPass::new(n, cutoff_hz, order)?,
-            q_b: LowPass::new(n, cutoff_hz, order)?,
-            prev_p: vec![0.0; n],
-            prev_b: vec![0.0; n],
-            out: vec![0.0; n],
-        })
-    }
-}
-
-impl TorqueObserver for FilteredObserver {
-    fn reset(&mut self, _tau: &[f64], p: &[f64], beta: &[f64]) {
-        // as the estimator starts: Q[τ] at −β, so that τ̂_ext = 0 at the first sample
-        for (o, b) in self.out.iter_mut().zip(beta) {
-            *o = -b;
-        }
-        self.q_tau.reset_to(&self.out);
-        self.q_p.reset_to(p);
-        self.q_b.reset_to(beta);
-        self.prev_p.copy_from_slice(p);
-        self.prev_b.copy_from_slice(beta);
-        self.out.fill(0.0);
-    }
-
-    fn update(&mut self, h: f64, tau_held: &[f64], p: &[f64], beta: &[f64]) {
-        self.q_tau.step_zoh(h, tau_held);
-        self.q_p.step_foh(h, &self.prev_p, p);
-        self.q_b.step_foh(h, &self.prev_b, beta);
-        self.q_p.derivative_output_into(p, &mut self.out);
-        for j in 0..self.out.len() {
-            self.out[j] -= self.q_b.output()[j] + self.q_tau.output()[j];
-        }
-        self.prev_p.copy_from_slice(p);
-        self.prev_b.copy_from_slice(beta);
-    }
-
-    fn tau_ext(&self) -> &[f64] {
-        &self.out
     }
 }
 
@@ -243,45 +190,5 @@ impl TorqueObserver for MomentumObserver {
 
     fn tau_ext(&self) -> &[f64] {
         &self.r
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Feeds both observers the same signals: a held torque, and `p`, `β` of a motion with a
-    /// known external torque. First order, same cutoff: they must agree to rounding.
-    #[test]
-    fn first_order_dob_path_is_the_momentum_observer() {
-        let (n, hz, h) = (2, 15.0, 1e-3);
-        let mut a = FilteredObserver::new(n, hz, FilterOrder::First).unwrap();
-        let mut b = MomentumObserver::new(n, hz);
-        let sig = |t: f64| -> ([f64; 2], [f64; 2], [f64; 2]) {
-            // τ held, β, and p whose derivative is τ + β + τ_ext with τ_ext a step at 0.2 s
-            let tau = [(3.0 * t).sin(), 0.5];
-            let beta = [-(2.0 * t).cos(), 0.3 * t];
-            let p = [0.2 * t * t, (t).sin()];
-            (tau, beta, p)
-        };
-        let (tau, beta, p) = sig(0.0);
-        a.reset(&tau, &p, &beta);
-        b.reset(&tau, &p, &beta);
-        let mut tau_prev = tau;
-        for k in 1..1000 {
-            let t = k as f64 * h;
-            let (tau, beta, p) = sig(t);
-            a.update(h, &tau_prev, &p, &beta);
-            b.update(h, &tau_prev, &p, &beta);
-            for j in 0..n {
-                assert!(
-                    (a.tau_ext()[j] - b.tau_ext()[j]).abs() < 1e-9,
-                    "t {t}: {} vs {}",
-                    a.tau_ext()[j],
-                    b.tau_ext()[j]
-                );
-            }
-            tau_prev = tau;
-        }
     }
 }

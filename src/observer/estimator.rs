@@ -5,7 +5,7 @@
 //! - the disturbance observer `τ̂_d = Q[τ] − M_n·(s·Q)[q̇]` (eq. 2, Fig. 1);
 //! - the observer estimator `τ̂_d,model = Y_f·θ̂ + y_f0 − M_n·(s·Q)[q̇]` (eq. 15, Fig. 3) with the
 //!   filtered regressor `Y_f = (s·Q)[Y_p·A] − Q[Y_β·A]` (momentum form: no `q̈`), adapting θ̂ over
-//!   a [`ParamMap`] while no contact acts (eqs. 16–17, or RLS);
+//!   a [`crate::dynamics::params::ParamMap`] while no contact acts (eqs. 16–17, or RLS);
 //! - `τ̂_ext = τ̂_d,model − τ̂_d` (minus the paper's `τ̂_e` of eq. 20: force acting on the robot) —
 //!   or the generalized-momentum observer's residual;
 //! - the force at a frame by damped least squares through `Jᵀ` (eq. 21).
@@ -13,15 +13,17 @@
 //! Everything is allocated in [`Estimator::new`]; `step` allocates nothing.
 
 use super::adapt::{Adapter, ContactDetector, Method};
+use super::bandwidth::{BandwidthChooser, WarmupLog};
 use super::dob::{DisturbanceObserver, MomentumObserver, TorqueObserver};
-use super::filter::{FilterOrder, LowPass};
+use super::filter::FilterOrder;
 use super::force::{ForceEstimator, ForceKind};
-use super::noise::{default_cutoff, NoiseEstimator};
-use crate::dynamics::params::ParamMap;
-use crate::dynamics::{mass_matrix, momentum_and_beta, MappedMomentumRegressors, Workspace};
+use super::gate::ContactGate;
+use super::observer_estimator::ObserverEstimator;
+use crate::dynamics::params::{build_param_map, SelectionError};
+use crate::dynamics::Workspace;
 use crate::model::Model;
-use crate::spatial::{SpatialInertia, Transform};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use crate::spatial::Transform;
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use thiserror::Error;
@@ -184,9 +186,6 @@ pub struct Estimates {
     pub cutoff_hz: f64,
 }
 
-const SNAPSHOT_EVERY_S: f64 = 0.01;
-const SNAPSHOTS: usize = 16;
-
 /// The estimator of one robot. See the [module docs](self).
 #[derive(Debug)]
 pub struct Estimator {
@@ -194,42 +193,26 @@ pub struct Estimator {
     ws: Workspace,
     cfg: EstimatorConfig,
     n: usize,
-    np: usize,
     adapter: Adapter,
-    mapped: MappedMomentumRegressors,
-    phi_p: DMatrix<f64>,
-    phi_b: DMatrix<f64>,
-    cur_p: Vec<f64>,
-    cur_b: Vec<f64>,
-    prev_p: Vec<f64>,
-    prev_b: Vec<f64>,
-    sq_p: Vec<f64>,
-    q_tau: LowPass,
-    q_p: LowPass,
-    q_b: LowPass,
+    theta0: DVector<f64>,
+    observer: ObserverEstimator,
     dob: DisturbanceObserver,
     momentum: MomentumObserver,
     force: ForceEstimator,
-    yf: DMatrix<f64>,
-    yf0: Vec<f64>,
+    gate: ContactGate,
+    bandwidth: BandwidthChooser,
+    warmup: WarmupLog,
+    /// `M(q₀)` when `M_n` is taken from the first sample.
+    mass: DMatrix<f64>,
     resid: Vec<f64>,
+    pred: Vec<f64>,
     phat: Vec<f64>,
     bhat: Vec<f64>,
-    detector: ContactDetector,
-    snap_theta: Vec<DVector<f64>>,
-    snap_p: Vec<DMatrix<f64>>,
-    snap_head: usize,
-    snap_count: usize,
-    since_snap: f64,
-    noise: NoiseEstimator,
-    auto_cutoff: bool,
-    order: FilterOrder,
-    cutoff_hz: f64,
+    mn_scratch: Vec<f64>,
     prev_t: f64,
     prev_tau: Vec<f64>,
     prev_q: Vec<f64>,
     qd_buf: Vec<f64>,
-    mn_scratch: Vec<f64>,
     samples: u64,
     t0: f64,
     out: Estimates,
@@ -244,82 +227,19 @@ fn cfg_err(key: &str, reason: impl Into<String>) -> EstimateError {
     }
 }
 
-/// Builds the parameter map a list of names describes (`masses`, `inertial`, `friction`, `base`,
-/// or individual parameter names).
-pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, EstimateError> {
-    let mut maps = Vec::new();
-    let mut singles: Vec<&str> = Vec::new();
-    for n in names {
-        match n.as_str() {
-            "masses" => maps.push(ParamMap::masses(model)),
-            "inertial" => maps.push(ParamMap::inertial(model)),
-            "friction" => {
-                if !model.friction {
-                    return Err(cfg_err(
-                        "adapt",
-                        "friction cannot be adapted with --no-friction",
-                    ));
-                }
-                maps.push(ParamMap::friction(model))
-            }
-            "base" => maps.push(ParamMap::base(model, 0x5eed)),
-            "" => {}
-            other => singles.push(other),
-        }
+impl From<SelectionError> for EstimateError {
+    fn from(e: SelectionError) -> Self {
+        cfg_err(e.key, e.reason)
     }
-    if !singles.is_empty() {
-        maps.push(ParamMap::subset(model, &singles).map_err(|e| cfg_err("adapt", e.to_string()))?);
-    }
-    // reject overlaps (e.g. masses and inertial) with a message rather than a panic
-    let mut used = vec![false; model.nparams()];
-    for m in &maps {
-        for col in &m.columns {
-            for &(i, _) in col {
-                if used[i] {
-                    return Err(cfg_err(
-                        "adapt",
-                        format!(
-                            "parameter {} is adapted by two maps",
-                            model.param_names()[i]
-                        ),
-                    ));
-                }
-                used[i] = true;
-            }
-        }
-    }
-    Ok(ParamMap::combine(model, &maps))
 }
 
-/// The model with a known payload added at a frame: `[m]` or `[m, cx, cy, cz]` (frame axes).
-pub fn with_payload(model: &Model, frame: usize, payload: &[f64]) -> Result<Model, EstimateError> {
-    if !(payload.len() == 1 || payload.len() == 4)
-        || payload.iter().any(|v| !v.is_finite())
-        || payload[0] < 0.0
-    {
-        return Err(cfg_err(
-            "payload",
-            "expected MASS or MASS,CX,CY,CZ (finite, mass >= 0)",
-        ));
+/// The external torque on the robot (eq. 20, sign flipped: the paper's `τ̂_e` is the torque the
+/// robot exerts): `τ̂_ext = τ̂_d,model − τ̂_d`, the observer estimator's prediction of the
+/// disturbance minus the disturbance observer's measurement of it.
+pub fn external_torque(tau_d_model: &[f64], tau_d_hat: &[f64], tau_ext: &mut [f64]) {
+    for ((e, m), d) in tau_ext.iter_mut().zip(tau_d_model).zip(tau_d_hat) {
+        *e = m - d;
     }
-    let com = if payload.len() == 4 {
-        Vector3::new(payload[1], payload[2], payload[3])
-    } else {
-        Vector3::zeros()
-    };
-    let f = &model.frames[frame];
-    let Some(b) = f.body else {
-        return Err(cfg_err(
-            "payload",
-            format!("frame '{}' is fixed to the base", f.name),
-        ));
-    };
-    let load =
-        SpatialInertia::from_com(payload[0], &com, &Matrix3::zeros()).transformed(&f.placement);
-    let mut pi = model.params();
-    let cur = SpatialInertia::from_params(&pi.as_slice()[10 * b..10 * b + 10]).add(&load);
-    pi.as_mut_slice()[10 * b..10 * b + 10].copy_from_slice(&cur.to_params());
-    Ok(model.with_params(&pi))
 }
 
 impl Estimator {
@@ -336,7 +256,7 @@ impl Estimator {
             None => model.default_frame(),
         };
         let model = match &cfg.payload {
-            Some(p) => with_payload(model, frame, p)?,
+            Some(p) => model.with_payload(frame, p)?,
             None => model.clone(),
         };
         let map = build_param_map(&model, &cfg.adapt)?;
@@ -356,26 +276,20 @@ impl Estimator {
             }
             theta0[j] = *v;
         }
-        let np = map.len();
         if !(cfg.gamma.is_finite() && cfg.gamma >= 0.0) {
             return Err(cfg_err("gamma", "must be a non-negative number"));
         }
         if !(cfg.forgetting > 0.0 && cfg.forgetting <= 1.0) {
             return Err(cfg_err("forgetting", "must be in (0, 1]"));
         }
+        // one default order, whether the cutoff is given or chosen (issue 14, fault 4)
         let order = match cfg.filter_order {
-            None => {
-                if cfg.cutoff_hz.is_some() {
-                    FilterOrder::First
-                } else {
-                    FilterOrder::Second
-                }
-            }
+            None => FilterOrder::Second,
             Some(k) => FilterOrder::from_number(k)
                 .ok_or_else(|| cfg_err("filter_order", "must be 1 or 2"))?,
         };
-        let auto_cutoff = cfg.cutoff_hz.is_none();
-        let cutoff_hz = cfg.cutoff_hz.unwrap_or(super::noise::MAX_CUTOFF_HZ);
+        let bandwidth = BandwidthChooser::new(n, cfg.cutoff_hz, order, cfg.warmup_samples);
+        let cutoff_hz = bandwidth.cutoff_hz();
         if !(cutoff_hz.is_finite() && cutoff_hz > 0.0) {
             return Err(cfg_err("cutoff_hz", "must be a positive frequency"));
         }
@@ -388,7 +302,7 @@ impl Estimator {
             }
         }
         let (learn_auto, learn_until_t) = match &cfg.learn_until {
-            None => (np > 0, f64::INFINITY),
+            None => (!map.is_empty(), f64::INFINITY),
             Some(LearnUntil::Time(t)) => (false, *t),
             Some(LearnUntil::Keyword(k)) if k == "auto" => (true, f64::INFINITY),
             Some(LearnUntil::Keyword(k)) => {
@@ -399,7 +313,6 @@ impl Estimator {
             }
         };
         let bad = |e: super::filter::InvalidCutoff| cfg_err("cutoff_hz", e.to_string());
-        let chan = n * np + n;
         let kind = if cfg.wrench {
             ForceKind::Wrench
         } else {
@@ -407,7 +320,7 @@ impl Estimator {
         };
         let mut force = ForceEstimator::new(&model, frame, kind);
         force.sigma_damping = cfg.sigma_damping;
-        let ws = Workspace::new(&model);
+        let observer = ObserverEstimator::new(&model, &map, cutoff_hz, order).map_err(bad)?;
         let adapter = Adapter::new(
             map,
             theta0.clone(),
@@ -416,50 +329,38 @@ impl Estimator {
             cfg.gamma,
             cfg.forgetting,
         );
+        let detector = ContactDetector::new(
+            cfg.contact_ratio,
+            cfg.contact_floor,
+            cfg.contact_arm_s.unwrap_or(match cfg.method {
+                Method::Rls => 1.0,
+                Method::Gradient => 5.0,
+            }),
+        );
+        let warmup = if bandwidth.is_auto() {
+            WarmupLog::new(n, cfg.warmup_samples)
+        } else {
+            WarmupLog::default()
+        };
         Ok(Estimator {
             n,
-            np,
-            mapped: MappedMomentumRegressors::new(&model, &adapter.map),
-            phi_p: DMatrix::zeros(n, np),
-            phi_b: DMatrix::zeros(n, np),
-            cur_p: vec![0.0; chan],
-            cur_b: vec![0.0; chan],
-            prev_p: vec![0.0; chan],
-            prev_b: vec![0.0; chan],
-            sq_p: vec![0.0; chan],
-            q_tau: LowPass::new(n, cutoff_hz, order).map_err(bad)?,
-            q_p: LowPass::new(chan, cutoff_hz, order).map_err(bad)?,
-            q_b: LowPass::new(chan, cutoff_hz, order).map_err(bad)?,
+            observer,
             dob: DisturbanceObserver::new(&vec![1.0; n], cutoff_hz, order).map_err(bad)?,
             momentum: MomentumObserver::new(n, cutoff_hz),
             force,
-            yf: DMatrix::zeros(n, np),
-            yf0: vec![0.0; n],
+            gate: ContactGate::new(detector, &theta0, adapter.covariance()),
+            bandwidth,
+            warmup,
+            mass: DMatrix::zeros(n, if cfg.nominal_inertia.is_some() { 0 } else { n }),
             resid: vec![0.0; n],
+            pred: vec![0.0; n],
             phat: vec![0.0; n],
             bhat: vec![0.0; n],
-            detector: ContactDetector::new(
-                cfg.contact_ratio,
-                cfg.contact_floor,
-                cfg.contact_arm_s.unwrap_or(match cfg.method {
-                    Method::Rls => 1.0,
-                    Method::Gradient => 5.0,
-                }),
-            ),
-            snap_theta: vec![theta0.clone(); SNAPSHOTS],
-            snap_p: vec![adapter.covariance().clone(); SNAPSHOTS],
-            snap_head: 0,
-            snap_count: 0,
-            since_snap: 0.0,
-            noise: NoiseEstimator::new(n),
-            auto_cutoff,
-            order,
-            cutoff_hz,
+            mn_scratch: vec![0.0; n],
             prev_t: 0.0,
             prev_tau: vec![0.0; n],
             prev_q: vec![0.0; n],
             qd_buf: vec![0.0; n],
-            mn_scratch: vec![0.0; n],
             samples: 0,
             t0: 0.0,
             out: Estimates {
@@ -469,15 +370,16 @@ impl Estimator {
                 tau_d_model: DVector::zeros(n),
                 wrench: [0.0; 6],
                 sigma_min: 0.0,
-                theta: theta0,
+                theta: theta0.clone(),
                 contact: false,
                 learning: false,
                 cutoff_hz,
             },
+            theta0,
             adapter,
             learn_auto,
             learn_until_t,
-            ws,
+            ws: Workspace::new(&model),
             model,
             cfg: cfg.clone(),
         })
@@ -502,62 +404,71 @@ impl Estimator {
     /// configuration that reproduces this run exactly.
     pub fn resolved_config(&self) -> EstimatorConfig {
         let mut c = self.cfg.clone();
-        c.cutoff_hz = Some(self.cutoff_hz);
-        c.filter_order = Some(self.order.number());
+        c.cutoff_hz = Some(self.bandwidth.cutoff_hz());
+        c.filter_order = Some(self.bandwidth.order().number());
         c.nominal_inertia = Some(self.dob.nominal_inertia().to_vec());
         c
     }
 
-    /// Cutoff in use (Hz) and the velocity noise measured so far (largest over joints).
+    /// Cutoff in use (Hz), filter order and the velocity noise measured so far (largest over
+    /// joints).
     pub fn bandwidth(&self) -> (f64, FilterOrder, f64) {
-        (self.cutoff_hz, self.order, self.noise.sigma_max())
+        let b = &self.bandwidth;
+        (b.cutoff_hz(), b.order(), b.sigma_max())
     }
 
     /// Whether the automatic cutoff is still being chosen.
     pub fn choosing_cutoff(&self) -> bool {
-        self.auto_cutoff && (self.samples as usize) < self.cfg.warmup_samples
+        self.bandwidth.choosing()
     }
 
-    fn set_cutoff(&mut self, hz: f64) {
-        if (hz - self.cutoff_hz).abs() < 1e-12 {
-            return;
-        }
-        self.cutoff_hz = hz;
-        // cutoff validity was checked in `new` and the rule returns a positive frequency
-        let _ = self.q_tau.set_cutoff_hz(hz);
-        let _ = self.q_p.set_cutoff_hz(hz);
-        let _ = self.q_b.set_cutoff_hz(hz);
+    /// The cutoff fan-out: every filter of every unit to `hz` (states kept).
+    fn apply_cutoff(&mut self, hz: f64) {
+        // cutoff validity was checked in `new` and the chooser returns a positive frequency
+        let _ = self.observer.set_cutoff_hz(hz);
         let _ = self.dob.set_cutoff_hz(hz);
         self.momentum.set_cutoff_hz(hz);
     }
 
-    /// Computes `Y_p·A`, `Y_β·A` (or `p`, `β` when nothing adapts) at (q, q̇) into `cur_p`, `cur_b`.
-    fn model_side(&mut self, q: &[f64], qd: &[f64]) {
-        let n = self.n;
-        let np = self.np;
-        if np == 0 {
-            let (p, b) = (&mut self.cur_p[..n], &mut self.cur_b[..n]);
-            momentum_and_beta(&self.model, &mut self.ws, q, qd, p, b);
-            return;
+    /// Rejects a non-finite sample or a time that does not increase.
+    fn check_sample(
+        &self,
+        t: f64,
+        q: &[f64],
+        qd: Option<&[f64]>,
+        tau: &[f64],
+    ) -> Result<(), EstimateError> {
+        let sample = self.samples;
+        let bad = |what| Err(EstimateError::NonFinite { sample, t, what });
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !t.is_finite() {
+            return bad("t");
         }
-        // Y_p·A, Y_p·b, Y_β·A, Y_β·b straight from the recursion (one wrench per θ per body)
-        let (p0, b0) = (&mut self.cur_p[n * np..], &mut self.cur_b[n * np..]);
-        self.mapped.compute(
-            &self.model,
-            &mut self.ws,
-            q,
-            qd,
-            &mut self.phi_p,
-            p0,
-            &mut self.phi_b,
-            b0,
-        );
-        self.cur_p[..n * np].copy_from_slice(self.phi_p.as_slice());
-        self.cur_b[..n * np].copy_from_slice(self.phi_b.as_slice());
+        if !finite(q) {
+            return bad("q");
+        }
+        if !finite(tau) {
+            return bad("tau");
+        }
+        if qd.is_some_and(|v| !finite(v)) {
+            return bad("dq");
+        }
+        if sample > 0 && t <= self.prev_t {
+            return Err(EstimateError::Time {
+                sample,
+                t,
+                prev: self.prev_t,
+            });
+        }
+        Ok(())
     }
 
     /// One tick: the sample `(t, q, q̇, τ)`, `τ` being the torque commanded from `t` on (held
     /// until the next sample). `qd = None` differentiates `q` (backward difference).
+    ///
+    /// With a data-chosen cutoff, the sample that ends the warm-up also replays the warm-up at
+    /// the chosen cutoff ([`super::bandwidth`]): from it on, every estimate is the one a run with
+    /// that `cutoff_hz` gives.
     ///
     /// # Errors
     /// Non-finite inputs or a time that does not increase, naming the sample.
@@ -568,50 +479,13 @@ impl Estimator {
         qd: Option<&[f64]>,
         tau: &[f64],
     ) -> Result<&Estimates, EstimateError> {
-        let n = self.n;
+        self.check_sample(t, q, qd, tau)?;
         let k = self.samples;
-        if !t.is_finite() {
-            return Err(EstimateError::NonFinite {
-                sample: k,
-                t,
-                what: "t",
-            });
-        }
-        if q.iter().any(|v| !v.is_finite()) {
-            return Err(EstimateError::NonFinite {
-                sample: k,
-                t,
-                what: "q",
-            });
-        }
-        if tau.iter().any(|v| !v.is_finite()) {
-            return Err(EstimateError::NonFinite {
-                sample: k,
-                t,
-                what: "tau",
-            });
-        }
-        if let Some(v) = qd {
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(EstimateError::NonFinite {
-                    sample: k,
-                    t,
-                    what: "dq",
-                });
-            }
-        }
-        if k > 0 && t <= self.prev_t {
-            return Err(EstimateError::Time {
-                sample: k,
-                t,
-                prev: self.prev_t,
-            });
-        }
         let h = t - self.prev_t;
         match qd {
             Some(v) => self.qd_buf.copy_from_slice(v),
             None => {
-                for j in 0..n {
+                for j in 0..self.n {
                     self.qd_buf[j] = if k == 0 {
                         0.0
                     } else {
@@ -620,140 +494,72 @@ impl Estimator {
                 }
             }
         }
-        let qd_now = std::mem::take(&mut self.qd_buf);
-        self.model_side(q, &qd_now);
-        if self.choosing_cutoff() {
-            // the noise is only needed to choose the bandwidth (a running median: not free)
-            self.noise.push(&qd_now);
+        if self.bandwidth.choosing() {
+            self.warmup.push(t, q, &self.qd_buf, tau);
+            if let Some(hz) = self.bandwidth.update((k > 0).then_some(h), &self.qd_buf) {
+                self.apply_cutoff(hz);
+            }
         }
+        self.tick(t, q, tau)?;
+        if self.bandwidth.take_chosen() {
+            self.replay_warmup()?;
+        }
+        Ok(&self.out)
+    }
+
+    /// The block diagram on one sample (q̇ in `qd_buf`): model side → DOB → residual → gate →
+    /// adapter → τ̂_ext (eq. 20) → force (eq. 21).
+    fn tick(&mut self, t: f64, q: &[f64], tau: &[f64]) -> Result<(), EstimateError> {
+        let (k, h) = (self.samples, t - self.prev_t);
+        let qd = std::mem::take(&mut self.qd_buf);
+        // model side: Y_p·A, Y_β·A (or p, β) at (q, q̇)
+        self.observer.load(&self.model, &mut self.ws, q, &qd);
+        // DOB (eq. 2, Fig. 1) and the observer estimator's filter banks (eq. 15, Fig. 3)
         if k == 0 {
-            self.t0 = t;
-            let mn = match &self.cfg.nominal_inertia {
-                Some(m) => m.clone(),
-                None => {
-                    let mut m = DMatrix::zeros(n, n);
-                    mass_matrix(&self.model, &mut self.ws, q, &mut m);
-                    (0..n).map(|i| m[(i, i)]).collect()
-                }
-            };
-            // M_n is fixed from here on (allocation here happens once, at the first sample)
-            self.dob = DisturbanceObserver::new(&mn, self.cutoff_hz, self.order)
-                .map_err(|e| cfg_err("cutoff_hz", e.to_string()))?;
-            self.q_p.reset_to(&self.cur_p);
-            self.q_b.reset_to(&self.cur_b);
-            self.q_p.derivative_output_into(&self.cur_p, &mut self.sq_p);
-            for j in 0..n {
-                let (mut p, mut b) = (self.cur_p[n * self.np + j], self.cur_b[n * self.np + j]);
-                for c in 0..self.np {
-                    p += self.cur_p[c * n + j] * self.adapter.theta[c];
-                    b += self.cur_b[c * n + j] * self.adapter.theta[c];
-                }
-                self.phat[j] = p;
-                self.bhat[j] = b;
-                self.mn_scratch[j] = -b;
-            }
-            // Start as the momentum observer does (r = 0): the filtered torque starts at the
-            // model's −β̂, as if the motion had been balanced before the first sample, so that
-            // the start-up transient is not an external torque (nor learnt into θ).
-            self.q_tau.reset_to(&self.mn_scratch);
-            self.dob.reset_filtered(&self.mn_scratch, &qd_now);
-            self.momentum.reset(tau, &self.phat, &self.bhat);
+            self.start(t, q, &qd, tau);
         } else {
-            if self.choosing_cutoff() {
-                let (hz, _) = default_cutoff(self.noise.sigma_max(), h);
-                self.set_cutoff(hz);
-            }
-            self.dob.update(h, &self.prev_tau, &qd_now);
-            self.q_tau.step_zoh(h, &self.prev_tau);
-            self.q_p.step_foh(h, &self.prev_p, &self.cur_p);
-            self.q_b.step_foh(h, &self.prev_b, &self.cur_b);
-            self.q_p.derivative_output_into(&self.cur_p, &mut self.sq_p);
+            self.dob.update(h, &self.prev_tau, &qd);
+            self.observer.update(h, &self.prev_tau);
         }
-        // Y_f = (sQ)[Y_p A] − Q[Y_β A], y_f0 likewise
-        let np = self.np;
-        let qb = self.q_b.output();
-        {
-            let yf = self.yf.as_mut_slice();
-            for i in 0..n * np {
-                yf[i] = self.sq_p[i] - qb[i];
-            }
-        }
-        for j in 0..n {
-            self.yf0[j] = self.sq_p[n * np + j] - qb[n * np + j];
-        }
-        // τ̃ = Q[τ] − Y_f θ − y_f0 (the M_n terms cancel exactly: both sides filter them alike)
-        let qt = self.q_tau.output();
-        for j in 0..n {
-            let mut m = self.yf0[j];
-            for c in 0..np {
-                m += self.yf[(j, c)] * self.adapter.theta[c];
-            }
-            self.resid[j] = qt[j] - m;
-        }
-        // contact detector on the residual of the delayed snapshot
-        let snap = &self.snap_theta[self.snap_oldest()];
-        let mut rn = 0.0;
-        for j in 0..n {
-            let mut m = self.yf0[j];
-            for c in 0..np {
-                m += self.yf[(j, c)] * snap[c];
-            }
-            let e = qt[j] - m;
-            rn += e * e;
-        }
-        let was_contact = self.detector.in_contact();
-        let contact = if k == 0 {
-            false
-        } else {
-            self.detector.update(h, rn.sqrt())
-        };
-        if contact && !was_contact && self.learn_auto && np > 0 {
+        // residual τ̃ = Q[τ] − Y_f θ − y_f0 (the M_n terms cancel: both sides filter them alike)
+        self.observer.residual(&self.adapter.theta, &mut self.resid);
+        // contact gate on the residual of the delayed snapshot
+        let r_gate = self.observer.residual_norm(self.gate.reference_theta());
+        let gate = self.gate.update(h, k == 0, r_gate);
+        let adapting = !self.adapter.is_empty();
+        if gate.onset && self.learn_auto && adapting {
             // undo what a fast law learnt of the contact before it was seen
-            let o = self.snap_oldest();
-            self.adapter.restore(&self.snap_theta[o], &self.snap_p[o]);
+            self.gate.restore(&mut self.adapter);
         }
-        // the filters start from an assumed steady state: wait ~8 time constants before learning
-        let settled = t - self.t0 > 8.0 / (2.0 * std::f64::consts::PI * self.cutoff_hz);
-        let learning =
-            np > 0 && k > 0 && settled && t < self.learn_until_t && !(self.learn_auto && contact);
+        // adapter (eqs. 16–17 or RLS), once the filters have settled (~8 time constants)
+        let settled = t - self.t0 > 8.0 / (2.0 * std::f64::consts::PI * self.bandwidth.cutoff_hz());
+        let learning = adapting
+            && k > 0
+            && settled
+            && t < self.learn_until_t
+            && !(self.learn_auto && gate.contact);
         if learning {
-            self.adapter.step(h, &self.yf, &mut self.resid);
-            self.since_snap += h;
-            if self.since_snap >= SNAPSHOT_EVERY_S {
-                self.since_snap = 0.0;
-                let head = self.snap_head;
-                self.snap_theta[head].copy_from(&self.adapter.theta);
-                self.snap_p[head].copy_from(self.adapter.covariance());
-                self.snap_head = (head + 1) % SNAPSHOTS;
-                self.snap_count = (self.snap_count + 1).min(SNAPSHOTS);
-            }
+            self.adapter
+                .step(h, self.observer.regressor(), &mut self.resid);
+            self.gate.record(h, &self.adapter);
         }
-        // outputs: τ̂_d (DOB), τ̂_d,model = Y_f θ + y_f0 − M_n (sQ)[q̇], τ̂_ext
+        // τ̂_d (DOB), τ̂_d,model = Y_f θ + y_f0 − M_n (sQ)[q̇] (eq. 15), τ̂_ext (eq. 20)
+        self.observer.predict(&self.adapter.theta, &mut self.pred);
         self.dob.filtered_inertia_torque(&mut self.mn_scratch);
-        for j in 0..n {
-            let mut m = self.yf0[j];
-            for c in 0..np {
-                m += self.yf[(j, c)] * self.adapter.theta[c];
-            }
+        for j in 0..self.n {
             self.out.tau_d_hat[j] = self.dob.output()[j];
-            self.out.tau_d_model[j] = m - self.mn_scratch[j];
+            self.out.tau_d_model[j] = self.pred[j] - self.mn_scratch[j];
         }
         match self.cfg.observer {
-            ObserverKind::Dob => {
-                for j in 0..n {
-                    self.out.tau_ext[j] = self.out.tau_d_model[j] - self.out.tau_d_hat[j];
-                }
-            }
+            ObserverKind::Dob => external_torque(
+                self.out.tau_d_model.as_slice(),
+                self.out.tau_d_hat.as_slice(),
+                self.out.tau_ext.as_mut_slice(),
+            ),
             ObserverKind::Momentum => {
-                for j in 0..n {
-                    let (mut p, mut b) = (self.cur_p[n * np + j], self.cur_b[n * np + j]);
-                    for c in 0..np {
-                        p += self.phi_p[(j, c)] * self.adapter.theta[c];
-                        b += self.phi_b[(j, c)] * self.adapter.theta[c];
-                    }
-                    self.phat[j] = p;
-                    self.bhat[j] = b;
-                }
+                let theta = &self.adapter.theta;
+                self.observer
+                    .momentum(theta, &mut self.phat, &mut self.bhat);
                 if k > 0 {
                     self.momentum
                         .update(h, &self.prev_tau, &self.phat, &self.bhat);
@@ -761,10 +567,9 @@ impl Estimator {
                 self.out.tau_ext.copy_from_slice(self.momentum.tau_ext());
             }
         }
-        let w = self
-            .force
-            .estimate(&self.model, &mut self.ws, q, self.out.tau_ext.as_slice());
-        self.out.wrench = *w;
+        // force at the frame (eq. 21)
+        let tau_ext = self.out.tau_ext.as_slice();
+        self.out.wrench = *self.force.estimate(&self.model, &mut self.ws, q, tau_ext);
         self.out.sigma_min = self.force.sigma_min();
         // never a wrong number quietly: finite inputs can still overflow (1e200 rad/s)
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
@@ -775,27 +580,61 @@ impl Estimator {
             return Err(EstimateError::Overflow { sample: k, t });
         }
         self.out.theta.copy_from(&self.adapter.theta);
-        self.out.contact = contact;
-        self.out.learning = learning;
-        self.out.cutoff_hz = self.cutoff_hz;
-        self.out.t = t;
+        (self.out.contact, self.out.learning) = (gate.contact, learning);
+        (self.out.cutoff_hz, self.out.t) = (self.bandwidth.cutoff_hz(), t);
         // keep this sample for the next step
         self.prev_t = t;
         self.prev_tau.copy_from_slice(tau);
         self.prev_q.copy_from_slice(q);
-        self.prev_p.copy_from_slice(&self.cur_p);
-        self.prev_b.copy_from_slice(&self.cur_b);
-        self.qd_buf = qd_now;
+        self.qd_buf = qd;
         self.samples += 1;
-        Ok(&self.out)
+        Ok(())
     }
 
-    fn snap_oldest(&self) -> usize {
-        if self.snap_count < SNAPSHOTS {
-            0
-        } else {
-            self.snap_head
+    /// The first sample: `M_n` fixed (given, or `diag M(q₀)`), every filter started in the steady
+    /// state of a motion balanced before it (as the momentum observer starts, `r = 0`), so that
+    /// the start-up transient is neither an external torque nor learnt into θ.
+    fn start(&mut self, t: f64, q: &[f64], qd: &[f64], tau: &[f64]) {
+        self.t0 = t;
+        match &self.cfg.nominal_inertia {
+            Some(m) => self.dob.set_nominal_inertia(m),
+            None => {
+                crate::dynamics::mass_matrix(&self.model, &mut self.ws, q, &mut self.mass);
+                for j in 0..self.n {
+                    self.mn_scratch[j] = self.mass[(j, j)];
+                }
+                self.dob.set_nominal_inertia(&self.mn_scratch);
+            }
         }
+        let theta = &self.adapter.theta;
+        self.observer.start(theta, &mut self.phat, &mut self.bhat);
+        for j in 0..self.n {
+            self.mn_scratch[j] = -self.bhat[j];
+        }
+        self.dob.reset_filtered(&self.mn_scratch, qd);
+        self.momentum.reset(tau, &self.phat, &self.bhat);
+    }
+
+    /// Runs the warm-up again from its first sample at the chosen cutoff (states back to those
+    /// of `new`): the estimator is then exactly the one built with that cutoff. Allocates nothing.
+    fn replay_warmup(&mut self) -> Result<(), EstimateError> {
+        let log = std::mem::take(&mut self.warmup);
+        self.adapter.reset(&self.theta0);
+        self.gate.reset(&self.theta0, self.adapter.covariance());
+        self.samples = 0;
+        self.prev_t = 0.0;
+        let mut result = Ok(());
+        for i in 0..log.len() {
+            let (t, q, qd, tau) = log.get(i);
+            self.qd_buf.copy_from_slice(qd);
+            result = self.tick(t, q, tau);
+            if result.is_err() {
+                break;
+            }
+        }
+        self.warmup = log;
+        self.warmup.clear();
+        result
     }
 
     /// The smallest singular value of the translational frame Jacobian at the last sample.

@@ -6,9 +6,9 @@ use crate::control::{
     ik_velocity, inverse_kinematics, ComputedTorqueController, HybridForceController,
     SerdController,
 };
-use crate::dynamics::params::ParamMap;
+use crate::dynamics::params::{build_param_map, ParamMap};
 use crate::dynamics::{frame_jacobian, mass_matrix, Workspace};
-use crate::model::Model;
+use crate::model::{FrictionTerm, Model};
 use crate::observer::filter::FilterOrder;
 use crate::observer::{Estimator, EstimatorConfig};
 use crate::sim::contact::{ContactParams, Environment, ToolShape};
@@ -131,14 +131,20 @@ fn plant_model(sc: &Scenario, nominal: &Model) -> Result<Model, ScenarioError> {
                 "masses must be positive",
             ));
         }
-        for k in 0..10 {
-            pi[10 * b + k] *= mass / m0;
+        for slot in m.layout().body(b) {
+            pi[slot] *= mass / m0;
         }
     }
-    let o = m.friction_offset();
+    let layout = m.layout();
     for k in 0..m.dof() {
-        pi[o + 2 * k] += sc.plant.viscous;
-        pi[o + 2 * k + 1] += sc.plant.coulomb;
+        for (term, add) in [
+            (FrictionTerm::Viscous, sc.plant.viscous),
+            (FrictionTerm::Coulomb, sc.plant.coulomb),
+        ] {
+            if let Some(slot) = layout.friction(k, term) {
+                pi[slot] += add;
+            }
+        }
     }
     Ok(m.with_params(&pi))
 }
@@ -702,22 +708,19 @@ fn true_params(
     cfg: &EstimatorConfig,
     names: &[String],
 ) -> Result<(Vec<f64>, Vec<f64>), ScenarioError> {
-    let nominal_map =
-        crate::observer::estimator::build_param_map(nominal, &cfg.adapt).map_err(|e| {
-            ScenarioError::Invalid {
-                path: String::new(),
-                field: "estimator.adapt".into(),
-                reason: e.to_string(),
-            }
-        })?;
+    let nominal_map = build_param_map(nominal, &cfg.adapt).map_err(|e| ScenarioError::Invalid {
+        path: String::new(),
+        field: "estimator.adapt".into(),
+        reason: e.to_string(),
+    })?;
     // the same map on the true model gives the true θ (masses: the true body masses, …)
     let truth_nf = if nominal.friction {
         truth.clone()
     } else {
         truth.with_friction(false)
     };
-    let true_map: ParamMap = crate::observer::estimator::build_param_map(&truth_nf, &cfg.adapt)
-        .map_err(|e| ScenarioError::Invalid {
+    let true_map: ParamMap =
+        build_param_map(&truth_nf, &cfg.adapt).map_err(|e| ScenarioError::Invalid {
             path: String::new(),
             field: "estimator.adapt".into(),
             reason: e.to_string(),

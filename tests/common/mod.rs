@@ -125,7 +125,7 @@ pub fn random_state(model: &Model, rng: &mut StdRng) -> (Vec<f64>, Vec<f64>, Vec
 /// A random configuration within the joint limits (±π where unlimited).
 pub fn random_q(model: &Model, rng: &mut StdRng) -> Vec<f64> {
     model
-        .coords
+        .coords()
         .iter()
         .map(|c| {
             let (lo, hi) = match (c.lower, c.upper) {

@@ -499,10 +499,11 @@ pub fn scale_links(text: &str, factors: &[(&str, f64)]) -> String {
 /// The model with viscous `fv` and Coulomb `fc` friction on every joint.
 pub fn with_friction(model: &Model, fv: f64, fc: f64) -> Model {
     let mut pi: DVector<f64> = model.params();
-    let o = model.friction_offset();
+    let layout = model.layout();
     for k in 0..model.dof() {
-        pi[o + 2 * k] = fv;
-        pi[o + 2 * k + 1] = fc;
+        let fr = layout.joint_friction(k);
+        pi[fr.start] = fv;
+        pi[fr.start + 1] = fc;
     }
     model.with_params(&pi)
 }

@@ -39,7 +39,7 @@ mod solve;
 
 pub use filter::zero_phase_lowpass;
 
-use super::estimator::build_param_map;
+use crate::dynamics::params::build_param_map;
 use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
 use crate::io::joint_log::Sample;
 use crate::model::Model;
@@ -259,23 +259,17 @@ fn cfg_err(key: &str, reason: impl Into<String>) -> IdentifyError {
     }
 }
 
-/// Lower bound of a parameter (`None`: unbounded), from its kind and URDF value.
+/// Lower bound of a parameter (`None`: unbounded), from its kind and URDF value: the adapter's
+/// physical range ([`ThetaKind::bounds`]).
 fn lower_bound(kind: ThetaKind, nominal: f64) -> Option<f64> {
-    match kind {
-        ThetaKind::Mass(_) => Some(1e-3 * nominal.abs().max(1e-6)),
-        ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => Some(0.0),
-        ThetaKind::Inertial(..) | ThetaKind::Base => None,
-    }
+    let (lo, _) = kind.bounds(nominal, param_scale(kind, nominal));
+    lo.is_finite().then_some(lo)
 }
 
-/// Scale of a parameter for the normal matrix and the regularisation (as the adapter's).
+/// Scale of a parameter for the normal matrix and the regularisation: the adapter's
+/// ([`ThetaKind::scale`]).
 fn param_scale(kind: ThetaKind, nominal: f64) -> f64 {
-    let s = nominal.abs();
-    match kind {
-        ThetaKind::Viscous | ThetaKind::Coulomb => s.max(0.1),
-        ThetaKind::Armature => s.max(0.01),
-        _ => s.max(1e-3),
-    }
+    kind.scale(nominal)
 }
 
 /// The maps actually fitted: with `--physical`, `base` becomes `inertial` (the base parameters

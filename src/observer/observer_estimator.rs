@@ -1,0 +1,366 @@
+//! The observer estimator (the paper's eq. 15, Fig. 3): what the disturbance observer would see
+//! in free motion if the model with parameters θ were the plant.
+//!
+//! With the DOB written in velocity form, `τ̂_d = Q[τ] − M_n·(s·Q)[q̇]`, the model's prediction of
+//! it is `τ̂_d,model = Y_f·θ + y_f0 − M_n·(s·Q)[q̇]` with the **filtered regressor**
+//!
+//! ```text
+//! Y_f  = (s·Q)[Y_p·A] − Q[Y_β·A]        y_f0 = (s·Q)[Y_p·b] − Q[Y_β·b]
+//! ```
+//!
+//! (momentum form: `p = M(q)·q̇ = Y_p·π`, `β = Cᵀq̇ − g − τ_f = Y_β·π`, `π = A·θ + b`, so no `q̈`
+//! is ever formed; design.md, step 4). The `M_n` terms of both sides are filtered alike and cancel
+//! in the residual `τ̃ = Q[τ] − Y_f·θ − y_f0`, which is what the adapter and the contact gate use.
+//!
+//! [`ObserverEstimator`] owns the mapped momentum regressors and their three filter banks (`Q[τ]`,
+//! `Q[Y_p·A | Y_p·b]`, `Q[Y_β·A | Y_β·b]`) and gives `Y_f`, `y_f0` and [`ObserverEstimator::predict`]
+//! (one matrix–vector product). With θ fixed (an empty map) it is the fixed-parameter "DOB +
+//! observer estimator" `τ̂_ext = (s·Q)[p] − Q[β] − Q[τ]`; with a first-order `Q` of cutoff
+//! `K_O/2π` that is the generalized-momentum observer (unit-tested below).
+
+use super::filter::{FilterOrder, InvalidCutoff, LowPass};
+use crate::dynamics::params::ParamMap;
+use crate::dynamics::{MappedMomentumRegressors, Workspace};
+use crate::model::Model;
+use nalgebra::{DMatrix, DVector};
+
+/// The observer estimator of eq. 15. See the [module docs](self). Allocates in `new` only.
+#[derive(Debug, Clone)]
+pub struct ObserverEstimator {
+    n: usize,
+    np: usize,
+    mapped: MappedMomentumRegressors,
+    /// `Y_p·A`, `Y_β·A` at the current sample (`n × np`).
+    phi_p: DMatrix<f64>,
+    phi_b: DMatrix<f64>,
+    /// Channels of the filter banks: `[Y_p·A (column-major) | Y_p·b]` and likewise for β, at the
+    /// current and at the previous sample (first-order hold between them).
+    cur_p: Vec<f64>,
+    cur_b: Vec<f64>,
+    prev_p: Vec<f64>,
+    prev_b: Vec<f64>,
+    /// `(s·Q)[·]` of the `p` channels.
+    sq_p: Vec<f64>,
+    q_tau: LowPass,
+    q_p: LowPass,
+    q_b: LowPass,
+    yf: DMatrix<f64>,
+    yf0: Vec<f64>,
+}
+
+impl ObserverEstimator {
+    /// The observer estimator of `model` adapting θ over `map` (empty: fixed parameters), with
+    /// low-pass `Q` of the given cutoff and order.
+    ///
+    /// # Errors
+    /// A cutoff that is not a positive finite frequency.
+    pub fn new(
+        model: &Model,
+        map: &ParamMap,
+        cutoff_hz: f64,
+        order: FilterOrder,
+    ) -> Result<Self, InvalidCutoff> {
+        let n = model.dof();
+        let np = map.len();
+        let chan = n * np + n;
+        Ok(Self {
+            n,
+            np,
+            mapped: MappedMomentumRegressors::new(model, map),
+            phi_p: DMatrix::zeros(n, np),
+            phi_b: DMatrix::zeros(n, np),
+            cur_p: vec![0.0; chan],
+            cur_b: vec![0.0; chan],
+            prev_p: vec![0.0; chan],
+            prev_b: vec![0.0; chan],
+            sq_p: vec![0.0; chan],
+            q_tau: LowPass::new(n, cutoff_hz, order)?,
+            q_p: LowPass::new(chan, cutoff_hz, order)?,
+            q_b: LowPass::new(chan, cutoff_hz, order)?,
+            yf: DMatrix::zeros(n, np),
+            yf0: vec![0.0; n],
+        })
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.n
+    }
+
+    /// Number of adapted parameters (columns of `Y_f`).
+    pub fn len(&self) -> usize {
+        self.np
+    }
+
+    /// Whether θ is empty (fixed parameters).
+    pub fn is_empty(&self) -> bool {
+        self.np == 0
+    }
+
+    /// Changes the cutoff of every filter bank, keeping the states.
+    ///
+    /// # Errors
+    /// A cutoff that is not a positive finite frequency.
+    pub fn set_cutoff_hz(&mut self, hz: f64) -> Result<(), InvalidCutoff> {
+        self.q_tau.set_cutoff_hz(hz)?;
+        self.q_p.set_cutoff_hz(hz)?;
+        self.q_b.set_cutoff_hz(hz)
+    }
+
+    /// The model side at a new sample: `Y_p·A`, `Y_p·b`, `Y_β·A`, `Y_β·b` at `(q, q̇)` (or `p`,
+    /// `β` themselves when nothing adapts), from the recursion (one wrench per θ per body).
+    pub fn load(&mut self, model: &Model, ws: &mut Workspace, q: &[f64], qd: &[f64]) {
+        let (n, np) = (self.n, self.np);
+        if np == 0 {
+            let (p, b) = (&mut self.cur_p[..n], &mut self.cur_b[..n]);
+            crate::dynamics::momentum_and_beta(model, ws, q, qd, p, b);
+            return;
+        }
+        let (p0, b0) = (&mut self.cur_p[n * np..], &mut self.cur_b[n * np..]);
+        self.mapped
+            .compute(model, ws, q, qd, &mut self.phi_p, p0, &mut self.phi_b, b0);
+        self.cur_p[..n * np].copy_from_slice(self.phi_p.as_slice());
+        self.cur_b[..n * np].copy_from_slice(self.phi_b.as_slice());
+    }
+
+    /// The model side given directly as the momentum `p` and `β` of a fixed-parameter model
+    /// (only when θ is empty): for signals computed elsewhere.
+    ///
+    /// # Panics
+    /// If θ is not empty or a length is not `dof` (programming errors).
+    pub fn load_momentum(&mut self, p: &[f64], beta: &[f64]) {
+        assert!(self.np == 0, "load_momentum: only with fixed parameters");
+        self.cur_p.copy_from_slice(p);
+        self.cur_b.copy_from_slice(beta);
+    }
+
+    /// `p̂ = Y_p·A·θ + Y_p·b` and `β̂ = Y_β·A·θ + Y_β·b` at the loaded sample.
+    pub fn momentum(&self, theta: &DVector<f64>, p: &mut [f64], beta: &mut [f64]) {
+        let (n, np) = (self.n, self.np);
+        for j in 0..n {
+            let (mut pj, mut bj) = (self.cur_p[n * np + j], self.cur_b[n * np + j]);
+            for c in 0..np {
+                pj += self.cur_p[c * n + j] * theta[c];
+                bj += self.cur_b[c * n + j] * theta[c];
+            }
+            p[j] = pj;
+            beta[j] = bj;
+        }
+    }
+
+    /// Starts at the loaded (first) sample as if the motion had been balanced before it: the
+    /// regressor banks in their steady state and `Q[τ]` at the model's `−β̂(θ)`, so that the
+    /// start-up transient is neither an external torque nor learnt into θ (the momentum observer
+    /// starts the same way, `r = 0`). `scratch` (length `dof`) receives `−β̂`.
+    pub fn start(&mut self, theta: &DVector<f64>, p_hat: &mut [f64], beta_hat: &mut [f64]) {
+        self.q_p.reset_to(&self.cur_p);
+        self.q_b.reset_to(&self.cur_b);
+        self.q_p.derivative_output_into(&self.cur_p, &mut self.sq_p);
+        self.momentum(theta, p_hat, beta_hat);
+        for b in beta_hat.iter_mut() {
+            *b = -*b;
+        }
+        self.q_tau.reset_to(beta_hat);
+        for b in beta_hat.iter_mut() {
+            *b = -*b;
+        }
+        self.form_regressor();
+        self.end_sample();
+    }
+
+    /// Advances the filter banks by `h`: `tau_held` acted over the step, the model side at its end
+    /// was [`load`](Self::load)ed. Forms `Y_f` and `y_f0`. Allocates nothing.
+    pub fn update(&mut self, h: f64, tau_held: &[f64]) {
+        self.q_tau.step_zoh(h, tau_held);
+        self.q_p.step_foh(h, &self.prev_p, &self.cur_p);
+        self.q_b.step_foh(h, &self.prev_b, &self.cur_b);
+        self.q_p.derivative_output_into(&self.cur_p, &mut self.sq_p);
+        self.form_regressor();
+        self.end_sample();
+    }
+
+    /// `Y_f = (s·Q)[Y_p·A] − Q[Y_β·A]`, `y_f0` likewise.
+    fn form_regressor(&mut self) {
+        let (n, np) = (self.n, self.np);
+        let qb = self.q_b.output();
+        for (y, (s, b)) in self
+            .yf
+            .as_mut_slice()
+            .iter_mut()
+            .zip(self.sq_p.iter().zip(qb))
+        {
+            *y = s - b;
+        }
+        for j in 0..n {
+            self.yf0[j] = self.sq_p[n * np + j] - qb[n * np + j];
+        }
+    }
+
+    fn end_sample(&mut self) {
+        self.prev_p.copy_from_slice(&self.cur_p);
+        self.prev_b.copy_from_slice(&self.cur_b);
+    }
+
+    /// The filtered regressor `Y_f` (`dof × len`).
+    pub fn regressor(&self) -> &DMatrix<f64> {
+        &self.yf
+    }
+
+    /// The fixed part `y_f0` (what θ does not cover).
+    pub fn offset(&self) -> &[f64] {
+        &self.yf0
+    }
+
+    /// The filtered torque `Q[τ]`.
+    pub fn filtered_torque(&self) -> &[f64] {
+        self.q_tau.output()
+    }
+
+    /// Eq. 15 without its `M_n` term: `Y_f·θ + y_f0`, one matrix–vector product.
+    pub fn predict(&self, theta: &DVector<f64>, out: &mut [f64]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            let mut m = self.yf0[j];
+            for c in 0..self.np {
+                m += self.yf[(j, c)] * theta[c];
+            }
+            *o = m;
+        }
+    }
+
+    /// The prediction error `τ̃ = Q[τ] − Y_f·θ − y_f0` (eqs. 16–17's error signal).
+    pub fn residual(&self, theta: &DVector<f64>, out: &mut [f64]) {
+        self.predict(theta, out);
+        for (o, qt) in out.iter_mut().zip(self.q_tau.output()) {
+            *o = qt - *o;
+        }
+    }
+
+    /// `‖τ̃‖` at parameters `theta`, without a buffer.
+    pub fn residual_norm(&self, theta: &DVector<f64>) -> f64 {
+        let qt = self.q_tau.output();
+        let mut rn = 0.0;
+        for (j, &qtj) in qt.iter().enumerate() {
+            let mut m = self.yf0[j];
+            for c in 0..self.np {
+                m += self.yf[(j, c)] * theta[c];
+            }
+            let e = qtj - m;
+            rn += e * e;
+        }
+        rn.sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::params::ParamMap;
+    use crate::model::{BuildOptions, Model};
+    use crate::observer::dob::{MomentumObserver, TorqueObserver};
+
+    fn two_link() -> Model {
+        let urdf = r#"<robot name="two">
+          <link name="base"/>
+          <link name="a"><inertial><origin xyz="0 0 -0.3"/><mass value="1.5"/>
+            <inertia ixx="0.02" iyy="0.02" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <link name="b"><inertial><origin xyz="0 0 -0.2"/><mass value="0.7"/>
+            <inertia ixx="0.01" iyy="0.01" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <joint name="j1" type="continuous"><parent link="base"/><child link="a"/>
+            <axis xyz="1 0 0"/></joint>
+          <joint name="j2" type="continuous"><parent link="a"/><child link="b"/>
+            <origin xyz="0 0 -0.6"/><axis xyz="1 0 0"/></joint>
+        </robot>"#;
+        Model::from_urdf_str(urdf, "two.urdf", &BuildOptions::default()).unwrap()
+    }
+
+    /// Fed `p`, `β` directly (fixed parameters), first order, same cutoff: `predict − Q[τ]` is the
+    /// momentum observer's residual to rounding (one core, two faces).
+    #[test]
+    fn first_order_with_fixed_parameters_is_the_momentum_observer() {
+        let model = two_link();
+        let empty = ParamMap::combine(&model, &[]);
+        let (n, hz, h) = (2, 15.0, 1e-3);
+        let mut a = ObserverEstimator::new(&model, &empty, hz, FilterOrder::First).unwrap();
+        let mut b = MomentumObserver::new(n, hz);
+        let sig = |t: f64| -> ([f64; 2], [f64; 2], [f64; 2]) {
+            let tau = [(3.0 * t).sin(), 0.5];
+            let beta = [-(2.0 * t).cos(), 0.3 * t];
+            let p = [0.2 * t * t, (t).sin()];
+            (tau, beta, p)
+        };
+        let theta = DVector::zeros(0);
+        let (tau, beta, p) = sig(0.0);
+        let (mut ph, mut bh) = ([0.0; 2], [0.0; 2]);
+        a.load_momentum(&p, &beta);
+        a.start(&theta, &mut ph, &mut bh);
+        b.reset(&tau, &p, &beta);
+        let mut tau_prev = tau;
+        let mut pred = [0.0; 2];
+        for k in 1..1000 {
+            let t = k as f64 * h;
+            let (tau, beta, p) = sig(t);
+            a.load_momentum(&p, &beta);
+            a.update(h, &tau_prev);
+            b.update(h, &tau_prev, &p, &beta);
+            a.predict(&theta, &mut pred);
+            for j in 0..n {
+                let ext = pred[j] - a.filtered_torque()[j];
+                assert!(
+                    (ext - b.tau_ext()[j]).abs() < 1e-9,
+                    "t {t}: {ext} vs {}",
+                    b.tau_ext()[j]
+                );
+            }
+            tau_prev = tau;
+        }
+    }
+
+    /// With a map, `Y_f·θ + y_f0` at the model's own θ equals the fixed-parameter estimator's
+    /// `y_f0` on the same motion (the map only re-expresses π), and the residual is linear in θ.
+    #[test]
+    fn mapped_prediction_equals_the_fixed_model_and_is_linear_in_theta() {
+        let model = two_link();
+        let map = ParamMap::masses(&model);
+        let empty = ParamMap::combine(&model, &[]);
+        let mut ws = Workspace::new(&model);
+        let order = FilterOrder::Second;
+        let mut mapped = ObserverEstimator::new(&model, &map, 12.0, order).unwrap();
+        let mut fixed = ObserverEstimator::new(&model, &empty, 12.0, order).unwrap();
+        let theta = map.nominal.clone();
+        let none = DVector::zeros(0);
+        let h = 1e-3;
+        let (mut ph, mut bh) = ([0.0; 2], [0.0; 2]);
+        for k in 0..400 {
+            let t = k as f64 * h;
+            let q = [0.4 * (2.0 * t).sin(), -0.3 * (3.0 * t).cos()];
+            let qd = [0.8 * (2.0 * t).cos(), 0.9 * (3.0 * t).sin()];
+            let tau = [0.1 * t, -0.2];
+            mapped.load(&model, &mut ws, &q, &qd);
+            fixed.load(&model, &mut ws, &q, &qd);
+            if k == 0 {
+                mapped.start(&theta, &mut ph, &mut bh);
+                fixed.start(&none, &mut ph, &mut bh);
+            } else {
+                mapped.update(h, &tau);
+                fixed.update(h, &tau);
+            }
+            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+            mapped.predict(&theta, &mut a);
+            fixed.predict(&none, &mut b);
+            for j in 0..2 {
+                assert!((a[j] - b[j]).abs() < 1e-9 * (1.0 + b[j].abs()), "k {k}");
+            }
+            // residual(θ + δ) = residual(θ) − Y_f δ
+            let delta = DVector::from_vec(vec![0.3, -0.1]);
+            let (mut r0, mut r1) = ([0.0; 2], [0.0; 2]);
+            mapped.residual(&theta, &mut r0);
+            mapped.residual(&(&theta + &delta), &mut r1);
+            let yd = mapped.regressor() * &delta;
+            for j in 0..2 {
+                assert!((r0[j] - yd[j] - r1[j]).abs() < 1e-9 * (1.0 + r0[j].abs()));
+            }
+            let norm = (r0[0] * r0[0] + r0[1] * r0[1]).sqrt();
+            assert!((mapped.residual_norm(&theta) - norm).abs() <= 1e-12 * (1.0 + norm));
+        }
+    }
+}
