@@ -41,7 +41,8 @@ fn joint_vector(model: &Model, what: &str, v: &Vector<'_>) -> PyResult<Vec<f64>>
     if let Some(k) = a.iter().position(|x| !x.is_finite()) {
         return Err(value_error(format!(
             "{what}: entry {k} ({}) = {} is not a finite number",
-            model.coords[k].name, a[k]
+            model.coords()[k].name,
+            a[k]
         )));
     }
     Ok(a.to_vec())
@@ -130,7 +131,7 @@ impl PyModel {
     /// The `<robot name>` of the URDF.
     #[getter]
     fn name(&self) -> String {
-        self.model.name.clone()
+        self.model.name().to_string()
     }
 
     /// Number of coordinates (independent moving joints).
@@ -154,13 +155,13 @@ impl PyModel {
     /// Every frame (URDF link) name.
     #[getter]
     fn frame_names(&self) -> Vec<String> {
-        self.model.frames.iter().map(|f| f.name.clone()).collect()
+        self.model.frames().iter().map(|f| f.name.clone()).collect()
     }
 
     /// The frame used when none is named: the deepest link.
     #[getter]
     fn default_frame(&self) -> String {
-        self.model.frames[self.model.default_frame()].name.clone()
+        self.model.frames()[self.model.default_frame()].name.clone()
     }
 
     /// Names of the parameters, the columns of `regressor`.
@@ -172,13 +173,13 @@ impl PyModel {
     /// Gravity in the root frame (m/s²).
     #[getter]
     fn gravity_vector<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec_to_numpy(py, self.model.gravity.iter().copied().collect())
+        vec_to_numpy(py, self.model.gravity().iter().copied().collect())
     }
 
     /// Warnings found while reading the URDF (non-physical inertias, missing limits).
     #[getter]
     fn warnings(&self) -> Vec<String> {
-        self.model.warnings.clone()
+        self.model.warnings().to_vec()
     }
 
     /// The model's parameter vector π (`regressor(q, dq, ddq) @ params() == rnea(q, dq, ddq)`).
@@ -338,7 +339,7 @@ impl PyModel {
     fn __repr__(&self) -> String {
         format!(
             "Model(name={:?}, nq={}, joints={:?})",
-            self.model.name,
+            self.model.name(),
             self.model.dof(),
             self.model.coord_names()
         )
@@ -397,7 +398,7 @@ fn column_names(est: &Estimator, wrench: bool) -> Vec<String> {
     }
     names.extend(
         est.model()
-            .coords
+            .coords()
             .iter()
             .map(|c| format!("tau_ext.{}", c.name)),
     );
@@ -524,7 +525,7 @@ impl PyEstimator {
     /// The frame of the force estimate.
     #[getter]
     fn frame(&self) -> String {
-        self.est.model().frames[self.est.frame()].name.clone()
+        self.est.model().frames()[self.est.frame()].name.clone()
     }
 
     /// `(cutoff_hz, filter_order, velocity_noise)`: the observers' bandwidth (chosen from the
