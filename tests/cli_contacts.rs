@@ -152,7 +152,7 @@ pub fn add_velocity_noise(log: &mut SimLog, sigma: f64, seed: u64) {
 fn pushed_log(dir: &std::path::Path) -> (String, String) {
     let urdf = repo("robots/planar_3link.urdf");
     let plant = load(&urdf);
-    let frame = plant.frames[plant.default_frame()].name.clone();
+    let frame = plant.frames()[plant.default_frame()].name.clone();
     let mut spec = SimSpec::new(
         plant,
         &frame,
