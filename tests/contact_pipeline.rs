@@ -71,7 +71,7 @@ pub fn push_at(
 ) -> Push {
     use rand::SeedableRng;
     let frame = model.frame_id(link).unwrap();
-    let body = model.frames[frame].body.expect("a moving link");
+    let body = model.frames()[frame].body.expect("a moving link");
     let mut rng = rand::rngs::StdRng::seed_from_u64(pick);
     let s = geo
         .body(body)
