@@ -119,8 +119,18 @@ fn ur_and_franka_layouts_give_the_output_of_our_layout() {
     let franka = csv(&log, "time", franka_names, |k| k.to_string(), None);
     let flags = ["--columns", FRANKA_COLUMNS, "--time-unit", "ms"];
     assert_eq!(estimate(&dir, &franka, &flags), reference);
-    // without the time unit, the times are 1000 times too large: another result
-    assert_ne!(estimate(&dir, &franka, &flags[..2]), reference);
+    // without the time unit the steps read as 1 s: the 20 Hz cutoff is above that log's
+    // Nyquist frequency, and estimate refuses it (exit 2) rather than give another result
+    std::fs::write(dir.join("in.csv"), &franka).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(["estimate", "--urdf", &repo("robots/ur5.urdf"), "--log"])
+        .arg(dir.join("in.csv"))
+        .args(["--cutoff-hz", "20"])
+        .args(&flags[..2])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("Nyquist"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -84,6 +84,18 @@ fn gaz2019_calibrated_on_70_percent_flags_nothing_in_the_last_30() {
     let tmp = temp_dir("gaz-contacts");
     let th = tmp.join("thresholds.toml");
     let out = tmp.join("est.csv");
+    // the log's URDF names its collision meshes as example-robot-data's package; robots/panda
+    // ships the same STL files: lay them out as that package
+    let pkg = tmp.join("erd");
+    let mesh_dir = pkg.join("robots/panda_description/meshes");
+    std::fs::create_dir_all(&mesh_dir).unwrap();
+    let _ = std::fs::remove_file(mesh_dir.join("collision"));
+    std::os::unix::fs::symlink(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/panda/meshes/collision"),
+        mesh_dir.join("collision"),
+    )
+    .unwrap();
+    let package = format!("example-robot-data={}", pkg.display());
     let err = ok(
         &run(&[
             "calibrate",
@@ -112,6 +124,8 @@ fn gaz2019_calibrated_on_70_percent_flags_nothing_in_the_last_30() {
             "--contacts",
             "--thresholds",
             th.to_str().unwrap(),
+            "--package-path",
+            &package,
             "--out",
             out.to_str().unwrap(),
         ]),

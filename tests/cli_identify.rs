@@ -210,7 +210,11 @@ fn streaming_chunks_give_the_whole_log_result() {
             whole.names[j]
         );
     }
-    assert!((whole.rms_residual_nm - chunked.rms_residual_nm).abs() < 1e-9);
+    // the residual of this noise-free log is ~4e-5 N m, itself rounding-sized: summing the
+    // normal equations in chunks reorders the sums, so compare against the torques' scale
+    // (tens of N m), to 1e-9 of it
+    let (a, b) = (whole.rms_residual_nm, chunked.rms_residual_nm);
+    assert!((a - b).abs() < 1e-8, "rms {a} whole, {b} in chunks");
 }
 
 /// The log with its torque column `lag` s late: τ logged at t is the torque of t − lag.
