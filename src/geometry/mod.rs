@@ -13,7 +13,13 @@
 //! # Meshes: triangle meshes, not convex hulls
 //! A mesh is kept as a parry `TriMesh` (with a BVH) by default: its surface is the file's
 //! surface. [`MeshMode::ConvexHull`] replaces it by its convex hull (faster, but a point in a
-//! concavity projects onto the hull, off the real surface).
+//! concavity projects onto the hull, off the real surface). Measured on the Panda's collision
+//! STLs (`cargo test --release --lib geometry::tests::hull_or_trimesh -- --ignored --nocapture`,
+//! 14 000 points 0–5 cm off links 1–7, a loaded shared machine): closest point 5.5 µs per query
+//! on the trimesh against 60 µs on the hull (parry's support-map projection), ray cast 1.4 µs
+//! against 25 µs, build 9 ms against 19 ms. These meshes are convex already (each hull keeps
+//! all 200–300 triangles), so the hull's answer was within 0.38 mm of the real surface here; on
+//! a concave mesh it would not be. Triangle meshes are faster and exact: they are the default.
 //!
 //! # Entry points
 //! [`RobotGeometry::build`] (a [`crate::model::Model`] and [`PackagePaths`]), then per body

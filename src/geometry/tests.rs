@@ -462,3 +462,100 @@ fn the_panda_loads_with_its_meshes_and_the_reference_dynamics() {
         "{e}"
     );
 }
+
+/// Convex hull or triangle mesh for the Panda's collision STLs: query time and how far the hull's
+/// answer lies from the real surface. Prints the figures (in the module docs).
+#[test]
+#[ignore = "a measurement: cargo test --release --lib geometry::tests::hull_or_trimesh -- --ignored --nocapture"]
+fn hull_or_trimesh() {
+    use rand::Rng;
+    let m =
+        Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &BuildOptions::default()).unwrap();
+    let build = |mesh_mode| {
+        RobotGeometry::build(
+            &m,
+            &GeometryOptions {
+                packages: PackagePaths::default(),
+                mesh_mode,
+            },
+        )
+        .unwrap()
+    };
+    let t0 = std::time::Instant::now();
+    let tri = build(MeshMode::TriMesh);
+    let t_tri_build = t0.elapsed();
+    let t0 = std::time::Instant::now();
+    let hull = build(MeshMode::ConvexHull);
+    let t_hull_build = t0.elapsed();
+    let mut rng = StdRng::seed_from_u64(11);
+    let (mut n, mut t_tri, mut t_hull, mut t_ray_tri, mut t_ray_hull) =
+        (0usize, 0.0, 0.0, 0.0, 0.0);
+    let (mut err_sum, mut err_max, mut err_on_sum, mut err_on_max) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (b, (gt, gh)) in tri.bodies().iter().zip(hull.bodies()).enumerate() {
+        let Some(mesh) = gt
+            .shapes()
+            .iter()
+            .position(|s| matches!(s.kind(), ShapeKind::Mesh { .. }))
+        else {
+            continue;
+        };
+        let (st, sh) = (&gt.shapes()[mesh], &gh.shapes()[mesh]);
+        // query points: surface samples pushed 0–5 cm out along their normal
+        let pts: Vec<Vector3<f64>> = (0..2000)
+            .map(|_| {
+                let s = st.sample_surface(&mut rng);
+                s.point + s.normal * rng.random_range(0.0..0.05)
+            })
+            .collect();
+        let t0 = std::time::Instant::now();
+        let a: Vec<Projection> = pts.iter().map(|p| st.closest_point(p)).collect();
+        t_tri += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let h: Vec<Projection> = pts.iter().map(|p| sh.closest_point(p)).collect();
+        t_hull += t0.elapsed().as_secs_f64();
+        for (pa, ph) in a.iter().zip(&h) {
+            // distance of the hull's surface point from the real surface
+            let e = st.closest_point(&ph.surface.point).distance;
+            err_sum += e;
+            err_max = err_max.max(e);
+            let d = (pa.distance - ph.distance).abs();
+            err_on_sum += d;
+            err_on_max = err_on_max.max(d);
+        }
+        let t0 = std::time::Instant::now();
+        for p in &pts {
+            std::hint::black_box(st.cast_ray(&(p + Vector3::z()), &-Vector3::z(), 2.0));
+        }
+        t_ray_tri += t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        for p in &pts {
+            std::hint::black_box(sh.cast_ray(&(p + Vector3::z()), &-Vector3::z(), 2.0));
+        }
+        t_ray_hull += t0.elapsed().as_secs_f64();
+        n += pts.len();
+        let ShapeKind::Mesh { triangles, .. } = st.kind() else {
+            unreachable!()
+        };
+        let ShapeKind::Mesh { triangles: ht, .. } = sh.kind() else {
+            unreachable!()
+        };
+        println!("body {b} {}: {triangles} triangles, hull {ht}", st.link());
+    }
+    let us = |t: f64| 1e6 * t / n as f64;
+    println!("build: trimesh {t_tri_build:?}, hull {t_hull_build:?}");
+    println!(
+        "closest point: trimesh {:.2} us, hull {:.2} us per query ({n} queries)",
+        us(t_tri),
+        us(t_hull)
+    );
+    println!(
+        "ray cast: trimesh {:.2} us, hull {:.2} us",
+        us(t_ray_tri),
+        us(t_ray_hull)
+    );
+    println!(
+        "hull surface point off the mesh surface: mean {:.2} mm, max {:.2} mm; distance error mean {:.2} mm, max {:.2} mm",
+        1e3 * err_sum / n as f64, 1e3 * err_max, 1e3 * err_on_sum / n as f64, 1e3 * err_on_max
+    );
+}
