@@ -241,14 +241,6 @@ fn urdf_cases() -> Vec<UrdfCase> {
             &["joint2", "singular"],
         ),
         case(
-            "massless_prismatic_tip.urdf",
-            edit(&[
-                (LINK2_INERTIAL, ""),
-                (J2_OPEN, r#"<joint name="joint2" type="prismatic">"#),
-            ]),
-            &["joint2", "singular"],
-        ),
-        case(
             "comma_separated_axis.urdf",
             edit(&[(J2_LIMIT_LINE, &J2_LIMIT_LINE.replace("0 0 1", "0,0,1"))]),
             &["joint2", "<axis>", "0,0,1", "3 finite numbers"],
@@ -450,7 +442,8 @@ fn the_invalid_fixtures_exit_2_without_panic() {
             }
         }
     }
-    assert!(n >= 20, "the invalid fixtures are there ({n})");
+    // 18 since no_moving_joint and singular_subtree load (tests/fixtures/edge, issue 16)
+    assert!(n >= 18, "the invalid fixtures are there ({n})");
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 

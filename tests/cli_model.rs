@@ -467,8 +467,6 @@ const CULPRITS: &[(&str, &[&str], &[&str])] = &[
     ("nan_value.urdf", &["joint2"], &[]),
     ("inf_value.urdf", &["link2"], &[]),
     ("lower_gt_upper.urdf", &["joint2"], &[]),
-    ("no_moving_joint.urdf", &["moving joint"], &[]),
-    ("singular_subtree.urdf", &["joint2"], &[]),
 ];
 
 #[test]

@@ -27,3 +27,4 @@ mod large_models;
 mod proptest_models;
 mod reference;
 mod regressor;
+mod urdf_edge;

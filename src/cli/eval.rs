@@ -90,6 +90,12 @@ pub fn run(a: &EvalArgs) -> CliResult {
     let tau_in = match &a.tau {
         Some(t) => {
             let tau_in = parse_joint_vector(Some(t), "--tau", &model)?;
+            if let Some(j) = model.massless_joint() {
+                return Err(CliError::Input(format!(
+                    "{}: --tau: forward dynamics is undefined: joint '{j}' moves no mass (the mass matrix is singular)",
+                    a.urdf
+                )));
+            }
             forward_dynamics(&model, &mut ws, &q, &dq, &tau_in, None, qdd.as_mut_slice());
             results.push(("ddq", qdd.as_slice()));
             Some(tau_in)

@@ -113,7 +113,7 @@ impl<'a> CollisionListing<'a> {
 
 /// Runs `inspect`.
 pub fn run(a: &InspectArgs) -> CliResult {
-    let model = a.model.load(&a.urdf)?;
+    let model = a.model.load_any(&a.urdf)?;
     // refused (with the reason printed) above the size guard: the rest of the summary stands
     let base = BaseParameters::compute(&model, RANK_SEED);
     let frame_parent = |body: Option<usize>| body.map(|b| model.bodies[b].name.clone());

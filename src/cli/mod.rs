@@ -180,8 +180,20 @@ impl ModelArgs {
         Ok(crate::geometry::PackagePaths::from_env(named))
     }
 
-    /// Loads the model at `path` with these options, printing its warnings on stderr.
+    /// Loads the model at `path` with these options, printing its warnings on stderr; a robot
+    /// with no moving joint is refused (every command but `inspect` needs one).
     pub fn load(&self, path: &str) -> Result<Model, CliError> {
+        let model = self.load_any(path)?;
+        if model.dof() == 0 {
+            return Err(CliError::Input(format!(
+                "{path}: robot has no moving joint (revolute, continuous or prismatic): this command needs one (`inspect` shows such a robot)"
+            )));
+        }
+        Ok(model)
+    }
+
+    /// [`ModelArgs::load`], accepting a robot with no moving joint (for `inspect`).
+    pub fn load_any(&self, path: &str) -> Result<Model, CliError> {
         let opts = self.build_options()?;
         let model = Model::from_urdf_file(path, &opts).map_err(CliError::input)?;
         for w in &model.warnings {

@@ -71,7 +71,7 @@ pub(crate) fn align(bodies: &[Body]) -> Vec<AlignedBody> {
 
 /// `(±e_k, k)` for a unit vector within 1e-12 of a coordinate axis, else the vector and
 /// `General`.
-fn snap(a: &Vector3<f64>) -> (Vector3<f64>, AxisKind) {
+pub(super) fn snap(a: &Vector3<f64>) -> (Vector3<f64>, AxisKind) {
     const EPS: f64 = 1e-12;
     for (k, kind) in [AxisKind::X, AxisKind::Y, AxisKind::Z]
         .into_iter()

@@ -193,6 +193,9 @@ pub struct Model {
     pub(crate) warnings: Vec<String>,
     /// The layout of π (derived from the bodies, coordinates and friction).
     pub(crate) layout: ParamLayout,
+    /// The first joint whose moving subtree has no mass or inertia about its axis (then M(q) is
+    /// singular): read with [`Model::massless_joint`].
+    pub(crate) massless_joint: Option<String>,
 }
 
 impl Model {
@@ -503,6 +506,14 @@ impl Model {
                 };
             }
         }
+    }
+
+    /// The first joint whose moving subtree has no mass or inertia about its axis, if any (a
+    /// massless tool flange or camera pan): M(q) is singular, so forward dynamics (ABA,
+    /// `simulate`) is undefined and refuses the model; inverse dynamics, Jacobians, the
+    /// regressor and the observers are not affected.
+    pub fn massless_joint(&self) -> Option<&str> {
+        self.massless_joint.as_deref()
     }
 
     /// Total mass of every link in the URDF (kg).

@@ -156,6 +156,23 @@ fn plant_model(sc: &Scenario, nominal: &Model) -> Result<Model, ScenarioError> {
 pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, ScenarioError> {
     let start_wall = std::time::Instant::now();
     let nominal = sc.load_model()?;
+    if nominal.dof() == 0 {
+        return Err(invalid(
+            sc,
+            "robot.urdf",
+            format!("{}: the robot has no moving joint: nothing to simulate", nominal.file),
+        ));
+    }
+    if let Some(j) = nominal.massless_joint() {
+        return Err(invalid(
+            sc,
+            "robot.urdf",
+            format!(
+                "{}: joint '{j}' moves no mass (its subtree has no inertia about its axis): the mass matrix is singular and forward dynamics cannot simulate it (`--lock {j}=VALUE` or give its links an <inertial>)",
+                nominal.file
+            ),
+        ));
+    }
     let mut warnings = nominal.warnings.clone();
     if sc.controller.kind == ControllerKind::ComputedTorque
         && (sc.controller.dob_cutoff_hz.is_some() || sc.controller.dob_order.is_some())
