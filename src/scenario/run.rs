@@ -160,7 +160,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         return Err(invalid(
             sc,
             "robot.urdf",
-            format!("{}: the robot has no moving joint: nothing to simulate", nominal.file),
+            format!(
+                "{}: the robot has no moving joint: nothing to simulate",
+                nominal.file
+            ),
         ));
     }
     if let Some(j) = nominal.massless_joint() {
