@@ -110,12 +110,7 @@ impl ForceEstimator {
     /// The translational smallest singular value of the last Jacobian, whatever the kind (the
     /// quantity the metrics of interfaces.md exclude samples by).
     pub fn sigma_min_translational(&self) -> f64 {
-        let n = self.jac.ncols();
-        let a: Matrix3<f64> =
-            Matrix3::from_fn(|r, c| (0..n).map(|k| self.jac[(r, k)] * self.jac[(c, k)]).sum());
-        let mut e = a.symmetric_eigenvalues();
-        e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
-        e[3.min(n).max(1) - 1].max(0.0).sqrt()
+        translational_sigma_min(&self.jac, self.jac.ncols())
     }
 
     /// The last Jacobian (6 × dof, world-aligned).
@@ -156,4 +151,17 @@ fn damped_solve<const R: usize>(
         }
     }
     (f, smin)
+}
+
+/// Smallest singular value of the translational rows of a Jacobian among the first `rank`
+/// (at most 3; a planar arm's out-of-plane direction, zero everywhere, is not a singularity of
+/// its motion, so the scenario passes the frame's structural rank). The one place this
+/// conditioning figure is computed: the force estimator reports it, the metrics of
+/// interfaces.md exclude samples by it.
+pub fn translational_sigma_min(j: &DMatrix<f64>, rank: usize) -> f64 {
+    let n = j.ncols();
+    let a = Matrix3::from_fn(|r, c| (0..n).map(|k| j[(r, k)] * j[(c, k)]).sum::<f64>());
+    let mut e = a.symmetric_eigenvalues();
+    e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
+    e[rank.clamp(1, 3) - 1].max(0.0).sqrt()
 }

@@ -62,7 +62,7 @@ pub fn scenario_text(model: &Model, urdf: &Path, locks: &BTreeMap<String, f64>) 
             };
         }
         frame_jacobian(model, &mut ws, &q, frame, &mut jac);
-        let s = super::run::translational_sigma_min(&jac, rank);
+        let s = crate::observer::force::translational_sigma_min(&jac, rank);
         if s > best.0 {
             best = (s, q.clone());
         }

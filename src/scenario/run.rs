@@ -445,7 +445,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             frame,
             &mut jac_true,
         );
-        tr.sigma_min.push(translational_sigma_min(&jac_true, rank));
+        tr.sigma_min
+            .push(crate::observer::force::translational_sigma_min(
+                &jac_true, rank,
+            ));
         tr.tool_pos.push([pose.trans.x, pose.trans.y, pose.trans.z]);
         tr.path_ref.push([path_pt.x, path_pt.y, path_pt.z]);
         if k % 10 == 0 {
@@ -708,17 +711,6 @@ pub fn structural_rank(model: &Model, frame: usize) -> usize {
         rank = rank.max(sv.iter().filter(|s| **s > 1e-9 * top).count());
     }
     rank.clamp(1, 3)
-}
-
-/// Smallest singular value of the translational rows of a Jacobian among the first `rank` (the
-/// frame's [`structural_rank`]: a planar arm's out-of-plane direction, zero everywhere, is not a
-/// singularity of its motion).
-pub fn translational_sigma_min(j: &DMatrix<f64>, rank: usize) -> f64 {
-    let n = j.ncols();
-    let a = nalgebra::Matrix3::from_fn(|r, c| (0..n).map(|k| j[(r, k)] * j[(c, k)]).sum::<f64>());
-    let mut e = a.symmetric_eigenvalues();
-    e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
-    e[rank.clamp(1, 3) - 1].max(0.0).sqrt()
 }
 
 /// True and initial values of the adapted parameters.
