@@ -117,6 +117,20 @@ pub struct ModelArgs {
     pub package_path: Vec<String>,
 }
 
+/// One `--lock JOINT=VALUE` flag: the joint's name and a finite value.
+pub(crate) fn parse_lock(l: &str) -> Result<(String, f64), CliError> {
+    let (name, value) = l
+        .split_once('=')
+        .ok_or_else(|| CliError::Input(format!("--lock {l}: expected JOINT=VALUE")))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite())
+        .ok_or_else(|| CliError::Input(format!("--lock {l}: '{value}' is not a finite number")))?;
+    Ok((name.trim().to_string(), v))
+}
+
 impl ModelArgs {
     /// The build options these flags describe.
     pub fn build_options(&self) -> Result<BuildOptions, CliError> {
@@ -126,18 +140,7 @@ impl ModelArgs {
             ..Default::default()
         };
         for l in &self.lock {
-            let (name, value) = l
-                .split_once('=')
-                .ok_or_else(|| CliError::Input(format!("--lock {l}: expected JOINT=VALUE")))?;
-            let v: f64 = value
-                .trim()
-                .parse()
-                .ok()
-                .filter(|v: &f64| v.is_finite())
-                .ok_or_else(|| {
-                    CliError::Input(format!("--lock {l}: '{value}' is not a finite number"))
-                })?;
-            let name = name.trim().to_string();
+            let (name, v) = parse_lock(l)?;
             if let Some((_, before)) = opts.locks.iter().find(|(n, _)| *n == name) {
                 if *before != v {
                     return Err(CliError::Input(format!(

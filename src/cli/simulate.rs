@@ -290,23 +290,11 @@ fn contact_window(tr: &crate::scenario::run::Trace) -> Option<[f64; 2]> {
 fn parse_locks(locks: &[String]) -> Result<BTreeMap<String, f64>, CliError> {
     let mut out = BTreeMap::new();
     for l in locks {
-        let (name, value) = l
-            .split_once('=')
-            .ok_or_else(|| CliError::Input(format!("--lock {l}: expected JOINT=VALUE")))?;
-        let v: f64 = value
-            .trim()
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite())
-            .ok_or_else(|| {
-                CliError::Input(format!("--lock {l}: '{value}' is not a finite number"))
-            })?;
-        if out.insert(name.trim().to_string(), v).is_some() {
-            return Err(CliError::Input(format!(
-                "--lock {}: given twice",
-                name.trim()
-            )));
+        let (name, v) = super::parse_lock(l)?;
+        if out.contains_key(&name) {
+            return Err(CliError::Input(format!("--lock {name}: given twice")));
         }
+        out.insert(name, v);
     }
     Ok(out)
 }
