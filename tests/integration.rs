@@ -23,6 +23,7 @@ mod contact_pipeline;
 mod data_safety;
 mod dynamics;
 mod estimation;
+mod identify_friction;
 mod large_models;
 mod proptest_models;
 mod reference;

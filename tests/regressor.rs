@@ -17,10 +17,18 @@ use sensorless::spatial::SpatialInertia;
 
 const STATES: usize = 6;
 
-/// Every model, plus the armature arm.
+/// Every model, plus the armature arm, plus that arm with every friction term (offset,
+/// asymmetric Coulomb, Stribeck) set to non-zero values.
 fn models() -> Vec<(String, Model)> {
     let mut v = all_models();
     v.push(("armature_arm".into(), armature_model(true)));
+    let all = sensorless::model::FrictionModel::parse("all").unwrap();
+    let rich = armature_model(true).with_friction_model(all, Some(0.07));
+    let mut pi = rich.params();
+    for (i, slot) in rich.layout().friction_range().enumerate() {
+        pi[slot] = 0.1 + 0.05 * i as f64 * if i % 3 == 0 { -1.0 } else { 1.0 };
+    }
+    v.push(("armature_arm_all_friction".into(), rich.with_params(&pi)));
     v
 }
 
@@ -51,7 +59,13 @@ fn regressor_times_params_is_tau() {
             for gravity in [base.gravity(), Vector3::zeros()] {
                 let model = base.with_friction(friction).with_gravity(gravity);
                 let what = format!("{name} friction={friction} g={gravity:?}");
-                let nf = if friction { 2 * model.dof() } else { 0 };
+                // viscous + Coulomb, or the richer model's terms; none with friction off
+                let nf = if friction {
+                    base.layout().friction_terms().len() * model.dof()
+                } else {
+                    0
+                };
+                assert_eq!(model.layout().friction_terms().len() * model.dof(), nf);
                 assert_eq!(
                     model.nparams(),
                     10 * model.nbodies() + nf + model.layout().armature_joints().len(),
@@ -328,7 +342,12 @@ fn parameter_maps_apply_as_the_dense_product() {
         let friction = ParamMap::friction(&model);
         let inertial = ParamMap::inertial(&model);
         assert_eq!(inertial.len(), 10 * model.nbodies(), "{name}");
-        assert_eq!(friction.len(), 2 * model.dof(), "{name}");
+        assert_eq!(
+            friction.len(),
+            model.layout().friction_terms().len() * model.dof(),
+            "{name}"
+        );
+        assert!(model.layout().friction_terms().len() >= 2, "{name}");
         assert_eq!(
             masses.len(),
             model

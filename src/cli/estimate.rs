@@ -195,6 +195,10 @@ fn apply_fit(
             "--fit {path}: {e} (expected the JSON of `identify --json`)"
         ))
     })?;
+    // the fit's friction model (offset, asymmetry, Stribeck terms get their slots in π)
+    let model = fit
+        .model_for(&model)
+        .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
     let is_base = |name: &str| name.starts_with("base.");
     let has_base =
         fit.map.iter().any(|m| m == "base") || fit.params.iter().any(|p| is_base(&p.name));

@@ -7,7 +7,7 @@
 use super::{emit, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::ThetaKind;
 use crate::io::joint_log::{JointLogReader, Sample};
-use crate::model::Model;
+use crate::model::{FrictionModel, Model};
 use crate::observer::identify::{identify, Delay, Fit, IdentifyOptions};
 use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
 use clap::Args;
@@ -52,6 +52,13 @@ pub struct IdentifyArgs {
     /// ±20 ms on the held-out error.
     #[arg(long, value_name = "auto|S", allow_hyphen_values = true)]
     pub delay: Option<String>,
+    /// The joint friction model, a comma list of terms: `viscous` (`<joint>.fv`), `coulomb`
+    /// (`.fc`), `offset` (`.fo`, a constant torque: the sensor's bias), `asymmetric` (`.fcd`:
+    /// Coulomb level fc + fcd moving forward, fc − fcd backward), `stribeck` (`.fs`, the
+    /// static-friction excess fs·tanh(q̇/ε)·exp(−(q̇/v_s)²), v_s searched on a grid); `all`
+    /// for every term. Default `viscous,coulomb`. `--json` carries it to `estimate --fit`.
+    #[arg(long, value_name = "TERM[,TERM]")]
+    pub friction: Option<String>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -119,7 +126,18 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
         physical: a.physical,
         delay: parse_delay(a.delay.as_deref())?,
         chunk_rows: 0,
+        friction: a
+            .friction
+            .as_deref()
+            .map(FrictionModel::parse)
+            .transpose()
+            .map_err(|e| CliError::Input(format!("--friction: {e}")))?,
     };
+    if opts.friction.is_some_and(|f| !f.is_none()) && a.model.no_friction {
+        return Err(CliError::Input(
+            "--friction and --no-friction contradict each other".into(),
+        ));
+    }
     let fit = identify(&model, &samples, &opts).map_err(|e| {
         CliError::Input(format!(
             "{}: {e}",
@@ -215,6 +233,19 @@ fn summary(fit: &Fit) -> String {
         "sd: from the weighted residual, assumed white before the {} Hz low-pass",
         fit.filter_hz
     );
+    let _ = writeln!(s, "friction model: {}", fit.friction.keywords());
+    if let Some(vs) = fit.stribeck_velocity {
+        let grid: Vec<String> = fit
+            .stribeck_scores
+            .iter()
+            .map(|c| format!("{}: {:.4}", c[0], c[1]))
+            .collect();
+        let _ = writeln!(
+            s,
+            "Stribeck velocity: {vs} (rad/s or m/s), the smallest residual on the grid (N m RMS per candidate: {})",
+            grid.join(", ")
+        );
+    }
     if fit.physical {
         let _ = writeln!(
             s,
@@ -319,7 +350,22 @@ pub(crate) fn fitted_urdf(
                     scale_inertial(&inertial, factor, &mut edits);
                 }
             }
-            ThetaKind::Viscous | ThetaKind::Coulomb => {
+            ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Base
+                if !(fit.names[j].ends_with(".fv") || fit.names[j].ends_with(".fc")) =>
+            {
+                if fit.names[j].starts_with("base.") {
+                    skipped.push(format!(
+                        "{} is a combination of parameters and cannot be written into a URDF: use `identify --json` and `estimate --fit`",
+                        fit.names[j]
+                    ));
+                } else {
+                    skipped.push(format!(
+                        "{} has no URDF element (only <dynamics damping= friction=>): use `identify --json` and `estimate --fit`",
+                        fit.names[j]
+                    ));
+                }
+            }
+            ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Base => {
                 let Some(coord) = fit.names[j]
                     .rsplit_once('.')
                     .and_then(|(name, _)| model.coord_index(name).ok())
@@ -334,16 +380,12 @@ pub(crate) fn fitted_urdf(
                         friction.last_mut().expect("just pushed")
                     }
                 };
-                if *kind == ThetaKind::Viscous {
+                if fit.names[j].ends_with(".fv") {
                     e.1 = Some(v);
                 } else {
                     e.2 = Some(v);
                 }
             }
-            ThetaKind::Base => skipped.push(format!(
-                "{} is a combination of parameters and cannot be written into a URDF: use `identify --json` and `estimate --fit`",
-                fit.names[j]
-            )),
             ThetaKind::Inertial(b, _) if whole.contains(&b) => {}
             ThetaKind::Inertial(..) | ThetaKind::Armature => skipped.push(format!(
                 "{} is not written (only masses and friction go into the URDF): use `identify --json` and `estimate --fit`",

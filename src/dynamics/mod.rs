@@ -41,7 +41,7 @@ pub use rnea::{
     coriolis_torques, friction_torques, gravity_torques, inverse_dynamics, momentum_and_beta,
 };
 
-use crate::model::{AlignedBody, AxisKind, Body, JointKind, Model};
+use crate::model::{AlignedBody, AxisKind, Body, FrictionTerm, JointKind, Model};
 use crate::spatial::{Force, JointRotation, Motion, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
@@ -57,15 +57,46 @@ pub fn coulomb_sign(qd: f64, eps: f64) -> f64 {
     }
 }
 
-/// Joint friction `fv·q̇ + fc·tanh(q̇/ε)` of one coordinate (the tanh skipped where `fc = 0`).
+/// The basis function of a friction term at velocity `qd` (its regressor column):
+/// [`FrictionTerm`] documents each; `eps` the Coulomb smoothing, `vs` the Stribeck velocity.
+#[inline]
+pub fn friction_basis(term: FrictionTerm, qd: f64, eps: f64, vs: f64) -> f64 {
+    match term {
+        FrictionTerm::Viscous => qd,
+        FrictionTerm::Coulomb => coulomb_sign(qd, eps),
+        FrictionTerm::Offset => 1.0,
+        FrictionTerm::CoulombAsymmetry => coulomb_sign(qd, eps).abs(),
+        FrictionTerm::Stribeck => coulomb_sign(qd, eps) * stribeck_decay(qd, vs),
+    }
+}
+
+/// `exp(−(q̇/v_s)²)`: 1 at rest, gone once `|q̇| ≫ v_s` (0 for `v_s ≤ 0`).
+#[inline]
+fn stribeck_decay(qd: f64, vs: f64) -> f64 {
+    if vs > 0.0 {
+        let r = qd / vs;
+        (-r * r).exp()
+    } else {
+        0.0
+    }
+}
+
+/// Joint friction of one coordinate: the sum over [`FrictionTerm`]s of coefficient × basis
+/// ([`friction_basis`]; terms outside the model's friction model are zero). The tanh is skipped
+/// where no term needs it.
 #[inline]
 pub(crate) fn friction_of(c: &crate::model::Coordinate, qd: f64, eps: f64) -> f64 {
-    let viscous = c.viscous * qd;
-    if c.coulomb != 0.0 {
-        viscous + c.coulomb * coulomb_sign(qd, eps)
-    } else {
-        viscous
+    let e = &c.extra_friction;
+    let linear = c.viscous * qd + e.offset;
+    if c.coulomb == 0.0 && e.coulomb_asymmetry == 0.0 && e.stribeck == 0.0 {
+        return linear;
     }
+    let s = coulomb_sign(qd, eps);
+    let mut f = linear + c.coulomb * s + e.coulomb_asymmetry * s.abs();
+    if e.stribeck != 0.0 {
+        f += e.stribeck * s * stribeck_decay(qd, e.stribeck_velocity);
+    }
+    f
 }
 
 /// `IA·S` for an articulated inertia and body `b`'s joint axis: a revolute `S = (0, a)` reads

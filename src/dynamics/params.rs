@@ -132,10 +132,16 @@ impl ThetaKind {
                 term: FrictionTerm::Viscous,
                 ..
             } => ThetaKind::Viscous,
+            // a non-negative friction level: kept ≥ 0 like Coulomb's
             Slot::Friction {
-                term: FrictionTerm::Coulomb,
+                term: FrictionTerm::Coulomb | FrictionTerm::Stribeck,
                 ..
             } => ThetaKind::Coulomb,
+            // a signed friction term (offset, asymmetry): unconstrained, like a base combination
+            Slot::Friction {
+                term: FrictionTerm::Offset | FrictionTerm::CoulombAsymmetry,
+                ..
+            } => ThetaKind::Base,
             Slot::Armature { .. } => ThetaKind::Armature,
         }
     }

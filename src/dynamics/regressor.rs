@@ -17,7 +17,7 @@
 
 use super::params::ParamMap;
 use super::{
-    check_len, coulomb_sign, expand, propagate, update_local_poses, velocity_step, BodyKin,
+    check_len, expand, friction_basis, propagate, update_local_poses, velocity_step, BodyKin,
     Workspace,
 };
 use crate::model::{FrictionTerm, Model, Slot};
@@ -239,10 +239,12 @@ fn joint_columns(model: &Model, qd: &[f64], rows: JointRows, y: &mut DMatrix<f64
         if sign != 0.0 {
             for (slot, term) in layout.joint_friction(k).zip(layout.friction_terms()) {
                 y[(k, slot)] = sign
-                    * match term {
-                        FrictionTerm::Viscous => qd[k],
-                        FrictionTerm::Coulomb => coulomb_sign(qd[k], model.coulomb_smoothing),
-                    };
+                    * friction_basis(
+                        *term,
+                        qd[k],
+                        model.coulomb_smoothing,
+                        model.coords[k].extra_friction.stribeck_velocity,
+                    );
             }
         }
         if let Some(slot) = layout.armature(k) {
@@ -540,10 +542,15 @@ impl MappedMomentumRegressors {
             // Y_p: armature·q̇; Y_β: −fv·q̇ − fc·tanh(q̇/ε) (momentum_regressors' joint columns)
             let (vp, vb) = match w {
                 JointParam::Armature => (qd[k], 0.0),
-                JointParam::Friction(FrictionTerm::Viscous) => (0.0, -qd[k]),
-                JointParam::Friction(FrictionTerm::Coulomb) => {
-                    (0.0, -coulomb_sign(qd[k], model.coulomb_smoothing))
-                }
+                JointParam::Friction(term) => (
+                    0.0,
+                    -friction_basis(
+                        term,
+                        qd[k],
+                        model.coulomb_smoothing,
+                        model.coords[k].extra_friction.stribeck_velocity,
+                    ),
+                ),
             };
             match t {
                 Some(t) => {

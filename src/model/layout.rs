@@ -5,49 +5,158 @@
 //! 10 inertial parameters per body (Pinocchio's order, [`crate::spatial::PARAMS_PER_BODY`]), then
 //! [`FrictionModel::terms`] per coordinate (none with friction off), then one armature per
 //! coordinate that has one. Every piece of code that indexes π asks this type rather than
-//! computing offsets: a richer friction model (per-joint offset, direction-dependent Coulomb,
-//! Stribeck) is a new [`FrictionTerm`] in [`FrictionModel::terms`] and a column in the regressor,
-//! nothing else.
+//! computing offsets: a friction model is a set of [`FrictionTerm`]s, each a slot of π per joint
+//! and a column of the regressor ([`FrictionTerm`] documents each term's basis function).
 
 use crate::spatial::PARAMS_PER_BODY;
 use std::ops::Range;
 
-/// One friction term of a joint: a column of the regressor and a slot of π per joint.
+/// One friction term of a joint: a column of the regressor and a slot of π per joint. With
+/// `s = tanh(q̇/ε)` the smoothed sign, the joint friction is the sum of each term's coefficient
+/// times its basis: `fv·q̇ + fc·s + fo + fcd·|s| + fs·s·exp(−(q̇/v_s)²)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum FrictionTerm {
     /// Viscous `fv·q̇` (URDF `<dynamics damping>`).
     Viscous,
     /// Coulomb `fc·tanh(q̇/ε)` (URDF `<dynamics friction>`).
     Coulomb,
+    /// A constant torque offset `fo` (the torque sensor's bias; signed).
+    Offset,
+    /// Direction dependence of the Coulomb level, `fcd·|tanh(q̇/ε)|`: the level is `fc + fcd`
+    /// moving in the positive direction and `fc − fcd` in the negative one (signed).
+    CoulombAsymmetry,
+    /// Stribeck's static-friction excess `fs·tanh(q̇/ε)·exp(−(q̇/v_s)²)`, `v_s` the joint's
+    /// Stribeck velocity (Armstrong-Hélouvry, Dupont & Canudas de Wit, Automatica 1994).
+    Stribeck,
 }
 
 impl FrictionTerm {
-    /// Suffix of the parameter name (`<joint>.fv`, …, interfaces.md).
+    /// Every term, in their order in π.
+    pub const ALL: [FrictionTerm; 5] = [
+        FrictionTerm::Viscous,
+        FrictionTerm::Coulomb,
+        FrictionTerm::Offset,
+        FrictionTerm::CoulombAsymmetry,
+        FrictionTerm::Stribeck,
+    ];
+
+    /// Suffix of the parameter name (`<joint>.fv`, `<joint>.fc`, interfaces.md; `<joint>.fo`,
+    /// `<joint>.fcd`, `<joint>.fs`).
     pub fn suffix(self) -> &'static str {
         match self {
             FrictionTerm::Viscous => "fv",
             FrictionTerm::Coulomb => "fc",
+            FrictionTerm::Offset => "fo",
+            FrictionTerm::CoulombAsymmetry => "fcd",
+            FrictionTerm::Stribeck => "fs",
         }
+    }
+
+    /// The keyword of `identify --friction` (`viscous`, `coulomb`, `offset`, `asymmetric`,
+    /// `stribeck`).
+    pub fn keyword(self) -> &'static str {
+        match self {
+            FrictionTerm::Viscous => "viscous",
+            FrictionTerm::Coulomb => "coulomb",
+            FrictionTerm::Offset => "offset",
+            FrictionTerm::CoulombAsymmetry => "asymmetric",
+            FrictionTerm::Stribeck => "stribeck",
+        }
+    }
+
+    /// Whether the coefficient may take either sign (an offset, an asymmetry); the others are
+    /// kept ≥ 0.
+    pub fn is_signed(self) -> bool {
+        matches!(self, FrictionTerm::Offset | FrictionTerm::CoulombAsymmetry)
+    }
+
+    fn bit(self) -> u8 {
+        1 << (self as u8)
     }
 }
 
-/// Which joint friction is part of the dynamics and of the regressor.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum FrictionModel {
-    /// No friction (`--no-friction`).
-    None,
-    /// Viscous + smoothed Coulomb per joint.
-    #[default]
-    ViscousCoulomb,
+/// Which joint friction terms are part of the dynamics and of the regressor: a set of
+/// [`FrictionTerm`]s, the same for every joint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrictionModel {
+    bits: u8,
+}
+
+impl Default for FrictionModel {
+    /// Viscous + Coulomb (interfaces.md: every joint has `fv` and `fc`).
+    fn default() -> Self {
+        Self::VISCOUS_COULOMB
+    }
 }
 
 impl FrictionModel {
-    /// The terms per joint, in their order in π.
-    pub fn terms(self) -> &'static [FrictionTerm] {
-        match self {
-            FrictionModel::None => &[],
-            FrictionModel::ViscousCoulomb => &[FrictionTerm::Viscous, FrictionTerm::Coulomb],
+    /// No friction (`--no-friction`).
+    pub const NONE: FrictionModel = FrictionModel { bits: 0 };
+    /// Viscous + smoothed Coulomb per joint (the default).
+    pub const VISCOUS_COULOMB: FrictionModel = FrictionModel { bits: 0b11 };
+
+    /// The model of these terms.
+    pub fn of(terms: &[FrictionTerm]) -> Self {
+        Self {
+            bits: terms.iter().fold(0, |b, t| b | t.bit()),
         }
+    }
+
+    /// Parses a comma list of keywords ([`FrictionTerm::keyword`]; `none` for no friction,
+    /// `all` for every term), e.g. `viscous,coulomb,offset`.
+    ///
+    /// # Errors
+    /// The unknown keyword and the accepted ones.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let mut bits = 0;
+        for word in text.split(',').map(str::trim).filter(|w| !w.is_empty()) {
+            if word.eq_ignore_ascii_case("none") {
+                continue;
+            }
+            if word.eq_ignore_ascii_case("all") {
+                bits |= FrictionTerm::ALL.iter().fold(0, |b, t| b | t.bit());
+                continue;
+            }
+            let t = FrictionTerm::ALL
+                .iter()
+                .find(|t| t.keyword().eq_ignore_ascii_case(word))
+                .ok_or_else(|| {
+                    let names: Vec<&str> = FrictionTerm::ALL.iter().map(|t| t.keyword()).collect();
+                    format!(
+                        "unknown friction term '{word}' (expected a comma list of {}, or none or all)",
+                        names.join(", ")
+                    )
+                })?;
+            bits |= t.bit();
+        }
+        Ok(Self { bits })
+    }
+
+    /// Whether the model holds `term`.
+    pub fn contains(self, term: FrictionTerm) -> bool {
+        self.bits & term.bit() != 0
+    }
+
+    /// Whether the model has no term (friction off).
+    pub fn is_none(self) -> bool {
+        self.bits == 0
+    }
+
+    /// The terms per joint, in their order in π.
+    pub fn terms(self) -> Vec<FrictionTerm> {
+        FrictionTerm::ALL
+            .into_iter()
+            .filter(|t| self.contains(*t))
+            .collect()
+    }
+
+    /// The keywords, comma-separated (`none` when empty): what [`FrictionModel::parse`] reads.
+    pub fn keywords(self) -> String {
+        if self.is_none() {
+            return "none".to_string();
+        }
+        let words: Vec<&str> = self.terms().iter().map(|t| t.keyword()).collect();
+        words.join(",")
     }
 }
 
@@ -81,6 +190,8 @@ pub struct ParamLayout {
     bodies: usize,
     dof: usize,
     friction: FrictionModel,
+    /// The friction terms per joint, in order (`friction.terms()`).
+    terms: Vec<FrictionTerm>,
     /// Slot of each coordinate's armature (`None`: it has none).
     armature: Vec<Option<usize>>,
     /// Coordinate of each armature slot, in order.
@@ -92,7 +203,8 @@ impl ParamLayout {
     /// an armature parameter) and a friction model.
     pub fn new(bodies: usize, has_armature: &[bool], friction: FrictionModel) -> Self {
         let dof = has_armature.len();
-        let start = PARAMS_PER_BODY * bodies + friction.terms().len() * dof;
+        let terms = friction.terms();
+        let start = PARAMS_PER_BODY * bodies + terms.len() * dof;
         let armature_joints: Vec<usize> = (0..dof).filter(|&k| has_armature[k]).collect();
         let mut armature = vec![None; dof];
         for (i, &k) in armature_joints.iter().enumerate() {
@@ -102,6 +214,7 @@ impl ParamLayout {
             bodies,
             dof,
             friction,
+            terms,
             armature,
             armature_joints,
         }
@@ -143,8 +256,8 @@ impl ParamLayout {
     }
 
     /// The friction terms per joint, in order.
-    pub fn friction_terms(&self) -> &'static [FrictionTerm] {
-        self.friction.terms()
+    pub fn friction_terms(&self) -> &[FrictionTerm] {
+        &self.terms
     }
 
     /// The slots of every friction term.
@@ -235,7 +348,11 @@ mod tests {
     /// Every slot maps back to itself through its description, and the ranges tile π.
     #[test]
     fn slots_tile_pi_and_round_trip() {
-        let l = ParamLayout::new(3, &[true, false, true, true], FrictionModel::ViscousCoulomb);
+        let l = ParamLayout::new(
+            3,
+            &[true, false, true, true],
+            FrictionModel::VISCOUS_COULOMB,
+        );
         assert_eq!(l.len(), 30 + 8 + 3);
         assert_eq!(l.friction_range(), 30..38);
         assert_eq!(l.armature_joints(), &[0, 2, 3]);
@@ -248,7 +365,7 @@ mod tests {
             assert_eq!(back, i);
         }
         assert_eq!(l.armature(1), None);
-        let off = ParamLayout::new(3, &[true, false, true, true], FrictionModel::None);
+        let off = ParamLayout::new(3, &[true, false, true, true], FrictionModel::NONE);
         assert_eq!(off.len(), 33);
         assert_eq!(off.friction(0, FrictionTerm::Viscous), None);
         assert_eq!(off.armature(0), Some(30));
@@ -256,5 +373,34 @@ mod tests {
         assert_eq!(names[10], "b.m");
         assert_eq!(names[31], "j0.fc");
         assert_eq!(names[39], "j2.ia");
+    }
+
+    /// The friction keywords parse into the terms in π order and print back; a richer model
+    /// puts every joint's terms together.
+    #[test]
+    fn friction_models_parse_and_lay_out_their_terms() {
+        let fm = FrictionModel::parse("stribeck, viscous,coulomb,offset").unwrap();
+        assert_eq!(
+            fm.terms(),
+            vec![
+                FrictionTerm::Viscous,
+                FrictionTerm::Coulomb,
+                FrictionTerm::Offset,
+                FrictionTerm::Stribeck
+            ]
+        );
+        assert_eq!(FrictionModel::parse(&fm.keywords()).unwrap(), fm);
+        assert_eq!(FrictionModel::parse("none").unwrap(), FrictionModel::NONE);
+        assert_eq!(FrictionModel::parse("all").unwrap().terms().len(), 5);
+        assert!(FrictionModel::parse("viscous,sticky")
+            .unwrap_err()
+            .contains("sticky"));
+        let l = ParamLayout::new(2, &[false, true], fm);
+        assert_eq!(l.friction_range(), 20..28);
+        assert_eq!(l.friction(1, FrictionTerm::Offset), Some(26));
+        assert_eq!(l.friction(1, FrictionTerm::CoulombAsymmetry), None);
+        assert_eq!(l.armature(1), Some(28));
+        let names = l.names(&["a", "b"], &["j0", "j1"]);
+        assert_eq!(&names[20..24], &["j0.fv", "j0.fc", "j0.fo", "j0.fs"]);
     }
 }

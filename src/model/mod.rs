@@ -135,6 +135,37 @@ pub struct Coordinate {
     pub coulomb: f64,
     /// Reflected rotor inertia (armature), from `drake:rotor_inertia` × `drake:gear_ratio`².
     pub armature: Option<f64>,
+    /// The friction terms beyond viscous and Coulomb (zero unless the model's
+    /// [`FrictionModel`] holds them; no URDF element carries them).
+    pub extra_friction: ExtraFriction,
+}
+
+/// A joint's friction terms beyond viscous and Coulomb ([`FrictionTerm`] gives each basis).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExtraFriction {
+    /// Constant torque offset `fo` (N m or N; the torque sensor's bias).
+    pub offset: f64,
+    /// Direction dependence of the Coulomb level `fcd` (N m or N): `fc ± fcd` moving in the
+    /// positive / negative direction.
+    pub coulomb_asymmetry: f64,
+    /// Stribeck excess `fs` (N m or N).
+    pub stribeck: f64,
+    /// Stribeck velocity `v_s` (rad/s or m/s) of the basis `tanh(q̇/ε)·exp(−(q̇/v_s)²)`.
+    pub stribeck_velocity: f64,
+}
+
+/// The Stribeck velocity a model starts from (rad/s or m/s): `identify` searches it.
+pub const DEFAULT_STRIBECK_VELOCITY: f64 = 0.1;
+
+impl Default for ExtraFriction {
+    fn default() -> Self {
+        Self {
+            offset: 0.0,
+            coulomb_asymmetry: 0.0,
+            stribeck: 0.0,
+            stribeck_velocity: DEFAULT_STRIBECK_VELOCITY,
+        }
+    }
 }
 
 /// A named frame: every URDF link.
@@ -296,9 +327,9 @@ impl Model {
     pub(crate) fn layout_of(nbodies: usize, coords: &[Coordinate], friction: bool) -> ParamLayout {
         let arm: Vec<bool> = coords.iter().map(|c| c.armature.is_some()).collect();
         let fm = if friction {
-            FrictionModel::ViscousCoulomb
+            FrictionModel::VISCOUS_COULOMB
         } else {
-            FrictionModel::None
+            FrictionModel::NONE
         };
         ParamLayout::new(nbodies, &arm, fm)
     }
@@ -319,7 +350,47 @@ impl Model {
         match term {
             FrictionTerm::Viscous => c.viscous,
             FrictionTerm::Coulomb => c.coulomb,
+            FrictionTerm::Offset => c.extra_friction.offset,
+            FrictionTerm::CoulombAsymmetry => c.extra_friction.coulomb_asymmetry,
+            FrictionTerm::Stribeck => c.extra_friction.stribeck,
         }
+    }
+
+    /// The value slot of joint `c`'s friction term.
+    fn friction_value_mut(c: &mut Coordinate, term: FrictionTerm) -> &mut f64 {
+        match term {
+            FrictionTerm::Viscous => &mut c.viscous,
+            FrictionTerm::Coulomb => &mut c.coulomb,
+            FrictionTerm::Offset => &mut c.extra_friction.offset,
+            FrictionTerm::CoulombAsymmetry => &mut c.extra_friction.coulomb_asymmetry,
+            FrictionTerm::Stribeck => &mut c.extra_friction.stribeck,
+        }
+    }
+
+    /// This model with another friction model: the layout of π changes (its friction slots are
+    /// those of `friction`), terms outside `friction` are zeroed (so that the dynamics and the
+    /// regressor agree), kept terms keep their values. `stribeck_velocity` (when given) sets
+    /// every joint's Stribeck velocity.
+    pub fn with_friction_model(
+        &self,
+        friction: FrictionModel,
+        stribeck_velocity: Option<f64>,
+    ) -> Model {
+        let mut m = self.clone();
+        m.friction = !friction.is_none();
+        for c in m.coords.iter_mut() {
+            for term in FrictionTerm::ALL {
+                if !friction.contains(term) {
+                    *Self::friction_value_mut(c, term) = 0.0;
+                }
+            }
+            if let Some(v) = stribeck_velocity {
+                c.extra_friction.stribeck_velocity = v;
+            }
+        }
+        let arm: Vec<bool> = m.coords.iter().map(|c| c.armature.is_some()).collect();
+        m.layout = ParamLayout::new(m.bodies.len(), &arm, friction);
+        m
     }
 
     /// The full parameter vector π of this model (layout: [`Model::layout`]).
@@ -367,10 +438,7 @@ impl Model {
         m.aligned = aligned::align(&m.bodies);
         for (k, c) in m.coords.iter_mut().enumerate() {
             for (slot, &term) in l.joint_friction(k).zip(l.friction_terms()) {
-                match term {
-                    FrictionTerm::Viscous => c.viscous = p[slot],
-                    FrictionTerm::Coulomb => c.coulomb = p[slot],
-                }
+                *Self::friction_value_mut(c, term) = p[slot];
             }
             if let Some(slot) = l.armature(k) {
                 c.armature = Some(p[slot]);
@@ -421,10 +489,18 @@ impl Model {
     }
 
     /// A copy with joint friction enabled or removed (`--no-friction`).
+    /// Switching friction back on restores the model's friction terms (viscous + Coulomb if it
+    /// had none).
     pub fn with_friction(&self, on: bool) -> Model {
         let mut m = self.clone();
         m.friction = on;
-        m.layout = Self::layout_of(m.bodies.len(), &m.coords, on);
+        let fm = match (on, self.friction_model()) {
+            (false, _) => FrictionModel::NONE,
+            (true, f) if f.is_none() => FrictionModel::VISCOUS_COULOMB,
+            (true, f) => f,
+        };
+        let arm: Vec<bool> = m.coords.iter().map(|c| c.armature.is_some()).collect();
+        m.layout = ParamLayout::new(m.bodies.len(), &arm, fm);
         m
     }
 
@@ -434,7 +510,11 @@ impl Model {
         for c in m.coords.iter_mut() {
             c.armature = None;
         }
-        m.layout = Self::layout_of(m.bodies.len(), &m.coords, m.friction);
+        m.layout = ParamLayout::new(
+            m.bodies.len(),
+            &vec![false; m.coords.len()],
+            self.friction_model(),
+        );
         m
     }
 

@@ -550,6 +550,7 @@ fn coordinates(
             viscous: j.damping,
             coulomb: j.friction,
             armature,
+            extra_friction: Default::default(),
         });
     }
     for (b, &ji) in joint_of_body.iter().enumerate() {

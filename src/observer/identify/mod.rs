@@ -42,7 +42,7 @@ pub use filter::zero_phase_lowpass;
 use crate::dynamics::params::build_param_map;
 use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
 use crate::io::joint_log::Sample;
-use crate::model::Model;
+use crate::model::{FrictionModel, FrictionTerm, Model, Slot};
 use crate::spatial::PARAMS_PER_BODY;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -68,7 +68,15 @@ pub struct IdentifyOptions {
     pub delay: Delay,
     /// Rows per chunk of the streaming normal equations (0: automatic; for tests).
     pub chunk_rows: usize,
+    /// The joint friction model to fit (`--friction`; `None`: the model's own, viscous +
+    /// Coulomb). With [`FrictionTerm::Stribeck`] the Stribeck velocity is searched on a grid
+    /// ([`STRIBECK_VELOCITIES`]), the linear terms solved exactly at each.
+    pub friction: Option<FrictionModel>,
 }
+
+/// The Stribeck velocities (rad/s or m/s) `identify` tries when the friction model holds
+/// [`FrictionTerm::Stribeck`]: the one with the smallest residual is kept.
+pub const STRIBECK_VELOCITIES: [f64; 8] = [0.01, 0.02, 0.035, 0.05, 0.075, 0.1, 0.15, 0.25];
 
 /// How far the logged torque lags the logged kinematics: τ logged at `t + S` belongs to the
 /// kinematics logged at `t` (`S < 0`: the kinematics lag).
@@ -95,6 +103,7 @@ impl Default for IdentifyOptions {
             physical: false,
             delay: Delay::Fixed(0.0),
             chunk_rows: 0,
+            friction: None,
         }
     }
 }
@@ -169,6 +178,12 @@ pub struct Fit {
     pub lm_iterations: Option<usize>,
     /// The low-pass cutoff the equations went through (Hz).
     pub filter_hz: f64,
+    /// The friction model fitted.
+    pub friction: FrictionModel,
+    /// The Stribeck velocity used (rad/s or m/s; with [`FrictionTerm::Stribeck`] only).
+    pub stribeck_velocity: Option<f64>,
+    /// With a Stribeck search: `[v_s, residual RMS N m]` per candidate.
+    pub stribeck_scores: Vec<[f64; 2]>,
 }
 
 /// One fitted parameter in the JSON of `identify --json`.
@@ -222,6 +237,32 @@ pub struct FitFile {
     /// The delay of τ behind the kinematics (s) the fit used (`estimate --delay`).
     #[serde(default)]
     pub delay_s: f64,
+    /// The joint friction model fitted (keywords of `identify --friction`, e.g.
+    /// `viscous,coulomb,offset`); absent: the URDF's viscous + Coulomb. `estimate --fit` builds
+    /// its model with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<String>,
+    /// The Stribeck velocity of the fit (rad/s or m/s), with a Stribeck term.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stribeck_velocity: Option<f64>,
+}
+
+impl FitFile {
+    /// The model `estimate --fit` runs: `model` with this fit's friction model (the fitted
+    /// terms get their slots in π; their values are then set from [`FitFile::params`]).
+    ///
+    /// # Errors
+    /// The `friction` field is not a friction model.
+    pub fn model_for(&self, model: &Model) -> Result<Model, String> {
+        let Some(text) = &self.friction else {
+            return Ok(model.clone());
+        };
+        let fm = FrictionModel::parse(text).map_err(|e| format!("friction: {e}"))?;
+        if fm == model.friction_model() && self.stribeck_velocity.is_none() {
+            return Ok(model.clone());
+        }
+        Ok(model.with_friction_model(fm, self.stribeck_velocity))
+    }
 }
 
 impl Fit {
@@ -248,6 +289,9 @@ impl Fit {
             joints: model.coord_names(),
             physical: self.physical,
             delay_s: self.delay_s,
+            friction: (self.friction != FrictionModel::VISCOUS_COULOMB)
+                .then(|| self.friction.keywords()),
+            stribeck_velocity: self.stribeck_velocity,
         }
     }
 }
@@ -261,15 +305,22 @@ fn cfg_err(key: &str, reason: impl Into<String>) -> IdentifyError {
 
 /// Lower bound of a parameter (`None`: unbounded), from its kind and URDF value: the adapter's
 /// physical range ([`ThetaKind::bounds`]).
-fn lower_bound(kind: ThetaKind, nominal: f64) -> Option<f64> {
-    let (lo, _) = kind.bounds(nominal, param_scale(kind, nominal));
+fn lower_bound(kind: ThetaKind, nominal: f64, scale: f64) -> Option<f64> {
+    let (lo, _) = kind.bounds(nominal, scale);
     lo.is_finite().then_some(lo)
 }
 
-/// Scale of a parameter for the normal matrix and the regularisation: the adapter's
-/// ([`ThetaKind::scale`]).
-fn param_scale(kind: ThetaKind, nominal: f64) -> f64 {
-    kind.scale(nominal)
+/// Scale of θ entry `c` for the normal matrix and the regularisation: the adapter's
+/// ([`ThetaKind::scale`]), except that every friction term (the signed ones too, which the
+/// adapter files as unconstrained) gets friction's floor of 0.1.
+fn param_scale(model: &Model, map: &ParamMap, c: usize) -> f64 {
+    let (kind, nominal) = (map.kind[c], map.nominal[c]);
+    match map.columns[c].as_slice() {
+        [(i, _)] if matches!(model.layout().slot(*i), Slot::Friction { .. }) => {
+            nominal.abs().max(0.1)
+        }
+        _ => kind.scale(nominal),
+    }
 }
 
 /// The maps actually fitted: with `--physical`, `base` becomes `inertial` (the base parameters
@@ -290,12 +341,55 @@ fn fitted_maps(opts: &IdentifyOptions) -> Vec<String> {
 }
 
 /// Fits the parameters `opts.params` of `model` to the rows of `samples` in the window.
-/// `samples` without measured velocities are differentiated centrally.
+/// `samples` without measured velocities are differentiated centrally. With `opts.friction`,
+/// the model's friction model is replaced first ([`Model::with_friction_model`]): the fit's
+/// `params_full` is in that model's layout ([`Fit::model`]).
 ///
 /// # Errors
 /// [`IdentifyError::Config`] for an unknown map or bad option, [`IdentifyError::Window`] when the
 /// window holds too few rows for the parameters.
 pub fn identify(
+    model: &Model,
+    samples: &[Sample],
+    opts: &IdentifyOptions,
+) -> Result<Fit, IdentifyError> {
+    let fm = opts.friction.unwrap_or(model.friction_model());
+    if !fm.contains(FrictionTerm::Stribeck) {
+        let m = model.with_friction_model(fm, None);
+        let mut fit = identify_model(&m, samples, opts)?;
+        fit.friction = fm;
+        return Ok(fit);
+    }
+    // Stribeck's velocity enters nonlinearly: a grid, the linear terms solved exactly at each
+    let mut best: Option<Fit> = None;
+    let mut scores = Vec::new();
+    for &vs in &STRIBECK_VELOCITIES {
+        let m = model.with_friction_model(fm, Some(vs));
+        let mut fit = identify_model(&m, samples, opts)?;
+        scores.push([vs, fit.rms_residual_nm]);
+        fit.friction = fm;
+        fit.stribeck_velocity = Some(vs);
+        if best
+            .as_ref()
+            .is_none_or(|b| fit.rms_residual_nm < b.rms_residual_nm)
+        {
+            best = Some(fit);
+        }
+    }
+    let mut fit = best.expect("the grid is not empty");
+    fit.stribeck_scores = scores;
+    Ok(fit)
+}
+
+impl Fit {
+    /// The model the fit's `params_full` belongs to: `model` with the fitted friction model.
+    pub fn model(&self, model: &Model) -> Model {
+        model.with_friction_model(self.friction, self.stribeck_velocity)
+    }
+}
+
+/// [`identify`] on a model whose friction model is the one to fit.
+fn identify_model(
     model: &Model,
     samples: &[Sample],
     opts: &IdentifyOptions,
@@ -348,9 +442,7 @@ pub fn identify(
     let (i0, i1) = (idx[0], idx[rows - 1]);
     let m = rows - 1;
 
-    let scale: Vec<f64> = (0..np)
-        .map(|c| param_scale(map.kind[c], map.nominal[c]))
-        .collect();
+    let scale: Vec<f64> = (0..np).map(|c| param_scale(model, &map, c)).collect();
     // delay candidates: the ±20 ms window in steps of the median sampling interval
     let (delays, split) = match opts.delay {
         Delay::Fixed(d) => (vec![d], usize::MAX),
@@ -378,7 +470,7 @@ pub fn identify(
     let (segs, h_med) = normal::accumulate(model, samples, i0, i1, &setup);
     let z_nom = DVector::from_fn(np, |c, _| map.nominal[c] / scale[c]);
     let lower: Vec<Option<f64>> = (0..np)
-        .map(|c| lower_bound(map.kind[c], map.nominal[c]).map(|l| l / scale[c]))
+        .map(|c| lower_bound(map.kind[c], map.nominal[c], scale[c]).map(|l| l / scale[c]))
         .collect();
     let lsq = solve::LeastSquares {
         z_nom: &z_nom,
@@ -483,6 +575,9 @@ pub fn identify(
         delay_scores,
         lm_iterations,
         filter_hz: opts.filter_hz,
+        friction: model.friction_model(),
+        stribeck_velocity: None,
+        stribeck_scores: Vec::new(),
     })
 }
 

@@ -19,7 +19,7 @@ use super::filter::zero_phase_lowpass_columns;
 use crate::dynamics::params::{random_state, SplitMix};
 use crate::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
 use crate::io::joint_log::Sample;
-use crate::model::Model;
+use crate::model::{Model, Slot};
 use nalgebra::{DMatrix, DVector};
 
 /// The normal equations of one segment of the window (the fit part, or the held-out part).
@@ -119,6 +119,19 @@ fn row_pattern(model: &Model, map: &ParamMap, first: &Sample) -> Vec<Vec<usize>>
         for j in 0..n {
             for c in 0..np {
                 used[j][c] |= ypa[(j, c)] != 0.0 || yba[(j, c)] != 0.0;
+            }
+        }
+    }
+    // a joint's own friction and armature columns always (a Stribeck basis can vanish at the
+    // probes' speeds)
+    for (c, col) in map.columns.iter().enumerate() {
+        for &(i, _) in col {
+            if i >= model.layout().inertial_len() {
+                if let Slot::Friction { joint, .. } | Slot::Armature { joint } =
+                    model.layout().slot(i)
+                {
+                    used[joint][c] = true;
+                }
             }
         }
     }
