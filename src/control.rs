@@ -10,7 +10,10 @@
 //! - [`inverse_kinematics`]: damped-least-squares position IK for Cartesian references;
 //! - [`HybridForceController`]: the hybrid position/force law of Fig. 5 in the on-robot sign
 //!   (design.md, step 6): a PI on `f_ref − f̂` along the force-controlled direction gives `δf`,
-//!   `δx = −S·C_E·δf`, and the position controller tracks the displaced reference.
+//!   `δx = −S·C_E·δf`, and the position controller tracks the displaced reference;
+//! - [`reaction::Reaction`]: stop, retract or comply once a collision is detected.
+
+pub mod reaction;
 
 use crate::dynamics::{frame_jacobian, inverse_dynamics, Workspace};
 use crate::model::Model;

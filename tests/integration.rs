@@ -10,6 +10,7 @@ mod common_sim;
 mod bad_flags;
 mod bad_input;
 mod cli_check;
+mod cli_collision;
 mod cli_columns;
 mod cli_contacts;
 mod cli_estimate;

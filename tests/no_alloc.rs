@@ -6,7 +6,8 @@
 //! variants, CRBA, ABA on the UR5 and the dense mimic path on the free Panda, the torque
 //! regressor and its momentum form (full, and times a parameter map), frame Jacobian, velocity and `J̇q̇`; one `Estimator::step`
 //! tick after warm-up (masses map with RLS, the full inertial map with the gradient law, no
-//! adaptation, the momentum observer); `Simulator::advance` with a force profile and with a wall.
+//! adaptation, the momentum observer); `Simulator::advance` with a force profile, with a wall and
+//! with an obstacle on the Panda's link 6.
 
 use nalgebra::DMatrix;
 use sensorless::dynamics::{
@@ -368,6 +369,51 @@ fn simulator_advance_allocates_nothing() {
         assert_no_alloc(&format!("Simulator::advance in contact (tick {k})"), || {
             sim.advance(&tau, 1e-3);
         });
+    }
+}
+
+/// `Simulator::advance` with a box obstacle pressed by the Panda's link 6 (convex hulls of the
+/// collision meshes, GJK + EPA every RK4 stage), once EPA's buffers have grown.
+#[test]
+fn simulator_with_obstacles_allocates_nothing_on_the_panda() {
+    use sensorless::sim::obstacle::{ObstacleKind, ObstacleSpec, Obstacles};
+    let model = panda(true);
+    let n = model.dof();
+    let q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let frame = model.default_frame();
+    // the box's −x face 5 mm behind link 6's front (x = 0.35 at this pose)
+    let spec = ObstacleSpec {
+        kind: ObstacleKind::Box,
+        position: [0.445, 0.0, 0.8],
+        rpy: [0.0; 3],
+        size: Some([0.2, 0.3, 0.2]),
+        radius: None,
+        length: None,
+        stiffness: 1e4,
+        damping: 20.0,
+        friction: 0.2,
+    };
+    let obstacles = Obstacles::new(&model, &[spec], Default::default()).unwrap();
+    let mut sim = Simulator::new(model.clone(), &q0, &vec![0.0; n], 2.5e-4, frame, None, None);
+    sim.set_obstacles(obstacles);
+    let mut ws = Workspace::new(&model);
+    let mut tau = vec![0.0; n];
+    gravity_torques(&model, &mut ws, &q0, &mut tau);
+    tau[1] += 20.0; // the shoulder pushes link 6 into the box
+    for _ in 0..20 {
+        sim.advance(&tau, 1e-3);
+    }
+    assert!(
+        !sim.obstacle_contacts().is_empty(),
+        "link 6 should press the box"
+    );
+    for k in 0..20 {
+        assert_no_alloc(
+            &format!("Simulator::advance against an obstacle (tick {k})"),
+            || {
+                sim.advance(&tau, 1e-3);
+            },
+        );
     }
 }
 

@@ -237,6 +237,16 @@ impl Shape {
         self.area
     }
 
+    /// The parry geometry and the pose of parry's local frame in the body frame (the shape
+    /// pose, with the quarter turn of a cylinder), for the simulator's contact queries
+    /// ([`crate::sim::obstacle`]).
+    pub(crate) fn parry(&self) -> (&SharedShape, Transform) {
+        (
+            &self.shape,
+            Transform::new(self.pose.rot * self.parry_to_shape(), self.pose.trans),
+        )
+    }
+
     /// parry's cylinder runs along y, URDF's along z: the rotation parry → shape frame is a
     /// quarter turn about x.
     fn parry_to_shape(&self) -> Matrix3<f64> {

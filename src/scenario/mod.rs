@@ -9,6 +9,7 @@
 //! depends on is in the file, so a run is reproducible from it alone.
 
 pub mod any_urdf;
+pub mod collision;
 pub mod output;
 pub mod run;
 pub mod sweep;
@@ -277,6 +278,13 @@ pub struct Scenario {
     pub forces: Vec<ForceProfile>,
     /// Environment contact.
     pub contact: Option<ContactSpec>,
+    /// Obstacles in the world (`[[obstacles]]`: box, sphere, capsule, half-space) that collide
+    /// with every link's collision shapes ([`crate::sim::obstacle`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<crate::sim::obstacle::ObstacleSpec>,
+    /// The controller's reaction on a collision the estimator's pipeline detects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reaction: Option<collision::ReactionSpec>,
     /// Hybrid position/force task.
     pub hybrid: Option<HybridSpec>,
     /// Directory the URDF path is relative to (set on load).
@@ -654,6 +662,14 @@ impl Scenario {
                     "start, amplitude, omega, kp, ki and force_steps must be finite numbers",
                 );
             }
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if let Err((key, reason)) = o.check() {
+                return bad(&format!("obstacles[{i}].{key}"), &reason);
+            }
+        }
+        if let Some(Err((key, reason))) = self.reaction.as_ref().map(|r| r.check()) {
+            return bad(&format!("reaction.{key}"), &reason);
         }
         if let Some(c) = &self.contact {
             if !(c.stiffness.is_finite() && c.stiffness > 0.0) {

@@ -278,6 +278,9 @@ pub fn summary(
             });
         }
     }
+    if let Some(c) = super::collision::summary(tr) {
+        out["collision"] = c;
+    }
     if !tr.energy.is_empty() {
         out["energy_j"] = json!({"first": tr.energy[0], "last": tr.energy[tr.energy.len() - 1]});
     }
@@ -363,6 +366,11 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
         ]
         .map(String::from),
     );
+    // the estimator's collision pipeline, run in the loop (obstacles or a reaction)
+    let pipeline = !tr.collision.is_empty();
+    if pipeline {
+        fields.extend(["collision", "contact_link"].map(String::from));
+    }
     s.push_str(&csv_header(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
@@ -406,10 +414,17 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
                 for v in c.point.iter().chain(&c.force) {
                     let _ = write!(s, ",{}", RoundTrip(*v));
                 }
-                s.push('\n');
             }
-            None => s.push_str(",,,,,,,\n"),
+            None => s.push_str(",,,,,,,"),
         }
+        if pipeline {
+            let _ = write!(s, ",{},", tr.collision[k]);
+            if let (true, Some(b)) = (tr.collision[k] > 0, tr.contact_body[k]) {
+                let link = csv_header(&[tr.body_names[b].clone()]);
+                s.push_str(link.trim_end_matches('\n'));
+            }
+        }
+        s.push('\n');
     }
     write(path, &s)
 }

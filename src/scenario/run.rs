@@ -1,6 +1,7 @@
 //! Runs a scenario: plant, sensor, controller and estimator wired tick by tick (the only place
 //! where truth and estimates meet), recording a [`Trace`].
 
+use super::collision::CollisionHandling;
 use super::{ControllerKind, Scenario, ScenarioError};
 use crate::control::{
     ik_velocity, inverse_kinematics, ComputedTorqueController, HybridForceController,
@@ -12,6 +13,7 @@ use crate::model::{FrictionTerm, Model};
 use crate::observer::filter::FilterOrder;
 use crate::observer::{Estimator, EstimatorConfig};
 use crate::sim::contact::{ContactParams, Environment, ToolShape};
+use crate::sim::obstacle::Obstacles;
 use crate::sim::{Sensor, Simulator};
 use nalgebra::{DMatrix, Vector3};
 
@@ -79,6 +81,20 @@ pub struct Trace {
     pub frame_names: Vec<String>,
     /// The plant's contact truth per tick: where the external force acts (`None`: no force).
     pub contact_true: Vec<Option<ContactTruthRow>>,
+    /// The collision pipeline's level per tick (with obstacles or a `[reaction]`; else empty).
+    pub collision: Vec<u8>,
+    /// The pipeline's isolated body per tick (index into [`Trace::body_names`]).
+    pub contact_body: Vec<Option<usize>>,
+    /// Moving body names.
+    pub body_names: Vec<String>,
+    /// Whether the scenario has obstacles.
+    pub has_obstacles: bool,
+    /// The reaction's kind (`none` without one).
+    pub reaction_kind: String,
+    /// When the reaction started (s).
+    pub reaction_start_s: Option<f64>,
+    /// Distance between the links and the obstacles at the end (m; negative: overlapping).
+    pub final_obstacle_distance: Option<f64>,
     /// Energy at each tick (J).
     pub energy: Vec<f64>,
     /// Wall-clock time of the run (s).
@@ -278,7 +294,15 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             Some((env, tool))
         }
     };
-    let sim_dt = integration_step(sc, &truth, &q0, frame, &mut warnings)?;
+    let obstacles = if sc.obstacles.is_empty() {
+        None
+    } else {
+        Some(
+            Obstacles::new(&truth, &sc.obstacles, Default::default())
+                .map_err(|e| invalid(sc, "obstacles", e.to_string()))?,
+        )
+    };
+    let sim_dt = integration_step(sc, &truth, &q0, frame, obstacles.as_ref(), &mut warnings)?;
     for (i, p) in sc.force.iter().chain(&sc.forces).enumerate() {
         if let Some(l) = &p.link {
             let key = if sc.force.is_some() && i == 0 {
@@ -320,6 +344,9 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         sim.add_profile(p.clone())
             .map_err(|e| invalid(sc, "forces", e.to_string()))?;
     }
+    if let Some(o) = obstacles {
+        sim.set_obstacles(o);
+    }
     let mut sensor = Sensor::new(
         sc.sensor.encoder_counts,
         sc.sensor.velocity_noise,
@@ -328,6 +355,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     );
 
     let mut ctrl = JointController::new(sc, &nominal, &q0, &mut ws)?;
+    let mut handling = CollisionHandling::new(sc, &nominal)?;
     let mut force_loop = hybrid
         .map(|h| HybridForceController::new(Vector3::from(h.normal), h.stiffness, h.kp, h.ki));
 
@@ -361,6 +389,13 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             .map(|f| [f.start, f.end.min(sc.sim.duration)])
             .reduce(|a, b| [a[0].min(b[0]), a[1].max(b[1])]),
         frame_names: nominal.frames.iter().map(|f| f.name.clone()).collect(),
+        body_names: nominal.bodies().iter().map(|b| b.name.clone()).collect(),
+        has_obstacles: !sc.obstacles.is_empty(),
+        reaction_kind: sc
+            .reaction
+            .as_ref()
+            .map_or("none", |r| r.kind.name())
+            .to_string(),
         estimator_config: est_cfg.clone(),
         warnings,
         ..Default::default()
@@ -403,15 +438,33 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         } else {
             joint_ref(t, &mut q_ref, &mut qd_ref, &mut qdd_ref);
         }
+        // the reaction, once triggered: a stop or retract reference, or the complying command
+        let mut complying = false;
+        if let Some(h) = handling.as_mut() {
+            h.reaction()
+                .reference(t, &mut q_ref, &mut qd_ref, &mut qdd_ref);
+            if let Some(g) = h.reaction().command(&nominal, &q_m) {
+                u.copy_from_slice(g);
+                q_ref.copy_from_slice(&q_m);
+                complying = true;
+            }
+        }
         if let Some(fault) =
             tracking_fault(sc, &nominal, t, sim.q.as_slice(), sim.qd.as_slice(), &q_ref)
         {
             return Err(fault);
         }
-        u.copy_from_slice(ctrl.update(&nominal, dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref));
+        if !complying {
+            u.copy_from_slice(ctrl.update(&nominal, dt, &q_m, &qd_m, &q_ref, &qd_ref, &qdd_ref));
+        }
         let e = estimator
             .step(t, &q_m, Some(&qd_m), &u)
             .map_err(|e| invalid(sc, "estimator", e.to_string()))?;
+        if let Some(h) = handling.as_mut() {
+            let (level, body) = h.step(&nominal, t, &q_m, &qd_m, e.tau_ext.as_slice());
+            tr.collision.push(level);
+            tr.contact_body.push(body);
+        }
         f_hat_prev = Vector3::new(e.wrench[0], e.wrench[1], e.wrench[2]);
         // record
         let rep = sim.report();
@@ -462,6 +515,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         }
     }
     progress(1.0);
+    if let Some(h) = handling.as_mut() {
+        tr.reaction_start_s = h.reaction().started();
+    }
+    tr.final_obstacle_distance = sim.obstacle_distance();
     tr.wall_time_s = start_wall.elapsed().as_secs_f64();
     Ok(tr)
 }
@@ -550,10 +607,11 @@ fn integration_step(
     truth: &Model,
     q0: &[f64],
     frame: usize,
+    obstacles: Option<&Obstacles>,
     warnings: &mut Vec<String>,
 ) -> Result<f64, ScenarioError> {
     let contact = sc.contact.as_ref().map(|c| (c.stiffness, c.damping));
-    let limit = crate::sim::stable_step(truth, q0, frame, contact);
+    let limit = crate::sim::stable_step(truth, q0, frame, contact, obstacles);
     let mut h = sc.sim.sim_dt;
     if limit.max_step < h {
         let per_tick = (sc.sim.control_dt / limit.max_step).ceil();

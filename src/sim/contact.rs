@@ -1,6 +1,7 @@
 //! Penalty contact between the robot's tool and a static environment, through parry.
 //!
-//! This is the only module of the crate that touches parry. parry 0.26+ does its math in glam
+//! With [`super::obstacle`] (and [`crate::geometry`] for the robot's own shapes), the only
+//! place the simulator touches parry. parry 0.26+ does its math in glam
 //! (`glamx::DVec3`, `DQuat`, `DPose3`), the rest of the crate in nalgebra; both are converted here,
 //! at the boundary, and no parry type appears in the public API.
 //!
@@ -309,22 +310,7 @@ impl Environment {
                 continue;
             }
             let n = to_na(c.normal1);
-            let depth_rate = -tool_vel.dot(&n);
-            let f_n = (p.stiffness * depth + p.damping * depth_rate).max(0.0);
-            let mut f = n * f_n;
-            if p.friction > 0.0 && f_n > 0.0 {
-                let v_t = tool_vel - n * tool_vel.dot(&n);
-                let speed = v_t.norm();
-                if speed > 0.0 {
-                    let scale = if p.friction_smoothing > 0.0 {
-                        (speed / p.friction_smoothing).tanh()
-                    } else {
-                        1.0
-                    };
-                    f -= v_t * (p.friction * f_n * scale / speed);
-                }
-            }
-            report.force += f;
+            report.force += penalty_force(p, &n, depth, tool_vel);
             if !report.in_contact || depth > report.depth {
                 report.in_contact = true;
                 report.depth = depth;
@@ -334,6 +320,33 @@ impl Environment {
         }
         report
     }
+}
+
+/// The penalty force on the robot of one contact (see the module docs): outward unit normal `n`
+/// of the environment surface, penetration `depth > 0`, velocity `vel` of the robot's point
+/// (world).
+pub(crate) fn penalty_force(
+    p: &ContactParams,
+    n: &Vector3<f64>,
+    depth: f64,
+    vel: &Vector3<f64>,
+) -> Vector3<f64> {
+    let depth_rate = -vel.dot(n);
+    let f_n = (p.stiffness * depth + p.damping * depth_rate).max(0.0);
+    let mut f = n * f_n;
+    if p.friction > 0.0 && f_n > 0.0 {
+        let v_t = vel - n * vel.dot(n);
+        let speed = v_t.norm();
+        if speed > 0.0 {
+            let scale = if p.friction_smoothing > 0.0 {
+                (speed / p.friction_smoothing).tanh()
+            } else {
+                1.0
+            };
+            f -= v_t * (p.friction * f_n * scale / speed);
+        }
+    }
+    f
 }
 
 /// Validates one shape and builds its world pose and parry geometry.
@@ -410,7 +423,7 @@ fn to_parry(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x, v.y, v.z)
 }
 
-fn to_na(v: Vector) -> Vector3<f64> {
+pub(super) fn to_na(v: Vector) -> Vector3<f64> {
     Vector3::new(v.x, v.y, v.z)
 }
 
@@ -422,7 +435,7 @@ fn to_parry_quat(q: &UnitQuaternion<f64>) -> Rotation {
 /// A parry pose from a nalgebra rotation matrix and translation. The matrix goes through a
 /// nalgebra quaternion (robust, Shepperd-style extraction), so that a slightly non-orthonormal
 /// matrix from integration still gives a unit quaternion.
-fn pose_from_rot_pos(rot: &Matrix3<f64>, pos: &Vector3<f64>) -> Pose {
+pub(super) fn pose_from_rot_pos(rot: &Matrix3<f64>, pos: &Vector3<f64>) -> Pose {
     let rot = nalgebra::Rotation3::from_matrix_unchecked(*rot);
     let q = UnitQuaternion::from_rotation_matrix(&rot);
     Pose::from_parts(to_parry(pos), to_parry_quat(&q))

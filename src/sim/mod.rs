@@ -6,6 +6,7 @@
 //! [`Sensor::measure`], [`ForceProfile`].
 
 pub mod contact;
+pub mod obstacle;
 
 use crate::dynamics::{
     forward_dynamics, frame_jacobian, frame_velocity, kinetic_energy, potential_energy, Workspace,
@@ -14,6 +15,7 @@ use crate::model::Model;
 use crate::spatial::Force;
 use contact::{ContactReport, Environment, ToolShape};
 use nalgebra::{DMatrix, DVector, Vector3};
+use obstacle::Obstacles;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -74,8 +76,8 @@ pub struct StepReport {
     /// The contact at the end of the tick.
     pub contact: ContactReport,
     /// The plant's contact truth: the frame (URDF link) of the acting force, the world point it
-    /// acts at and the force (world, on the robot); `None` when no force acts. A force profile
-    /// on a link wins over the environment's contact at the tool when both act.
+    /// acts at and the force (world, on the robot); `None` when no force acts. Of several
+    /// (environment at the tool, profiles, obstacles on any link) the largest force.
     pub truth: Option<ContactTruth>,
 }
 
@@ -114,6 +116,7 @@ pub struct Simulator {
     frame: usize,
     profiles: Vec<ActiveProfile>,
     env: Option<(Environment, ToolShape)>,
+    obstacles: Option<Obstacles>,
     k: [DVector<f64>; 4],
     kq: [DVector<f64>; 4],
     qs: DVector<f64>,
@@ -152,6 +155,7 @@ impl Simulator {
             frame,
             profiles: Vec::new(),
             env,
+            obstacles: None,
             k: [z.clone(), z.clone(), z.clone(), z.clone()],
             kq: [z.clone(), z.clone(), z.clone(), z.clone()],
             qs: z.clone(),
@@ -203,6 +207,26 @@ impl Simulator {
         Ok(())
     }
 
+    /// Sets the obstacles that collide with every link (replacing any set before).
+    pub fn set_obstacles(&mut self, obstacles: Obstacles) {
+        self.obstacles = Some(obstacles);
+        let t = self.t;
+        self.external(t, true);
+    }
+
+    /// The obstacles' contacts at the end of the last tick (empty without obstacles).
+    pub fn obstacle_contacts(&self) -> &[obstacle::ObstacleContact] {
+        self.obstacles.as_ref().map_or(&[], |o| o.contacts())
+    }
+
+    /// The smallest distance between the links and the obstacles now (m, negative when they
+    /// overlap); `None` without obstacles.
+    pub fn obstacle_distance(&mut self) -> Option<f64> {
+        let obs = self.obstacles.as_mut()?;
+        crate::dynamics::forward_kinematics(&self.model, &mut self.ws, self.q.as_slice());
+        obs.distance(&self.ws)
+    }
+
     /// The true model.
     pub fn model(&self) -> &Model {
         &self.model
@@ -240,6 +264,16 @@ impl Simulator {
         if record {
             self.report.tau_ext.fill(0.0);
             self.report.truth = None;
+        }
+        if let Some(obs) = self.obstacles.as_mut() {
+            // body poses of this state are in `ws` (the frame Jacobian above)
+            obs.apply(
+                &self.model,
+                &mut self.ws,
+                q.as_slice(),
+                qd.as_slice(),
+                &mut self.f_ext,
+            );
         }
         let mut total = tool_force;
         let mut truth: Option<ContactTruth> = None;
@@ -301,6 +335,33 @@ impl Simulator {
             let f_body = rot.transpose() * tool_force;
             let w = Force::new(f_body, fr.placement.trans.cross(&f_body));
             self.f_ext[b] = Force::new(self.f_ext[b].lin + w.lin, self.f_ext[b].ang + w.ang);
+        }
+        if let (true, Some(obs)) = (record, self.obstacles.as_ref()) {
+            for c in obs.contacts() {
+                if truth.is_none_or(|tr| tr.force.norm() < c.force.norm()) {
+                    truth = Some(ContactTruth {
+                        frame: c.frame,
+                        point: c.point,
+                        force: c.force,
+                    });
+                }
+                // τ_ext = J_vᵀ f + J_ωᵀ (r × f) at the body's own frame
+                let pose = frame_jacobian(
+                    &self.model,
+                    &mut self.ws,
+                    q.as_slice(),
+                    c.body_frame,
+                    &mut self.jac_point,
+                );
+                let m = (c.point - pose.trans).cross(&c.force);
+                for k in 0..self.model.dof() {
+                    self.report.tau_ext[k] += (0..3)
+                        .map(|r| {
+                            self.jac_point[(r, k)] * c.force[r] + self.jac_point[(r + 3, k)] * m[r]
+                        })
+                        .sum::<f64>();
+                }
+            }
         }
         if record {
             let n = self.model.dof();
@@ -400,14 +461,16 @@ pub struct StepLimit {
 }
 
 /// The step the plant's stiff parts allow at `q`: joint friction (viscous `f_v` plus the smoothed
-/// Coulomb slope `f_c/ε`, a damping rate `λ_max(D^½ M⁻¹ D^½)`), and a penalty contact of
-/// stiffness `k` and damping `d` at `frame` (rates `√(k/m)` and `d/m`, `1/m = λ_max(J M⁻¹ Jᵀ)`
-/// the frame's lightest effective mass).
+/// Coulomb slope `f_c/ε`, a damping rate `λ_max(D^½ M⁻¹ D^½)`), a penalty contact of
+/// stiffness `k` and damping `d` at `frame`, and the stiffest of the `obstacles` at every link
+/// shape (rates `√(k/m)` and `d/m`, `1/m = λ_max(J M⁻¹ Jᵀ)` the lightest effective mass of the
+/// frame's origin, or of the centre of each link shape's bounding sphere).
 pub fn stable_step(
     model: &Model,
     q: &[f64],
     frame: usize,
     contact: Option<(f64, f64)>,
+    obstacles: Option<&Obstacles>,
 ) -> StepLimit {
     let n = model.dof();
     let mut ws = Workspace::new(model);
@@ -439,21 +502,41 @@ pub fn stable_step(
             best.max_step = 2.0 / rate;
         }
     }
-    if let Some((k, damping)) = contact {
-        let mut jac = DMatrix::zeros(6, n);
+    let mut jac = DMatrix::zeros(6, n);
+    // the lightest effective mass's inverse at `offset` (world axes) from `frame`'s origin
+    let mut inv_mass = |frame: usize, offset: &Vector3<f64>| {
         frame_jacobian(model, &mut ws, q, frame, &mut jac);
-        let jv = jac.rows(0, 3).into_owned();
-        let inv_mass = (&jv * &minv * jv.transpose()).symmetric_eigenvalues().max();
+        // J_p = J_v − [offset]× J_ω
+        let jv = DMatrix::from_fn(3, n, |r, c| {
+            let w = Vector3::new(jac[(3, c)], jac[(4, c)], jac[(5, c)]);
+            jac[(r, c)] + w.cross(offset)[r]
+        });
+        (&jv * &minv * jv.transpose()).symmetric_eigenvalues().max()
+    };
+    let consider = |k: f64, damping: f64, inv_mass: f64, best: &mut StepLimit| {
         for (rate, cause) in [
             ((k * inv_mass).sqrt() / 2.0, "contact stiffness"),
             (damping * inv_mass / 2.0, "contact damping"),
         ] {
             if rate > 0.0 && 1.0 / rate < best.max_step {
-                best = StepLimit {
+                *best = StepLimit {
                     max_step: 1.0 / rate,
                     cause,
                 };
             }
+        }
+    };
+    if let Some((k, damping)) = contact {
+        let im = inv_mass(frame, &Vector3::zeros());
+        consider(k, damping, im, &mut best);
+    }
+    if let Some((obs, (k, damping))) = obstacles.and_then(|o| o.stiffest().map(|s| (o, s))) {
+        let mut fk = Workspace::new(model);
+        crate::dynamics::forward_kinematics(model, &mut fk, q);
+        for (body, body_frame, centre) in obs.probe_points() {
+            let offset = fk.world_from_body(body).rot * centre;
+            let im = inv_mass(body_frame, &offset);
+            consider(k, damping, im, &mut best);
         }
     }
     best

@@ -1,0 +1,209 @@
+//! Collision handling inside a simulation: the estimator's collision pipeline
+//! ([`crate::contact::ContactPipeline`], the one `estimate --contacts` runs) on every tick, the
+//! controller's [`Reaction`] on its flag, and the `collision` block of `summary.json`.
+//!
+//! The pipeline and the reaction see the measured joints and the estimator's `τ̂_ext` only; the
+//! truth (the plant's contact) enters only the summary's metrics, after the run.
+
+use super::run::Trace;
+use super::{Scenario, ScenarioError};
+use crate::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+use crate::contact::thresholds::Thresholds;
+use crate::contact::{ContactConfig, ContactPipeline};
+use crate::control::reaction::{ContactEstimateInput, Reaction, ReactionKind};
+use crate::model::Model;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+/// The reaction on a detected collision (`[reaction]` of a scenario file).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReactionSpec {
+    /// `none` (the baseline), `stop`, `retract` or `comply`.
+    #[serde(default)]
+    pub kind: ReactionKind,
+    /// The collision level that triggers it: 1 (contact level crossed) or 2 (collision level).
+    #[serde(default = "default_trigger")]
+    pub trigger: u8,
+    /// Retract: distance to back off (m).
+    #[serde(default = "default_distance")]
+    pub distance: f64,
+    /// Retract: duration of the back-off (s).
+    #[serde(default = "default_duration")]
+    pub duration: f64,
+    /// Thresholds file (`sensorless calibrate --out`), relative to the scenario file; absent:
+    /// learnt from the first second of motion, as `estimate --contacts` does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thresholds: Option<String>,
+}
+
+fn default_trigger() -> u8 {
+    1
+}
+
+fn default_distance() -> f64 {
+    0.05
+}
+
+fn default_duration() -> f64 {
+    0.3
+}
+
+impl ReactionSpec {
+    /// Range checks: the offending key and why.
+    pub(super) fn check(&self) -> Result<(), (&'static str, String)> {
+        if !(self.trigger == 1 || self.trigger == 2) {
+            return Err((
+                "trigger",
+                format!("{} must be 1 (contact) or 2 (collision)", self.trigger),
+            ));
+        }
+        if !(self.distance.is_finite() && self.distance >= 0.0 && self.distance <= 1.0) {
+            return Err(("distance", format!("{} must be in [0, 1] m", self.distance)));
+        }
+        if !(self.duration.is_finite() && self.duration >= 0.0) {
+            return Err((
+                "duration",
+                format!("{} must be finite and >= 0 s", self.duration),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The pipeline and the reaction of one run.
+pub(super) struct CollisionHandling {
+    pipeline: ContactPipeline,
+    reaction: Reaction,
+    trigger: u8,
+}
+
+impl CollisionHandling {
+    /// Set up when the scenario has obstacles or a `[reaction]`; `None` otherwise.
+    ///
+    /// # Errors
+    /// Collision geometry that cannot be loaded, an unreadable thresholds file.
+    pub(super) fn new(sc: &Scenario, nominal: &Model) -> Result<Option<Self>, ScenarioError> {
+        if sc.obstacles.is_empty() && sc.reaction.is_none() {
+            return Ok(None);
+        }
+        let bad = |field: &str, reason: String| ScenarioError::Invalid {
+            path: sc.name.clone(),
+            field: field.into(),
+            reason,
+        };
+        let geo = crate::geometry::RobotGeometry::build(nominal, &Default::default())
+            .map_err(|e| bad("robot.urdf", e.to_string()))?;
+        let surfaces = robot_surfaces(nominal, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+        let spec = sc.reaction.clone().unwrap_or(ReactionSpec {
+            kind: ReactionKind::None,
+            trigger: default_trigger(),
+            distance: default_distance(),
+            duration: default_duration(),
+            thresholds: None,
+        });
+        let thresholds = match &spec.thresholds {
+            None => None,
+            Some(p) => {
+                let path = sc.base_dir.join(p);
+                Some(
+                    Thresholds::read(&path.display().to_string(), &nominal.coord_names())
+                        .map_err(|e| bad("reaction.thresholds", e.to_string()))?,
+                )
+            }
+        };
+        Ok(Some(CollisionHandling {
+            pipeline: ContactPipeline::new(nominal, surfaces, thresholds, ContactConfig::default()),
+            reaction: Reaction::new(nominal, spec.kind, spec.distance, spec.duration),
+            trigger: spec.trigger,
+        }))
+    }
+
+    /// One tick after the estimator's: the pipeline on the measured joints and `τ̂_ext`, and
+    /// the reaction's trigger. Returns the collision level and the isolated body.
+    pub(super) fn step(
+        &mut self,
+        nominal: &Model,
+        t: f64,
+        q: &[f64],
+        dq: &[f64],
+        tau_ext: &[f64],
+    ) -> (u8, Option<usize>) {
+        let est = self.pipeline.step(t, q, dq, tau_ext);
+        let (level, body) = (est.collision, est.body);
+        if level >= self.trigger && self.reaction.started().is_none() {
+            let input = body.map(|b| ContactEstimateInput {
+                body: b,
+                point: (est.candidates > 0).then(|| Vector3::from(est.point)),
+                force: Vector3::from(est.force),
+            });
+            self.reaction.trigger(nominal, t, q, input, tau_ext);
+        }
+        (level, body)
+    }
+
+    /// The reaction.
+    pub(super) fn reaction(&mut self) -> &mut Reaction {
+        &mut self.reaction
+    }
+}
+
+/// The `collision` block of `summary.json` (see README): `None` without obstacles.
+pub fn summary(tr: &Trace) -> Option<Value> {
+    if tr.collision.is_empty() || !tr.has_obstacles {
+        return None;
+    }
+    let force = |k: usize| {
+        tr.contact_true
+            .get(k)
+            .copied()
+            .flatten()
+            .map_or(0.0, |c| Vector3::from(c.force).norm())
+    };
+    let n = tr.t.len();
+    let onset = (0..n).find(|&k| force(k) >= 5.0);
+    let detection = onset.and_then(|k0| (k0..n).find(|&k| tr.collision[k] >= 1));
+    let (peak_k, peak) =
+        (0..n)
+            .map(|k| (k, force(k)))
+            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    let true_link = onset
+        .or((peak > 0.0).then_some(peak_k))
+        .and_then(|k| tr.contact_true[k])
+        .map(|c| tr.frame_names[c.frame].clone());
+    // the isolated link: the most frequent over the flagged samples from detection on
+    let mut counts = vec![0usize; tr.body_names.len()];
+    if let Some(k0) = detection {
+        for k in k0..n {
+            if let (true, Some(b)) = (tr.collision[k] >= 1, tr.contact_body[k]) {
+                counts[b] += 1;
+            }
+        }
+    }
+    let isolated = counts
+        .iter()
+        .enumerate()
+        .max_by_key(|(_, c)| **c)
+        .filter(|(_, c)| **c > 0)
+        .map(|(b, _)| tr.body_names[b].clone());
+    let impulse = detection.map(|k0| (k0 + 1..n).map(|k| force(k) * tr.dt).sum::<f64>());
+    let t_at = |k: Option<usize>| k.map_or(Value::Null, |k| json!(tr.t[k]));
+    Some(json!({
+        "true_link": true_link,
+        "contact_time_s": t_at(onset),
+        "detection_time_s": t_at(detection),
+        "detection_delay_s": match (onset, detection) {
+            (Some(a), Some(b)) => json!(tr.t[b] - tr.t[a]),
+            _ => Value::Null,
+        },
+        "first_flag_s": t_at((0..n).find(|&k| tr.collision[k] >= 1)),
+        "isolated_link": isolated,
+        "peak_force_n": peak,
+        "peak_force_time_s": if peak > 0.0 { json!(tr.t[peak_k]) } else { Value::Null },
+        "reaction": tr.reaction_kind,
+        "reaction_start_s": tr.reaction_start_s,
+        "impulse_after_detection_ns": impulse,
+        "final_distance_m": tr.final_obstacle_distance,
+    }))
+}

@@ -1,0 +1,165 @@
+//! `examples/panda_collision.toml` through the binary: the Panda moves link 6 into a box at
+//! about 0.3 m/s and reacts to what its own estimator detects. With `stop` the peak true
+//! contact force is at most half of the run without reaction (`--set reaction.kind=none`), and
+//! `retract` and `comply` lower it too; the plant's truth puts the contact on link 6, and
+//! `estimate --contacts` on the run's own log isolates link 6.
+
+use crate::common_sim::*;
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+fn simulate(out: &Path, kind: &str) -> Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .arg("simulate")
+        .arg(repo("examples/panda_collision.toml"))
+        .arg("--out")
+        .arg(out)
+        .arg("--set")
+        .arg(format!("reaction.kind={kind}"))
+        .output()
+        .expect("run sensorless simulate");
+    assert!(
+        o.status.success(),
+        "simulate ({kind}) failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let s: Value = serde_json::from_str(&text).expect("summary is JSON");
+    s["collision"].clone()
+}
+
+/// Rows of a CSV as maps from its header.
+fn csv_rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).expect("read CSV");
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(str::to_string)
+        .collect::<Vec<_>>();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+}
+
+#[test]
+fn reactions_lower_the_peak_force_and_the_contact_is_isolated_on_link_6() {
+    let dir = temp_dir("collision");
+    let mut peak = std::collections::BTreeMap::new();
+    for kind in ["none", "stop", "retract", "comply"] {
+        let c = simulate(&dir.join(kind), kind);
+        let f = c["peak_force_n"].as_f64().expect("peak_force_n");
+        assert_eq!(c["true_link"], "panda_link6", "{kind}: {c}");
+        assert_eq!(c["reaction"], kind, "{kind}: {c}");
+        let delay = c["detection_delay_s"].as_f64().expect("detected");
+        assert!((0.0..=0.025).contains(&delay), "{kind}: delay {delay} s");
+        assert_eq!(c["isolated_link"], "panda_link6", "{kind}: {c}");
+        if kind == "none" {
+            assert!(c["reaction_start_s"].is_null());
+        } else {
+            let start = c["reaction_start_s"].as_f64().expect("reaction started");
+            let detect = c["detection_time_s"].as_f64().unwrap();
+            assert!(start >= c["first_flag_s"].as_f64().unwrap() && start <= detect + 1e-9);
+        }
+        peak.insert(kind, (f, c));
+    }
+    let none = peak["none"].0;
+    eprintln!(
+        "peak contact force: none {none:.1} N, stop {:.1} N, retract {:.1} N, comply {:.1} N",
+        peak["stop"].0, peak["retract"].0, peak["comply"].0
+    );
+    assert!(
+        peak["stop"].0 <= 0.5 * none,
+        "stop {:?} vs none {none}",
+        peak["stop"]
+    );
+    assert!(
+        peak["retract"].0 < none,
+        "retract {:?} vs none {none}",
+        peak["retract"]
+    );
+    assert!(
+        peak["comply"].0 < none,
+        "comply {:?} vs none {none}",
+        peak["comply"]
+    );
+    // stop holds the arm at the box; retract ends ≈ its 5 cm away from it
+    let d = |k: &str| {
+        peak[k].1["final_distance_m"]
+            .as_f64()
+            .expect("final distance")
+    };
+    assert!(d("stop").abs() < 0.005, "stop ends at {} m", d("stop"));
+    assert!(d("retract") > 0.03, "retract ends at {} m", d("retract"));
+
+    // the truth columns of the run without reaction: link 6, the force pushing out of the box
+    let run = dir.join("none");
+    let (h, rows) = csv_rows(&run.join("timeseries.csv"));
+    let (il, ifx) = (col(&h, "contact_true_link"), col(&h, "contact_true_fx"));
+    let touched: Vec<&Vec<String>> = rows.iter().filter(|r| !r[il].is_empty()).collect();
+    assert!(touched.len() > 100, "{} rows in contact", touched.len());
+    assert!(touched.iter().all(|r| r[il] == "panda_link6"));
+    let fx: Vec<f64> = touched.iter().map(|r| r[ifx].parse().unwrap()).collect();
+    assert!(
+        fx.iter().all(|f| *f <= 0.0),
+        "the box's −x face pushes along −x"
+    );
+
+    // `estimate --contacts` on the run's own log isolates link 6 once the force is established
+    let est = run.join("contacts.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(["estimate", "--urdf"])
+        .arg(repo("robots/panda/panda.urdf"))
+        .args(["--lock", "panda_finger_joint1=0.02", "--contacts", "--log"])
+        .arg(run.join("log.csv"))
+        .arg("--config")
+        .arg(run.join("estimator.toml"))
+        .arg("--out")
+        .arg(&est)
+        .output()
+        .expect("run sensorless estimate");
+    assert!(
+        o.status.success(),
+        "estimate failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let (eh, erows) = csv_rows(&est);
+    let (ic, ilink) = (col(&eh, "collision"), col(&eh, "contact_link"));
+    let (ify, ifz) = (col(&h, "contact_true_fy"), col(&h, "contact_true_fz"));
+    let t_detect = peak["none"].1["detection_time_s"].as_f64().unwrap();
+    // the samples from 20 ms after detection on where the true force is at least 5 N
+    let mut judged = 0;
+    let mut right = 0;
+    for (e, tr) in erows.iter().zip(&rows) {
+        assert_eq!(e[0], tr[0], "the same time grid");
+        let force: f64 = if tr[il].is_empty() {
+            0.0
+        } else {
+            [ifx, ify, ifz]
+                .iter()
+                .map(|&i| tr[i].parse::<f64>().unwrap().powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        if e[0].parse::<f64>().unwrap() >= t_detect + 0.02 && force >= 5.0 {
+            judged += 1;
+            assert_ne!(e[ic], "0", "contact missed at t = {}", e[0]);
+            right += usize::from(e[ilink] == "panda_link6");
+        }
+    }
+    assert!(judged > 100, "{judged} samples in contact");
+    let rate = right as f64 / judged as f64;
+    eprintln!("estimate --contacts: contact_link = panda_link6 on {right}/{judged} samples in contact from 20 ms after detection");
+    assert!(rate >= 0.95, "isolation right on {rate:.3} of the samples");
+    let _ = std::fs::remove_dir_all(&dir);
+}
