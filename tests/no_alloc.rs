@@ -377,7 +377,12 @@ fn simulator_advance_allocates_nothing() {
 #[test]
 fn simulator_with_obstacles_allocates_nothing_on_the_panda() {
     use sensorless::sim::obstacle::{ObstacleKind, ObstacleSpec, Obstacles};
-    let model = panda(true);
+    // the Panda with its STL collision meshes (the fixture has none)
+    let opts = BuildOptions {
+        locks: vec![("panda_finger_joint1".to_string(), 0.02)],
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &opts).unwrap();
     let n = model.dof();
     let q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
     let frame = model.default_frame();
@@ -400,14 +405,15 @@ fn simulator_with_obstacles_allocates_nothing_on_the_panda() {
     let mut tau = vec![0.0; n];
     gravity_torques(&model, &mut ws, &q0, &mut tau);
     tau[1] += 20.0; // the shoulder pushes link 6 into the box
-    for _ in 0..20 {
+                    // EPA's polytope buffers grow (geometrically) to the largest polytope met, then stay
+    for _ in 0..200 {
         sim.advance(&tau, 1e-3);
     }
     assert!(
         !sim.obstacle_contacts().is_empty(),
         "link 6 should press the box"
     );
-    for k in 0..20 {
+    for k in 0..100 {
         assert_no_alloc(
             &format!("Simulator::advance against an obstacle (tick {k})"),
             || {
@@ -415,6 +421,7 @@ fn simulator_with_obstacles_allocates_nothing_on_the_panda() {
             },
         );
     }
+    assert!(!sim.obstacle_contacts().is_empty(), "still pressing");
 }
 
 /// `ContactPipeline::step` in contact (detect, isolate, locate on the Panda's collision meshes),
