@@ -44,6 +44,8 @@ pub struct PushScore {
     pub false_positives: usize,
     /// Median candidate count.
     pub candidates: u32,
+    /// Median wall time of one pipeline tick while in contact (µs).
+    pub step_us: f64,
 }
 
 /// Loads a robot with its collision geometry and surface samples.
@@ -149,14 +151,19 @@ pub fn score(
     let mut ferr2 = 0.0;
     let (mut ferr2_settled, mut n_settled) = (0.0, 0usize);
     let mut cands = Vec::new();
+    let mut step_ns = Vec::new();
     for (k, s) in log.samples.iter().enumerate() {
         let e = est
             .step(s.t, s.q.as_slice(), Some(s.dq.as_slice()), s.tau.as_slice())
             .unwrap();
         let tau = e.tau_ext.as_slice().to_vec();
+        let t0 = std::time::Instant::now();
         let c = pipe
             .step(s.t, s.q.as_slice(), s.dq.as_slice(), &tau)
             .clone();
+        if c.collision > 0 {
+            step_ns.push(t0.elapsed().as_nanos() as f64);
+        }
         let f = Vector3::from(log.force[k]);
         let on = f.norm() > 0.0;
         if f.norm() >= 5.0 && t_cross.is_none() {
@@ -195,7 +202,14 @@ pub fn score(
     sc.force_rel_rms_settled = (ferr2_settled / n_settled.max(1) as f64).sqrt();
     cands.sort();
     sc.candidates = cands.get(cands.len() / 2).copied().unwrap_or(0);
+    sc.step_us = median(&mut step_ns) * 1e-3;
     sc
+}
+
+/// Median of `v` (NaN when empty); sorts `v`.
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// The Panda at a pose away from singularities, its fingers locked.
@@ -275,4 +289,69 @@ fn primitive_arm_pushes_are_isolated_and_located() {
             ("flange", 3, 0.02, false),
         ],
     );
+}
+
+/// The particle filter against the warm-started descent on the same pushes: four points per
+/// link on Panda links 3–7, 20 N, clean q̇ and q̇ noise 2e-3 rad/s; prints per link and filter
+/// the median detection delay, the isolation, the median point error, the median settled force
+/// RMS, the median candidate count and the median µs per tick in contact. Long (40 simulated
+/// pushes): `cargo test --release --test integration contact_pipeline::filters -- --ignored
+/// --nocapture`.
+#[test]
+#[ignore = "long measurement, see the README's collision section"]
+fn filters_compared_on_the_same_pushes() {
+    let (model, geo, surfaces, q0) = panda();
+    let links = [
+        "panda_link3",
+        "panda_link4",
+        "panda_link5",
+        "panda_link6",
+        "panda_link7",
+    ];
+    let filters = [FilterKind::Particle, FilterKind::Descent];
+    eprintln!("| q̇ noise | link | filter | delay (median) | isolation (min) | point error (median) | force RMS settled (median) | candidates | µs/tick |");
+    eprintln!("|---|---|---|---|---|---|---|---|---|");
+    for noise in [0.0, 2e-3] {
+        let mut all: Vec<Vec<PushScore>> = vec![Vec::new(); filters.len()];
+        for link in links {
+            let mut per: Vec<Vec<PushScore>> = vec![Vec::new(); filters.len()];
+            for pick in 0..4u64 {
+                let push = push_at(&model, &geo, &q0, link, 100 + pick, 20.0);
+                let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
+                for (i, f) in filters.iter().enumerate() {
+                    let sc = score(&model, &surfaces, &log, &push, *f);
+                    assert_eq!(sc.false_positives, 0, "{sc:?}");
+                    per[i].push(sc);
+                }
+            }
+            for (i, f) in filters.iter().enumerate() {
+                eprintln!("| {noise:.0e} | {link} | {f:?} | {} |", summary(&per[i]));
+                all[i].append(&mut per[i]);
+            }
+        }
+        for (i, f) in filters.iter().enumerate() {
+            eprintln!("| {noise:.0e} | all | {f:?} | {} |", summary(&all[i]));
+        }
+    }
+}
+
+/// One table row's cells for `scores`: medians over the pushes (isolation: the worst).
+fn summary(scores: &[PushScore]) -> String {
+    let col = |f: &dyn Fn(&PushScore) -> f64| {
+        let mut v: Vec<f64> = scores.iter().map(f).collect();
+        median(&mut v)
+    };
+    let worst_isolation = scores
+        .iter()
+        .map(|s| s.isolation)
+        .fold(f64::INFINITY, f64::min);
+    format!(
+        "{:.1} ms | {:.1} % | {:.1} mm | {:.1} % | {} | {:.1}",
+        col(&|s| s.delay_s.map_or(f64::NAN, |d| d * 1e3)),
+        worst_isolation * 100.0,
+        col(&|s| s.median_error_m * 1e3),
+        col(&|s| s.force_rel_rms_settled * 100.0),
+        col(&|s| s.candidates as f64),
+        col(&|s| s.step_us),
+    )
 }

@@ -51,6 +51,14 @@ pub fn point_force_torques(
 /// freedom, the surface coordinates).
 pub const CHILD_PENALTY: f64 = 9.2;
 
+/// Relative error of the residual in contact (fraction of `‖τ̂_ext‖`, on every joint): the
+/// estimator's lag and model error act on the accelerations the contact itself causes, so the
+/// joints downstream of a contact carry a residual that grows with the contact's torque, not
+/// only the free-motion noise the thresholds measured. Without this term a clean log (a
+/// simulator's, free-motion noise near zero) makes the isolation test reject the true link for
+/// a residual of 0.1 % of the contact's.
+pub const RELATIVE_RESIDUAL_ERROR: f64 = 2e-4;
+
 /// Contact level over the largest residual of the window for the default thresholds (learnt
 /// from one second of motion, which rarely shows the fastest motion of the log).
 pub const DEFAULT_MARGIN: f64 = 3.0;
@@ -327,6 +335,7 @@ impl ContactPipeline {
         let th = self.thresholds.as_ref().expect("thresholds");
         let mut level = 0u8;
         let mut below = true;
+        let floor2 = RELATIVE_RESIDUAL_ERROR.powi(2) * tau_ext.iter().map(|v| v * v).sum::<f64>();
         for j in 0..n {
             let jt = &th.joint[j];
             let r = tau_ext[j].abs();
@@ -339,7 +348,7 @@ impl ContactPipeline {
             }
             // σ of the residual: the mean absolute value of a Gaussian is 0.80 σ
             let s = 1.2533 * jt.scale.at(dq[j], self.accel.ddq[j]);
-            self.inv_var[j] = 1.0 / (s * s);
+            self.inv_var[j] = 1.0 / (s * s + floor2);
         }
         if below {
             self.below_for += dt;
