@@ -21,7 +21,6 @@ use crate::observer::align::ChannelDelay;
 use crate::observer::identify::FitFile;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
 use clap::{Args, ValueEnum};
-use std::fmt::Write as _;
 use std::io::{BufWriter, Read, Write};
 use std::path::Path;
 
@@ -581,22 +580,20 @@ fn run_loop<R: Read>(
                     )))
                 })?;
             line.clear();
-            let _ = write!(line, "{}", RoundTrip(e.t));
+            RoundTrip(e.t).push_to(&mut line);
             let nw = if wrench { 6 } else { 3 };
-            for v in &e.wrench[..nw] {
-                let _ = write!(line, ",{}", RoundTrip(*v));
+            for v in e.wrench[..nw]
+                .iter()
+                .chain(e.tau_ext.iter())
+                .chain(e.theta.iter())
+                .chain([&e.sigma_min])
+            {
+                line.push(',');
+                RoundTrip(*v).push_to(&mut line);
             }
-            for v in e.tau_ext.iter().chain(e.theta.iter()) {
-                let _ = write!(line, ",{}", RoundTrip(*v));
-            }
-            let _ = write!(
-                line,
-                ",{},{},{},{}",
-                RoundTrip(e.sigma_min),
-                u8::from(e.contact),
-                u8::from(e.learning),
-                RoundTrip(e.cutoff_hz)
-            );
+            line.push_str(if e.contact { ",1," } else { ",0," });
+            line.push_str(if e.learning { "1," } else { "0," });
+            RoundTrip(e.cutoff_hz).push_to(&mut line);
             if let Some(c) = contacts.as_deref_mut() {
                 c.row(
                     &mut line,

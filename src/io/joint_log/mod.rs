@@ -307,8 +307,16 @@ impl Place<'_> {
 
     /// Field `i` as a finite number.
     fn number(&self, i: usize) -> Result<f64, LogError> {
-        let text = self.record[i].trim();
-        match text.parse::<f64>() {
+        let raw = &self.record[i];
+        // `trim` (Unicode whitespace) only where an end is not a visible ASCII character: the
+        // same text, without the scan for the usual field
+        let bare = |b: Option<&u8>| b.is_some_and(u8::is_ascii_graphic);
+        let text = if bare(raw.as_bytes().first()) && bare(raw.as_bytes().last()) {
+            raw
+        } else {
+            raw.trim()
+        };
+        match parse_f64(text) {
             Ok(v) if v.is_finite() => Ok(v),
             Ok(_) => Err(LogError::NonFinite {
                 file: self.file.to_string(),
@@ -328,9 +336,18 @@ impl Place<'_> {
     }
 }
 
+/// A field's number: what `text.parse::<f64>()` gives (both correctly rounded, the same syntax:
+/// the tests compare them), by the `fast-float2` crate (Lemire's algorithm) in about half the
+/// instructions per field (callgrind, `estimate`).
+#[inline]
+fn parse_f64(text: &str) -> Result<f64, ()> {
+    fast_float2::parse::<f64, _>(text).map_err(|_| ())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
     use std::cell::RefCell;
     use std::collections::VecDeque;
     use std::rc::Rc;
@@ -402,6 +419,84 @@ mod tests {
         assert_eq!(RoundTrip(1e-300).to_string(), "1e-300");
         assert_eq!(RoundTrip(0.25).to_string(), "0.25");
         assert_eq!(RoundTrip(-0.0).to_string(), "-0");
+    }
+
+    /// `parse_f64` accepts and refuses what std's `parse` does, with the same bits: on the
+    /// syntax's corners and on the text of random bit patterns, long and truncated mantissas.
+    #[test]
+    fn numbers_parse_as_std_parses_them() {
+        let same = |t: &str| {
+            let std = t.parse::<f64>().map_err(|_| ());
+            let ours = parse_f64(t);
+            assert_eq!(
+                ours.map(f64::to_bits).map_err(|_| ()),
+                std.map(f64::to_bits),
+                "'{t}'"
+            );
+        };
+        for t in [
+            "0",
+            "-0",
+            "+0",
+            "1",
+            "+1.5",
+            "-.5",
+            ".5",
+            "5.",
+            "1e5",
+            "1E5",
+            "1e+5",
+            "1e-5",
+            "1e",
+            "1e+",
+            "e5",
+            ".",
+            "-",
+            "+",
+            "",
+            " 1",
+            "1 ",
+            "1,5",
+            "0x10",
+            "1_0",
+            "inf",
+            "-inf",
+            "+inf",
+            "Infinity",
+            "INF",
+            "nan",
+            "NaN",
+            "-nan",
+            "infinit",
+            "1e400",
+            "1e-400",
+            "2.4703282292062328e-324",
+            "2.4703282292062327e-324",
+            "00012",
+            "1.2.3",
+            "--1",
+            "1e5.5",
+            "1d5",
+            "١",
+        ] {
+            same(t);
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        for _ in 0..30_000 {
+            let x = f64::from_bits(rng.random::<u64>());
+            for t in [
+                format!("{x}"),
+                format!("{x:e}"),
+                format!("{x:.3e}"),
+                format!("{x:.20}"),
+            ] {
+                same(&t);
+            }
+            let y = rng.random_range(-10.0..10.0) * 10f64.powi(rng.random_range(-8..8));
+            for t in [format!("{y}"), format!("{y:.25}"), format!("{y:.4}")] {
+                same(&t);
+            }
+        }
     }
 
     #[test]
