@@ -14,7 +14,7 @@ use std::io::Write;
 /// 2018): the same shortest, closest digits as std's Grisu/Dragon, at a fraction of the
 /// instructions per value (callgrind, `estimate`). ryu switches to exponent notation at exactly
 /// the same magnitudes; its `.0` after an integral value (`3.0`, `-0.0`) is dropped, and the
-/// rare values where the two could break a tie differently are written by std ([`may_tie`]).
+/// rare values where the two could break a tie differently are written by std (`may_tie`).
 /// The tests of this module compare the text with std's on edges and random bits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoundTrip(pub f64);
