@@ -14,6 +14,7 @@ mod cli_collision;
 mod cli_columns;
 mod cli_contacts;
 mod cli_estimate;
+mod cli_estimate_many;
 mod cli_geometry;
 mod cli_identify;
 mod cli_model;
