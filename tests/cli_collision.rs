@@ -163,3 +163,101 @@ fn reactions_lower_the_peak_force_and_the_contact_is_isolated_on_link_6() {
     assert!(rate >= 0.95, "isolation right on {rate:.3} of the samples");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `examples/panda_collision.toml` with its obstacle replaced by `obstacle` (TOML lines), the
+/// URDF path made absolute, written into `dir`.
+fn scenario_with_obstacle(dir: &Path, obstacle: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo("examples/panda_collision.toml")).unwrap();
+    let start = text.find("\n[[obstacles]]").expect("an obstacle table");
+    let end = text.find("\n[reaction]").expect("a reaction table");
+    let text = format!(
+        "{}\n[[obstacles]]\n{obstacle}\n{}",
+        &text[..start],
+        &text[end..]
+    )
+    .replace(
+        "../robots/panda/panda.urdf",
+        &repo("robots/panda/panda.urdf"),
+    );
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn simulate_file(path: &Path, out: &Path, sets: &[&str]) -> std::process::Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sensorless"));
+    c.arg("simulate").arg(path).arg("--out").arg(out);
+    for s in sets {
+        c.args(["--set", s]);
+    }
+    c.output().expect("run sensorless simulate")
+}
+
+#[test]
+fn bad_obstacles_and_reactions_are_refused_naming_the_key() {
+    let dir = temp_dir("collision-bad");
+    for (obstacle, key) in [
+        ("kind = \"sphere\"\nposition = [0.5, 0.0, 0.8]", "obstacles[0].radius"),
+        (
+            "kind = \"box\"\nposition = [0.5, 0.0, 0.8]\nsize = [0.2, -0.1, 0.2]",
+            "obstacles[0].size",
+        ),
+        (
+            "kind = \"capsule\"\nposition = [0.5, 0.0, 0.8]\nradius = 0.05\nlength = 0.2\nstiffness = -5.0",
+            "obstacles[0].stiffness",
+        ),
+        (
+            "kind = \"half_space\"\nposition = [0.0, 0.0, 0.0]\nradius = 0.1",
+            "obstacles[0].radius",
+        ),
+        ("kind = \"cone\"\nposition = [0.0, 0.0, 0.0]", "kind"),
+    ] {
+        let path = scenario_with_obstacle(&dir, obstacle);
+        let o = simulate_file(&path, &dir.join("out"), &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{obstacle}: {err}");
+        assert!(
+            err.contains(key) && err.contains("scenario.toml"),
+            "{obstacle}: the message should name the file and {key}: {err}"
+        );
+    }
+    let good = "kind = \"box\"\nposition = [0.465, 0.0, 0.80]\nsize = [0.2, 0.3, 0.2]";
+    let path = scenario_with_obstacle(&dir, good);
+    for (set, key) in [
+        ("reaction.trigger=3", "reaction.trigger"),
+        ("reaction.distance=-0.1", "reaction.distance"),
+        ("reaction.kind=flee", "kind"),
+    ] {
+        let o = simulate_file(&path, &dir.join("out"), &[set]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
+        assert!(err.contains(key), "{set}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_stiff_obstacle_refines_the_rk4_step_and_says_so() {
+    let dir = temp_dir("collision-stiff");
+    let stiff =
+        "kind = \"box\"\nposition = [0.465, 0.0, 0.80]\nsize = [0.2, 0.3, 0.2]\nstiffness = 1e7";
+    let path = scenario_with_obstacle(&dir, stiff);
+    let coarse = ["sim.duration=0.02", "sim.sim_dt=0.001"];
+    let o = simulate_file(&path, &dir.join("out"), &coarse);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("too coarse for the plant's contact stiffness"),
+        "the RK4 step is checked against the obstacle: {err}"
+    );
+    // the default 1e4 N/m needs no refinement at that step
+    let soft = "kind = \"box\"\nposition = [0.465, 0.0, 0.80]\nsize = [0.2, 0.3, 0.2]";
+    let path = scenario_with_obstacle(&dir, soft);
+    let o = simulate_file(&path, &dir.join("out"), &coarse);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && !err.contains("contact stiffness"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

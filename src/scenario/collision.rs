@@ -93,7 +93,11 @@ impl CollisionHandling {
             field: field.into(),
             reason,
         };
-        let geo = crate::geometry::RobotGeometry::build(nominal, &Default::default())
+        let opts = crate::geometry::GeometryOptions {
+            packages: crate::geometry::PackagePaths::from_env(Vec::new()),
+            ..Default::default()
+        };
+        let geo = crate::geometry::RobotGeometry::build(nominal, &opts)
             .map_err(|e| bad("robot.urdf", e.to_string()))?;
         let surfaces = robot_surfaces(nominal, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
         let spec = sc.reaction.clone().unwrap_or(ReactionSpec {

@@ -298,8 +298,12 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         None
     } else {
         Some(
-            Obstacles::new(&truth, &sc.obstacles, Default::default())
-                .map_err(|e| invalid(sc, "obstacles", e.to_string()))?,
+            Obstacles::new(
+                &truth,
+                &sc.obstacles,
+                crate::geometry::PackagePaths::from_env(Vec::new()),
+            )
+            .map_err(|e| invalid(sc, "obstacles", e.to_string()))?,
         )
     };
     let sim_dt = integration_step(sc, &truth, &q0, frame, obstacles.as_ref(), &mut warnings)?;
@@ -628,18 +632,20 @@ fn integration_step(
     }
     let steps = sc.sim.duration / h;
     if steps > MAX_RK4_STEPS {
-        let field = if limit.max_step < sc.sim.sim_dt {
-            match limit.cause {
-                "contact stiffness" => "contact.stiffness",
-                "contact damping" => "contact.damping",
-                _ => "sim.sim_dt",
-            }
+        // the wall's or, without one, the obstacles'
+        let table = if sc.contact.is_some() {
+            "contact"
         } else {
-            "sim.sim_dt"
+            "obstacles"
+        };
+        let field = match (limit.max_step < sc.sim.sim_dt, limit.cause) {
+            (true, "contact stiffness") => format!("{table}.stiffness"),
+            (true, "contact damping") => format!("{table}.damping"),
+            _ => "sim.sim_dt".to_string(),
         };
         return Err(invalid(
             sc,
-            field,
+            &field,
             format!(
                 "{:.2e} RK4 steps ({} s at {h:.3e} s, set by the {}) exceed the limit of {MAX_RK4_STEPS:.0e}: shorten sim.duration, coarsen sim.sim_dt, or soften the {}",
                 steps, sc.sim.duration, if h < sc.sim.sim_dt { limit.cause } else { "sim.sim_dt" }, limit.cause
