@@ -38,6 +38,7 @@
 //! - [`observer`]: disturbance observer, observer estimator, force estimator, momentum observer.
 //! - [`control`], [`sim`], [`scenario`]: controllers, the simulated plant with parry contact, and
 //!   the scenario files that reproduce the paper's figures.
+//! - [`excite`]: excitation design — Fourier-series trajectories optimised for identification.
 //! - [`io`]: the joint-log format.
 //! - [`check`]: the model's identities (regressor, mass matrix, ABA, Jacobians) checked on any
 //!   URDF, for `sensorless check`.
@@ -55,6 +56,7 @@ pub mod contact;
 pub mod control;
 pub mod dynamics;
 pub mod error;
+pub mod excite;
 pub mod geometry;
 pub mod io;
 pub mod model;

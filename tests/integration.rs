@@ -15,6 +15,7 @@ mod cli_columns;
 mod cli_contacts;
 mod cli_estimate;
 mod cli_estimate_many;
+mod cli_excite;
 mod cli_geometry;
 mod cli_identify;
 mod cli_model;

@@ -20,6 +20,7 @@ mod check;
 mod contacts;
 mod estimate;
 mod eval;
+mod excite;
 mod identify;
 mod inspect;
 mod log_checks;
@@ -88,6 +89,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Fit masses, friction or base parameters to a contact-free window of a joint log.
     Identify(identify::IdentifyArgs),
+    /// Design an exciting trajectory for identification (Fourier series, 1 kHz CSV).
+    Excite(excite::ExciteArgs),
     /// Run a scenario (the paper's Figs. 6-9 by default) and write logs, summary and plots.
     Simulate(simulate::SimulateArgs),
     /// Time the hot paths (median ns per call).
@@ -291,6 +294,7 @@ pub fn main() -> ExitCode {
         Command::Eval(a) => eval::run(&a),
         Command::Estimate(a) => estimate::run(&a),
         Command::Identify(a) => identify::run(&a),
+        Command::Excite(a) => excite::run(&a),
         Command::Calibrate(a) => calibrate::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Bench(a) => bench::run(&a),

@@ -29,9 +29,11 @@
 //! frame).
 
 mod mesh;
+mod self_collision;
 mod shape;
 
 pub use mesh::{read_mesh, MeshData, PackagePaths};
+pub use self_collision::{SelfCollision, ShapePair};
 pub use shape::{MeshMode, Shape, ShapeKind};
 
 use crate::model::Model;

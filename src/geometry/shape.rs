@@ -217,6 +217,13 @@ impl Shape {
         })
     }
 
+    /// The parry shape and its pose in the body frame (the shape frame turned to parry's axes),
+    /// for the queries between two shapes ([`super::self_collision`]).
+    pub(super) fn parry_shape(&self) -> (&SharedShape, Transform) {
+        let pose = Transform::new(self.pose.rot * self.parry_to_shape(), self.pose.trans);
+        (&self.shape, pose)
+    }
+
     /// The URDF link whose `<collision>` this is.
     pub fn link(&self) -> &str {
         &self.link

@@ -141,18 +141,27 @@ pub struct SensorSpec {
     pub seed: u64,
 }
 
-/// A joint-space reference `q_d = offset + amplitude ⊙ sin(ω t + phase)`.
+/// A joint-space reference `q_d = offset + amplitude ⊙ sin(ω t + phase)`, or (`file`) the
+/// samples of a trajectory CSV (`t, q.<joint>…, dq.<joint>…, ddq.<joint>…`, what `sensorless
+/// excite` writes), interpolated linearly and held at its last row after its end.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectorySpec {
     /// Per-joint amplitude (rad).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub amplitude: Vec<f64>,
     /// Per-joint angular frequency (rad/s).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub omega: Vec<f64>,
     /// Per-joint phase (rad).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub phase: Vec<f64>,
     /// Per-joint offset (rad).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub offset: Vec<f64>,
+    /// A trajectory CSV, relative to the scenario file (instead of the sines).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
 }
 
 /// Which joint controller a scenario runs.
@@ -613,7 +622,24 @@ impl Scenario {
                 "a scenario needs a [trajectory] or a [hybrid] task",
             );
         }
-        if let Some(t) = &self.trajectory {
+        if let Some(t) = self.trajectory.as_ref().filter(|t| t.file.is_some()) {
+            if !(t.amplitude.is_empty()
+                && t.omega.is_empty()
+                && t.phase.is_empty()
+                && t.offset.is_empty())
+            {
+                return bad(
+                    "trajectory.file",
+                    "give either a file or amplitude, omega, phase and offset, not both",
+                );
+            }
+            if self.hybrid.is_some() {
+                return bad(
+                    "trajectory.file",
+                    "the hybrid task plans in Cartesian space: a trajectory file has no use there",
+                );
+            }
+        } else if let Some(t) = &self.trajectory {
             let n = t.amplitude.len();
             if t.omega.len() != n || t.phase.len() != n || t.offset.len() != n {
                 return bad(

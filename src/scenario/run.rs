@@ -223,8 +223,11 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     let mut qd_ref = vec![0.0; n];
     let qdd_ref_zero = vec![0.0; n];
     let mut qdd_ref = vec![0.0; n];
+    let samples = trajectory_file(sc, &nominal)?;
     let joint_ref = |t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]| {
-        if let Some(tr) = &sc.trajectory {
+        if let Some(s) = &samples {
+            s.eval(t, q, qd, qdd);
+        } else if let Some(tr) = &sc.trajectory {
             for k in 0..n.min(tr.amplitude.len()) {
                 let (s, c) = (tr.omega[k] * t + tr.phase[k]).sin_cos();
                 q[k] = tr.offset[k] + tr.amplitude[k] * s;
@@ -233,7 +236,9 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             }
         }
     };
-    check_trajectory(sc, &nominal)?;
+    if samples.is_none() {
+        check_trajectory(sc, &nominal)?;
+    }
     let hybrid = sc.hybrid.as_ref();
     let path = |t: f64| -> (Vector3<f64>, Vector3<f64>) {
         let h = hybrid.expect("hybrid task");
@@ -596,6 +601,47 @@ fn check_trajectory(sc: &Scenario, model: &Model) -> Result<(), ScenarioError> {
         }
     }
     Ok(())
+}
+
+/// The samples of `[trajectory] file`, if given, checked against the joint limits and
+/// `<limit velocity>` row by row (naming the joint, row and time at fault).
+fn trajectory_file(
+    sc: &Scenario,
+    model: &Model,
+) -> Result<Option<crate::excite::SampledTrajectory>, ScenarioError> {
+    let Some(file) = sc.trajectory.as_ref().and_then(|t| t.file.as_ref()) else {
+        return Ok(None);
+    };
+    let path = sc.base_dir.join(file);
+    let s = crate::excite::SampledTrajectory::read(&path, &model.coord_names())
+        .map_err(|e| invalid(sc, "trajectory.file", e.to_string()))?;
+    for (j, c) in model.coords.iter().enumerate() {
+        for k in 0..s.len() {
+            let (q, qd) = (s.q[k * s.n + j], s.qd[k * s.n + j]);
+            let below = c.lower.is_some_and(|lo| q < lo - 1e-9);
+            let above = c.upper.is_some_and(|hi| q > hi + 1e-9);
+            let fast = c
+                .velocity_limit
+                .is_some_and(|v| qd.abs() > v * (1.0 + 1e-9));
+            if below || above || fast {
+                return Err(invalid(
+                    sc,
+                    "trajectory.file",
+                    format!(
+                        "{}: row {} (t = {} s): joint '{}' at q = {q:.4}, dq = {qd:.4} is outside its limits [{}, {}], |dq| <= {}",
+                        path.display(),
+                        k + 2,
+                        s.t[k],
+                        c.name,
+                        c.lower.map_or("-inf".into(), |v| v.to_string()),
+                        c.upper.map_or("inf".into(), |v| v.to_string()),
+                        c.velocity_limit.map_or("inf".into(), |v| v.to_string()),
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(Some(s))
 }
 
 /// Most RK4 steps a run may take (a 7-joint arm takes about a minute of CPU per 1e7).
