@@ -19,6 +19,7 @@ use crate::model::Model;
 use crate::observer::adapt::Method;
 use crate::observer::align::ChannelDelay;
 use crate::observer::identify::FitFile;
+use crate::observer::uncertainty::TauExtSd;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
 use clap::{Args, ValueEnum};
 use std::io::{BufWriter, Read, Write};
@@ -643,9 +644,19 @@ fn run_loop<R: Read>(
     let mut sample = Sample::new(n);
     let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
     let mut rec = Record::default();
+    let mut sd = fit_uncertainty(a, est)?;
+    let mut exceed = ExceedCount::new(n);
     let result = (|| -> Result<(), WriteEnd> {
         let w = sink.writer();
         let mut head = header(est, wrench);
+        if sd.is_some() {
+            head.pop();
+            for c in &est.model().coords {
+                head.push_str(",tau_ext_sd.");
+                head.push_str(&c.name);
+            }
+            head.push('\n');
+        }
         if let Some(c) = &contacts {
             head.pop();
             head.push_str(c.header());
@@ -694,6 +705,16 @@ fn run_loop<R: Read>(
             line.push_str(if e.contact { ",1," } else { ",0," });
             line.push_str(if e.learning { "1," } else { "0," });
             RoundTrip(e.cutoff_hz).push_to(&mut line);
+            if let Some(sd) = sd.as_mut() {
+                let s = sd.step(sample.t, sample.q.as_slice(), dq);
+                for v in s {
+                    line.push(',');
+                    RoundTrip(*v).push_to(&mut line);
+                }
+                if a.rms_from.is_some_and(|t0| e.t >= t0) {
+                    exceed.add(e.tau_ext.as_slice(), s);
+                }
+            }
             if let Some(c) = contacts.as_deref_mut() {
                 c.row(
                     &mut line,
@@ -719,6 +740,9 @@ fn run_loop<R: Read>(
         if !reported {
             report_cutoff(est, cfg, k);
         }
+        if let (Some(t0), true) = (a.rms_from, sd.is_some()) {
+            exceed.report(t0, &est.model().coord_names());
+        }
         w.flush().map_err(|e| write_err(e, &out_name))
     })();
     match result {
@@ -729,6 +753,75 @@ fn run_loop<R: Read>(
             rec.finish(a, est)
         }
         Err(WriteEnd::Failed(e)) => Err(e),
+    }
+}
+
+/// The `tau_ext_sd.<joint>` columns: present when the `--fit` file carries the residual model
+/// ([`crate::observer::uncertainty`]).
+fn fit_uncertainty(a: &EstimateArgs, est: &Estimator) -> Result<Option<TauExtSd>, CliError> {
+    let Some(path) = &a.fit else {
+        return Ok(None);
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
+    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
+        CliError::Input(format!(
+            "--fit {path}: {e} (expected the JSON of `identify --json`)"
+        ))
+    })?;
+    let Some(model) = fit.tau_ext_sd else {
+        return Ok(None);
+    };
+    model
+        .check(&est.model().coord_names())
+        .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
+    Ok(Some(TauExtSd::new(model)))
+}
+
+/// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's
+/// values (for its median), reported on stderr: the calibration check in free motion.
+struct ExceedCount {
+    rows: usize,
+    over: Vec<usize>,
+    sds: Vec<Vec<f64>>,
+}
+
+impl ExceedCount {
+    fn new(n: usize) -> Self {
+        Self {
+            rows: 0,
+            over: vec![0; n],
+            sds: vec![Vec::new(); n],
+        }
+    }
+
+    fn add(&mut self, tau: &[f64], sd: &[f64]) {
+        self.rows += 1;
+        for j in 0..self.over.len() {
+            self.over[j] += usize::from(tau[j].abs() > 3.0 * sd[j]);
+            self.sds[j].push(sd[j]);
+        }
+    }
+
+    fn report(&mut self, t0: f64, joints: &[String]) {
+        let parts: Vec<String> = (0..self.over.len())
+            .map(|j| {
+                let s = &mut self.sds[j];
+                s.sort_by(|a, b| a.total_cmp(b));
+                let median = s.get(s.len() / 2).copied().unwrap_or(f64::NAN);
+                format!(
+                    "{} {:.2} % (median sd {:.4})",
+                    joints[j],
+                    100.0 * self.over[j] as f64 / self.rows.max(1) as f64,
+                    median
+                )
+            })
+            .collect();
+        note!(
+            "estimate: over t >= {t0} ({} rows): |tau_ext| > 3 tau_ext_sd on {}",
+            self.rows,
+            parts.join(", ")
+        );
     }
 }
 

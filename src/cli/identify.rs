@@ -59,6 +59,10 @@ pub struct IdentifyArgs {
     /// for every term. Default `viscous,coulomb`. `--json` carries it to `estimate --fit`.
     #[arg(long, value_name = "TERM[,TERM]")]
     pub friction: Option<String>,
+    /// Relative standard deviation of a prior of each fitted mass around its URDF value
+    /// (default 0.25 with `--physical`, none without; 0: none).
+    #[arg(long, value_name = "REL", allow_negative_numbers = true)]
+    pub mass_prior: Option<f64>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -132,7 +136,15 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             .map(FrictionModel::parse)
             .transpose()
             .map_err(|e| CliError::Input(format!("--friction: {e}")))?,
+        mass_prior: a.mass_prior,
     };
+    if let Some(p) = a.mass_prior {
+        if !(p.is_finite() && p >= 0.0) {
+            return Err(CliError::Input(format!(
+                "--mass-prior {p}: expected a relative standard deviation >= 0"
+            )));
+        }
+    }
     if opts.friction.is_some_and(|f| !f.is_none()) && a.model.no_friction {
         return Err(CliError::Input(
             "--friction and --no-friction contradict each other".into(),
@@ -234,6 +246,16 @@ fn summary(fit: &Fit) -> String {
         fit.filter_hz
     );
     let _ = writeln!(s, "friction model: {}", fit.friction.keywords());
+    let sd: Vec<String> = fit
+        .residual_variance
+        .iter()
+        .map(|c| format!("sqrt({:.3e} + {:.3e}*dq^2)", c[0], c[1]))
+        .collect();
+    let _ = writeln!(
+        s,
+        "residual sd per joint (N m, what estimate --fit reports as tau_ext_sd): {}",
+        sd.join(", ")
+    );
     if let Some(vs) = fit.stribeck_velocity {
         let grid: Vec<String> = fit
             .stribeck_scores

@@ -38,6 +38,7 @@ pub mod gate;
 pub mod identify;
 pub mod noise;
 pub mod observer_estimator;
+pub mod uncertainty;
 
 pub use bandwidth::BandwidthChooser;
 pub use dob::{DisturbanceObserver, MomentumObserver, TorqueObserver};

@@ -31,6 +31,23 @@
 //! are kept physical: masses above 0.1 % of their URDF value and friction and armature ≥ 0 by an
 //! active set (a parameter that comes out below its bound is fixed there and the rest re-solved);
 //! full inertial blocks by [`project_physical`].
+//!
+//! # Masses
+//! With `--physical`, a scaled body (the `masses` map) is physically consistent exactly when its
+//! mass is positive (its pseudo-inertia is the URDF's, scaled), which the fit keeps as `exp(s)`;
+//! there is no 0.1 % floor. On a fixed base the masses of the first links barely show in the
+//! torques (panda_link1 turns about the vertical), and unconstrained least squares uses them to
+//! absorb other model error (on the real Panda it drives panda_link1 and panda_link2 toward 0).
+//! A weak Gaussian prior around the URDF value, relative sd [`DEFAULT_MASS_PRIOR`]
+//! (`--mass-prior`), counted once per independent sample of the filtered residual, keeps such
+//! masses near the URDF while leaving identifiable ones to the data.
+//!
+//! # Uncertainty
+//! Each parameter's standard deviation is `√(σ²·(H⁻¹)_cc)·scale_c` with σ² the weighted
+//! residual variance times the residual's correlation length (the low-pass makes neighbouring
+//! rows dependent), and the condition number that of the scaled, weighted normal matrix. Per
+//! joint, the residual's variance as a function of speed (`c0 + c1·q̇²`,
+//! [`crate::observer::uncertainty`]) goes into `--json` for `estimate`'s `tau_ext_sd`.
 
 mod filter;
 mod normal;
@@ -43,6 +60,7 @@ use crate::dynamics::params::build_param_map;
 use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
 use crate::io::joint_log::Sample;
 use crate::model::{FrictionModel, FrictionTerm, Model, Slot};
+use crate::observer::uncertainty::ResidualModel;
 use crate::spatial::PARAMS_PER_BODY;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -72,7 +90,14 @@ pub struct IdentifyOptions {
     /// Coulomb). With [`FrictionTerm::Stribeck`] the Stribeck velocity is searched on a grid
     /// ([`STRIBECK_VELOCITIES`]), the linear terms solved exactly at each.
     pub friction: Option<FrictionModel>,
+    /// Relative standard deviation of a Gaussian prior of each fitted mass (`masses` map) around
+    /// its URDF value (`--mass-prior`; `None`: [`DEFAULT_MASS_PRIOR`] with `--physical`, none
+    /// without; 0: none). Module docs, "Masses".
+    pub mass_prior: Option<f64>,
 }
+
+/// The default relative prior of a fitted mass with `--physical` (module docs, "Masses").
+pub const DEFAULT_MASS_PRIOR: f64 = 0.25;
 
 /// The Stribeck velocities (rad/s or m/s) `identify` tries when the friction model holds
 /// [`FrictionTerm::Stribeck`]: the one with the smallest residual is kept.
@@ -104,6 +129,7 @@ impl Default for IdentifyOptions {
             delay: Delay::Fixed(0.0),
             chunk_rows: 0,
             friction: None,
+            mass_prior: None,
         }
     }
 }
@@ -184,6 +210,9 @@ pub struct Fit {
     pub stribeck_velocity: Option<f64>,
     /// With a Stribeck search: `[v_s, residual RMS N m]` per candidate.
     pub stribeck_scores: Vec<[f64; 2]>,
+    /// Per joint, the residual variance at the fit as `[c0, c1]` of `c0 + c1·q̇²`
+    /// ([`crate::observer::uncertainty`]).
+    pub residual_variance: Vec<[f64; 2]>,
 }
 
 /// One fitted parameter in the JSON of `identify --json`.
@@ -245,6 +274,10 @@ pub struct FitFile {
     /// The Stribeck velocity of the fit (rad/s or m/s), with a Stribeck term.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stribeck_velocity: Option<f64>,
+    /// The residual's variance per joint as a function of speed: `estimate --fit` reports
+    /// `tau_ext_sd.<joint>` from it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_ext_sd: Option<ResidualModel>,
 }
 
 impl FitFile {
@@ -292,6 +325,11 @@ impl Fit {
             friction: (self.friction != FrictionModel::VISCOUS_COULOMB)
                 .then(|| self.friction.keywords()),
             stribeck_velocity: self.stribeck_velocity,
+            tau_ext_sd: (!self.residual_variance.is_empty()).then(|| ResidualModel {
+                joints: model.coord_names(),
+                variance_at_rest: self.residual_variance.iter().map(|c| c[0]).collect(),
+                variance_per_speed2: self.residual_variance.iter().map(|c| c[1]).collect(),
+            }),
         }
     }
 }
@@ -497,7 +535,27 @@ fn identify_model(
     };
     let all = segs[0].plus(&segs[1]);
     let (z_ls, weights) = lsq.two_pass(&all, d_best);
-    let (hm, gv, _) = lsq.weighted(&all, d_best, &weights);
+    let (mut hm, mut gv, _) = lsq.weighted(&all, d_best, &weights);
+    // the residual is low-passed: about 2·ENBW·T independent samples, ENBW = (3π/8√2)·f_c
+    let enbw = 3.0 * std::f64::consts::PI / (8.0 * std::f64::consts::SQRT_2) * opts.filter_hz;
+    let correlation = (1.0 / (2.0 * enbw * h_med)).max(1.0);
+    // the masses' prior (module docs, "Masses"): weighted rows have unit variance, and
+    // `correlation` rows make one independent sample, so a prior of relative sd ρ on θ = z·m₀
+    // adds correlation/ρ² to the diagonal
+    let prior = opts.mass_prior.unwrap_or(if opts.physical {
+        DEFAULT_MASS_PRIOR
+    } else {
+        0.0
+    });
+    if prior > 0.0 {
+        for c in 0..np {
+            if let ThetaKind::Mass(_) = map.kind[c] {
+                let lam = correlation / (prior * prior) * (map.nominal[c] / scale[c]).powi(2);
+                hm[(c, c)] += lam;
+                gv[c] += lam * z_nom[c];
+            }
+        }
+    }
     let (z, bound, lm_iterations) = if opts.physical {
         let sol = physical::solve(&hm, &gv, &map.kind, &scale, &z_nom, &lower);
         (sol.z, sol.bound, Some(sol.iterations))
@@ -523,9 +581,6 @@ fn identify_model(
         .map(|j| weights[j] * weights[j] * all.rss(d_best, j, &z))
         .sum();
     let dof_resid = ((n * all.m) as f64 - np as f64).max(1.0);
-    // the residual is low-passed: about 2·ENBW·T independent samples, ENBW = (3π/8√2)·f_c
-    let enbw = 3.0 * std::f64::consts::PI / (8.0 * std::f64::consts::SQRT_2) * opts.filter_hz;
-    let correlation = (1.0 / (2.0 * enbw * h_med)).max(1.0);
     let sigma2 = wrss / dof_resid * correlation;
     let cov = hm
         .clone()
@@ -578,6 +633,9 @@ fn identify_model(
         friction: model.friction_model(),
         stribeck_velocity: None,
         stribeck_scores: Vec::new(),
+        residual_variance: (0..n)
+            .map(|j| all.residual_variance_model(d_best, j, &zf))
+            .collect(),
     })
 }
 

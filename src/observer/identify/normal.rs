@@ -35,6 +35,17 @@ pub(super) struct Segment {
     pub ej: Vec<Vec<f64>>,
     /// Per delay, per joint: `Σ (h·τ/h̄)²`, the filtered torque's own square sum.
     pub tj: Vec<Vec<f64>>,
+    /// The same sums weighted by `w = q̇_j²` at each equation row (for the residual's variance
+    /// as a function of speed, [`Segment::residual_variance_model`]): `Σ w a aᵀ` per joint.
+    pub nw: Vec<DMatrix<f64>>,
+    /// Per delay, per joint: `Σ w a y`.
+    pub rw: Vec<Vec<DVector<f64>>>,
+    /// Per delay, per joint: `Σ w y²`.
+    pub ew: Vec<Vec<f64>>,
+    /// Per joint: `Σ w` and `Σ w²`.
+    pub w1: Vec<f64>,
+    /// Per joint: `Σ w²`.
+    pub w2: Vec<f64>,
 }
 
 impl Segment {
@@ -45,6 +56,11 @@ impl Segment {
             rj: vec![vec![DVector::zeros(np); n]; nd],
             ej: vec![vec![0.0; n]; nd],
             tj: vec![vec![0.0; n]; nd],
+            nw: vec![DMatrix::zeros(np, np); n],
+            rw: vec![vec![DVector::zeros(np); n]; nd],
+            ew: vec![vec![0.0; n]; nd],
+            w1: vec![0.0; n],
+            w2: vec![0.0; n],
         }
     }
 
@@ -54,15 +70,48 @@ impl Segment {
         s.m += other.m;
         for j in 0..s.nj.len() {
             s.nj[j] += &other.nj[j];
+            s.nw[j] += &other.nw[j];
+            s.w1[j] += other.w1[j];
+            s.w2[j] += other.w2[j];
         }
         for d in 0..s.rj.len() {
             for j in 0..s.nj.len() {
                 s.rj[d][j] += &other.rj[d][j];
                 s.ej[d][j] += other.ej[d][j];
                 s.tj[d][j] += other.tj[d][j];
+                s.rw[d][j] += &other.rw[d][j];
+                s.ew[d][j] += other.ew[d][j];
             }
         }
         s
+    }
+
+    /// The residual's variance of joint `j` as a function of its speed, `c0 + c1·q̇_j²`
+    /// (N² m², N² m² s²), fitted by least squares to the squared residuals at `z`, delay `d`
+    /// (`Σ r²` and `Σ q̇² r²` follow from the accumulated sums without the rows); `c1 ≥ 0`,
+    /// `c0 > 0`.
+    pub fn residual_variance_model(&self, d: usize, j: usize, z: &DVector<f64>) -> [f64; 2] {
+        let m = self.m.max(1) as f64;
+        let s0 = self.rss(d, j, z);
+        let sw = (self.ew[d][j] - 2.0 * self.rw[d][j].dot(z) + z.dot(&(&self.nw[j] * z))).max(0.0);
+        let (w1, w2) = (self.w1[j], self.w2[j]);
+        let det = m * w2 - w1 * w1;
+        let mean = s0 / m;
+        if det > 1e-12 * m * w2.max(1e-300) {
+            let c1 = (m * sw - w1 * s0) / det;
+            let c0 = (w2 * s0 - w1 * sw) / det;
+            if c1 >= 0.0 && c0 > 0.0 {
+                return [c0, c1];
+            }
+            if c1 >= 0.0 {
+                // the whole variance grows with speed: keep a floor of 1 % of the mean
+                return [
+                    0.01 * mean,
+                    ((s0 - 0.01 * mean * m) / w1.max(1e-300)).max(0.0),
+                ];
+            }
+        }
+        [mean.max(1e-300), 0.0]
     }
 
     /// Residual sum of squares of joint `j` at scaled parameters `z`, delay `d`.
@@ -189,6 +238,7 @@ pub(super) fn accumulate(
             .map(|p| DMatrix::zeros(p.len(), p.len()))
             .collect()
     });
+    let mut nwsub = nsub.clone();
 
     let velocity = |k: usize, out: &mut [f64]| {
         let s = &samples[k];
@@ -229,6 +279,8 @@ pub(super) fn accumulate(
             .iter()
             .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, len))
             .collect();
+        // per joint, the speed weight q̇_j² of each equation row
+        let mut speed2 = DMatrix::zeros(n, len);
         let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
         let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
         for r in e0..=e1 {
@@ -244,6 +296,11 @@ pub(super) fn accumulate(
                 &mut yba,
                 &mut ybb,
             );
+            if r < e1 {
+                for j in 0..n {
+                    speed2[(j, r - e0)] = qd[j] * qd[j];
+                }
+            }
             if r > e0 {
                 let k = r - 1;
                 let h = s.t - win[k].t;
@@ -292,26 +349,38 @@ pub(super) fn accumulate(
             let core = ch.view((0, k0), (np_j + 1 + nd, kl));
             let a = core.rows(0, np_j);
             nsub[seg][j].gemm(1.0, &a, &a.transpose(), 1.0);
+            let w = speed2.view((j, k0), (1, kl)).transpose();
+            let mut aw = a.clone_owned();
+            for (mut col, &wk) in aw.column_iter_mut().zip(w.iter()) {
+                col *= wk;
+            }
+            nwsub[seg][j].gemm(1.0, &aw, &a.transpose(), 1.0);
+            sg.w1[j] += w.sum();
+            sg.w2[j] += w.norm_squared();
             let off = core.row(np_j);
             for d in 0..nd {
                 let rhs = core.row(np_j + 1 + d);
                 let y = (rhs - off).transpose();
                 let ay = a * &y;
+                let awy = &aw * &y;
                 for (i, &c) in pat.iter().enumerate() {
                     sg.rj[d][j][c] += ay[i];
+                    sg.rw[d][j][c] += awy[i];
                 }
                 sg.ej[d][j] += y.norm_squared();
+                sg.ew[d][j] += y.component_mul(&y).dot(&w);
                 sg.tj[d][j] += rhs.norm_squared();
             }
         }
         c0 = c1;
     }
-    for (seg, sub) in segs.iter_mut().zip(nsub.iter()) {
+    for ((seg, sub), subw) in segs.iter_mut().zip(nsub.iter()).zip(nwsub.iter()) {
         for j in 0..n {
             let pat = &pattern[j];
             for (a, &ca) in pat.iter().enumerate() {
                 for (b, &cb) in pat.iter().enumerate() {
                     seg.nj[j][(ca, cb)] = sub[j][(a, b)];
+                    seg.nw[j][(ca, cb)] = subw[j][(a, b)];
                 }
             }
         }
