@@ -27,6 +27,7 @@ mod data_safety;
 mod dynamics;
 mod estimation;
 mod identify_friction;
+mod identify_realdata;
 mod identify_uncertainty;
 mod large_models;
 mod proptest_models;
