@@ -64,6 +64,8 @@ pub mod observer;
 #[cfg(feature = "sim")]
 pub mod plot;
 #[cfg(feature = "sim")]
+pub mod plot_contact;
+#[cfg(feature = "sim")]
 pub mod scenario;
 #[cfg(feature = "sim")]
 pub mod sim;

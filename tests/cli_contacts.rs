@@ -280,3 +280,166 @@ fn calibrate_reports_a_contact_in_its_log_and_leaves_it_out() {
     assert!(during > 200, "{during} samples of the push detected");
     assert_eq!(outside, 0, "false positives outside the push");
 }
+
+/// A CSV with a header as rows of strings, and the index of a column.
+fn read_csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).expect("read csv");
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .expect("header")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+/// End to end through the binary: `simulate examples/panda_push.toml` (5 N pushes on Panda
+/// links 3–7 in turn), then `estimate --contacts --plot` on its `log.csv`, scored against the
+/// truth columns of its `timeseries.csv`: each push detected within 25 ms of the force reaching
+/// 5 N, the right link on ≥ 95 % of the samples from 20 ms after detection to the push's end;
+/// the point and force errors are printed (README's collision section); both figures written.
+#[test]
+fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
+    let tmp = temp_dir("panda-push-e2e");
+    let sim_dir = tmp.join("sim");
+    ok(
+        &run(&[
+            "simulate",
+            &repo("examples/panda_push.toml"),
+            "--out",
+            sim_dir.to_str().unwrap(),
+        ]),
+        "simulate",
+    );
+    let est = tmp.join("est.csv");
+    let plot = tmp.join("est.svg");
+    let err = ok(
+        &run(&[
+            "estimate",
+            "--urdf",
+            &repo("robots/panda/panda.urdf"),
+            "--lock",
+            "panda_finger_joint1=0.02",
+            "--log",
+            sim_dir.join("log.csv").to_str().unwrap(),
+            "--config",
+            sim_dir.join("estimator.toml").to_str().unwrap(),
+            "--contacts",
+            "--out",
+            est.to_str().unwrap(),
+            "--plot",
+            plot.to_str().unwrap(),
+        ]),
+        "estimate --contacts",
+    );
+    for fig in ["est_contact_residual.svg", "est_contact_arm.svg"] {
+        let svg = std::fs::read_to_string(tmp.join(fig)).expect(fig);
+        assert!(svg.contains("<svg") && svg.len() > 10_000, "{fig}: {err}");
+    }
+    let residual_svg = std::fs::read_to_string(tmp.join("est_contact_residual.svg")).unwrap();
+    assert!(residual_svg.contains("panda_joint7") && residual_svg.contains("collision level"));
+    let (th, truth) = read_csv(&sim_dir.join("timeseries.csv"));
+    let (eh, rows) = read_csv(&est);
+    assert_eq!(
+        truth.len(),
+        rows.len(),
+        "one estimate row per simulated sample"
+    );
+    let ti = |h: &[String], n: &str| h.iter().position(|x| x == n).expect(n);
+    let num = |r: &[String], i: usize| r[i].parse::<f64>().unwrap_or(f64::NAN);
+    let (t_link, t_p, t_f) = (
+        ti(&th, "contact_true_link"),
+        ti(&th, "contact_true.x"),
+        ti(&th, "contact_true_fx"),
+    );
+    let (e_col, e_link, e_p, e_f) = (
+        ti(&eh, "collision"),
+        ti(&eh, "contact_link"),
+        ti(&eh, "contact.x"),
+        ti(&eh, "contact_fx"),
+    );
+    let mut failures = Vec::new();
+    for link in [
+        "panda_link3",
+        "panda_link4",
+        "panda_link5",
+        "panda_link6",
+        "panda_link7",
+    ] {
+        let on: Vec<usize> = (0..truth.len())
+            .filter(|&k| truth[k][t_link] == link)
+            .collect();
+        assert!(!on.is_empty(), "no push on {link} in the scenario's truth");
+        let fnorm = |k: usize| {
+            (0..3)
+                .map(|a| num(&truth[k], t_f + a).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let peak = on.iter().map(|&k| fnorm(k)).fold(0.0, f64::max);
+        let cross = *on
+            .iter()
+            .find(|&&k| fnorm(k) >= 5.0f64.min(0.99 * peak))
+            .unwrap();
+        let t = |k: usize| num(&rows[k], 0);
+        let det = on
+            .iter()
+            .copied()
+            .find(|&k| k >= cross && num(&rows[k], e_col) >= 1.0);
+        let Some(det) = det else {
+            failures.push(format!("{link}: never detected"));
+            continue;
+        };
+        let delay = t(det) - t(cross);
+        let scored: Vec<usize> = on
+            .iter()
+            .copied()
+            .filter(|&k| t(k) >= t(det) + 0.02)
+            .collect();
+        let right: Vec<usize> = scored
+            .iter()
+            .copied()
+            .filter(|&k| rows[k][e_link] == link)
+            .collect();
+        let isolation = right.len() as f64 / scored.len().max(1) as f64;
+        let mut perr: Vec<f64> = right
+            .iter()
+            .map(|&k| {
+                (0..3)
+                    .map(|a| (num(&rows[k], e_p + a) - num(&truth[k], t_p + a)).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .collect();
+        perr.sort_by(f64::total_cmp);
+        let ferr = (right
+            .iter()
+            .map(|&k| {
+                (0..3)
+                    .map(|a| (num(&rows[k], e_f + a) - num(&truth[k], t_f + a)).powi(2))
+                    .sum::<f64>()
+                    / fnorm(k).powi(2)
+            })
+            .sum::<f64>()
+            / right.len().max(1) as f64)
+            .sqrt();
+        eprintln!(
+            "{link}: delay {:.1} ms, isolation {:.1} %, median point error {:.1} mm, force RMS {:.1} %",
+            delay * 1e3,
+            isolation * 100.0,
+            perr.get(perr.len() / 2).copied().unwrap_or(f64::NAN) * 1e3,
+            ferr * 100.0
+        );
+        if delay > 0.025 {
+            failures.push(format!("{link}: delay {delay} s"));
+        }
+        if isolation < 0.95 {
+            failures.push(format!("{link}: isolation {isolation}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

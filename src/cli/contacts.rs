@@ -32,6 +32,27 @@ pub struct ContactRun {
     dq: Vec<f64>,
     prev_q: Vec<f64>,
     prev_t: Option<f64>,
+    /// What the figures of `--plot` need, kept only when asked for.
+    record: Option<Record>,
+}
+
+/// Per row, for the figures of `estimate --contacts --plot`.
+#[derive(Debug, Default)]
+struct Record {
+    t: Vec<f64>,
+    /// Row-major `|τ̂_ext|`, contact level, collision level per joint.
+    residual: Vec<f64>,
+    contact: Vec<f64>,
+    collision: Vec<f64>,
+    /// Onsets of detection (s).
+    detections: Vec<f64>,
+    /// Per contact episode: the sample in its middle (q, estimated point and force).
+    episodes: Vec<(Vec<f64>, [f64; 3], [f64; 3])>,
+    /// The episode being seen: its rows' q, point, force.
+    current: Vec<(Vec<f64>, [f64; 3], [f64; 3])>,
+    last_q: Vec<f64>,
+    in_contact: bool,
+    current_body: Option<usize>,
 }
 
 impl ContactRun {
@@ -46,6 +67,7 @@ impl ContactRun {
         thresholds: Option<&str>,
         filter: Option<ContactFilterArg>,
         cutoff_hz: Option<f64>,
+        plot: bool,
     ) -> Result<ContactRun, CliError> {
         let names = model.coord_names();
         let th = match thresholds {
@@ -84,6 +106,7 @@ impl ContactRun {
             dq: vec![0.0; n],
             prev_q: vec![0.0; n],
             prev_t: None,
+            record: plot.then(Record::default),
         })
     }
 
@@ -114,7 +137,35 @@ impl ContactRun {
         }
         self.prev_q.copy_from_slice(q);
         self.prev_t = Some(t);
-        let c = self.pipeline.step(t, q, &self.dq, tau_ext);
+        self.pipeline.step(t, q, &self.dq, tau_ext);
+        if let Some(r) = self.record.as_mut() {
+            r.t.push(t);
+            r.residual.extend(tau_ext.iter().map(|v| v.abs()));
+            for l in self.pipeline.levels() {
+                r.contact.push(l[0]);
+                r.collision.push(l[1]);
+            }
+            r.last_q.clear();
+            r.last_q.extend_from_slice(q);
+            let c = self.pipeline.last();
+            let located = c.collision > 0 && c.body.is_some() && c.candidates > 0;
+            if c.collision > 0 && !r.in_contact {
+                r.detections.push(t);
+            }
+            if located {
+                // a new link starts a new episode (pushes back to back stay detected)
+                if r.current_body != c.body {
+                    r.close_episode();
+                    r.current_body = c.body;
+                }
+                r.current.push((q.to_vec(), c.point, c.force));
+            }
+            if c.collision == 0 && r.in_contact {
+                r.close_episode();
+            }
+            r.in_contact = c.collision > 0;
+        }
+        let c = self.pipeline.last();
         let _ = write!(line, ",{}", c.collision);
         match c.body {
             Some(b) if c.collision > 0 => {
@@ -144,6 +195,93 @@ impl ContactRun {
                 );
             }
         }
+    }
+}
+
+impl Record {
+    fn close_episode(&mut self) {
+        if !self.current.is_empty() {
+            let mid = self.current.swap_remove(self.current.len() / 2);
+            self.episodes.push(mid);
+        }
+        self.current.clear();
+    }
+}
+
+impl ContactRun {
+    /// With `--plot FILE`: writes `FILE`'s stem + `_contact_residual.svg` (the residual per
+    /// joint, both thresholds, the detection instants) and `_contact_arm.svg` (the arm at the
+    /// middle of the last contact, two orthogonal views, the estimated point and force of each
+    /// contact episode at its middle sample). Returns the files written.
+    ///
+    /// # Errors
+    /// A figure that cannot be drawn or written.
+    pub fn write_plots(&mut self, model: &Model, plot: &str) -> Result<Vec<String>, CliError> {
+        use crate::plot_contact::{arm_figure, link_points, residual_figure, DrawnContact};
+        let Some(r) = self.record.as_mut() else {
+            return Ok(Vec::new());
+        };
+        r.close_episode();
+        let base = std::path::Path::new(plot);
+        let stem = base
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("estimate");
+        let dir = base.parent().unwrap_or(std::path::Path::new(""));
+        let n = model.dof();
+        let names = model.coord_names();
+        let col =
+            |v: &[f64], j: usize| -> Vec<f64> { v.iter().skip(j).step_by(n).copied().collect() };
+        let cols: Vec<[Vec<f64>; 3]> = (0..n)
+            .map(|j| {
+                [
+                    col(&r.residual, j),
+                    col(&r.contact, j),
+                    col(&r.collision, j),
+                ]
+            })
+            .collect();
+        let joints: Vec<crate::plot_contact::JointResidual> = (0..n)
+            .map(|j| crate::plot_contact::JointResidual {
+                name: &names[j],
+                residual: &cols[j][0],
+                contact: &cols[j][1],
+                collision: &cols[j][2],
+            })
+            .collect();
+        let fail = |e: crate::plot::PlotError| CliError::failure(e.to_string());
+        let res_path = dir.join(format!("{stem}_contact_residual.svg"));
+        residual_figure(
+            &res_path,
+            "residual per joint, contact and collision levels, detections",
+            &r.t,
+            &joints,
+            &r.detections,
+        )
+        .map_err(fail)?;
+        let q = r.episodes.last().map_or(&r.last_q, |e| &e.0);
+        let links = link_points(model, self.pipeline.surfaces(), q);
+        let contacts: Vec<DrawnContact> = r
+            .episodes
+            .iter()
+            .map(|e| DrawnContact {
+                point: e.1,
+                force: e.2,
+                truth: false,
+            })
+            .collect();
+        let arm_path = dir.join(format!("{stem}_contact_arm.svg"));
+        arm_figure(
+            &arm_path,
+            "estimated contacts (middle of each detection) on the collision geometry",
+            &links,
+            &contacts,
+        )
+        .map_err(fail)?;
+        Ok(vec![
+            res_path.display().to_string(),
+            arm_path.display().to_string(),
+        ])
     }
 }
 

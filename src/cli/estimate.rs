@@ -430,6 +430,7 @@ pub fn run(a: &EstimateArgs) -> CliResult {
             a.thresholds.as_deref(),
             a.contact_filter,
             cfg.cutoff_hz,
+            a.plot.is_some(),
         )?),
         false => None,
     };
@@ -749,6 +750,11 @@ fn run_loop<R: Read>(
         Ok(()) | Err(WriteEnd::Closed) => {
             if let Sink::File(f) = sink {
                 f.commit().map_err(CliError::failure)?;
+            }
+            if let (Some(c), Some(p)) = (contacts, &a.plot) {
+                for f in c.write_plots(est.model(), p)? {
+                    eprintln!("estimate: wrote {f}");
+                }
             }
             rec.finish(a, est)
         }

@@ -224,6 +224,8 @@ pub struct ContactPipeline {
     out: ContactEstimate,
     just_armed: bool,
     auto_report: Option<thresholds::CalibrationReport>,
+    /// Per joint, the contact and collision levels of the last tick (0 before arming).
+    levels: Vec<[f64; 2]>,
 }
 
 impl ContactPipeline {
@@ -297,12 +299,24 @@ impl ContactPipeline {
             out: ContactEstimate::default(),
             just_armed: false,
             auto_report: None,
+            levels: vec![[0.0; 2]; n],
         }
     }
 
     /// The thresholds in force (`None` while the default ones are still being learnt).
     pub fn thresholds(&self) -> Option<&Thresholds> {
         self.thresholds.as_ref()
+    }
+
+    /// What the last [`ContactPipeline::step`] said.
+    pub fn last(&self) -> &ContactEstimate {
+        &self.out
+    }
+
+    /// Per joint, the contact and collision levels the last [`ContactPipeline::step`] tested
+    /// `|τ̂_ext|` against (zeros while the default thresholds are being learnt).
+    pub fn levels(&self) -> &[[f64; 2]] {
+        &self.levels
     }
 
     /// The link surfaces.
@@ -339,10 +353,13 @@ impl ContactPipeline {
         for j in 0..n {
             let jt = &th.joint[j];
             let r = tau_ext[j].abs();
-            if r > jt.contact.at(dq[j], self.accel.ddq[j]) {
+            let contact = jt.contact.at(dq[j], self.accel.ddq[j]);
+            let collision = jt.collision.at(dq[j], self.accel.ddq[j]);
+            self.levels[j] = [contact, collision];
+            if r > contact {
                 below = false;
                 level = level.max(1);
-                if r > jt.collision.at(dq[j], self.accel.ddq[j]) {
+                if r > collision {
                     level = 2;
                 }
             }
