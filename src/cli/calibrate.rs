@@ -10,7 +10,7 @@ use super::estimate::read_config;
 use super::{check_outputs, CliError, CliResult, ModelArgs};
 use crate::contact::thresholds::{calibrate, CalibrateConfig, JointSeries};
 use crate::contact::AccelerationFilter;
-use crate::io::joint_log::{JointLogReader, Sample};
+use crate::io::joint_log::Sample;
 use crate::observer::Estimator;
 use clap::Args;
 
@@ -20,7 +20,7 @@ pub struct CalibrateArgs {
     /// The URDF file (the nominal model).
     #[arg(long)]
     pub urdf: String,
-    /// A contact-free joint log (CSV).
+    /// A contact-free joint log: CSV, or a ROS 2 bag (`.mcap`, `.db3`, the bag's folder).
     #[arg(long)]
     pub log: String,
     /// Use only samples at t >= T0 (s).
@@ -44,6 +44,8 @@ pub struct CalibrateArgs {
     /// Collision level over the contact level.
     #[arg(long, default_value_t = CalibrateConfig::default().collision_ratio)]
     pub collision_ratio: f64,
+    #[command(flatten)]
+    pub input: super::log_input::LogInputArgs,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -84,8 +86,7 @@ pub fn run(a: &CalibrateArgs) -> CliResult {
     let mut est = Estimator::new(&model, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
     let joints = model.coord_names();
     let n = model.dof();
-    let mut reader =
-        JointLogReader::open(std::path::Path::new(&a.log), &joints).map_err(CliError::input)?;
+    let mut reader = a.input.open(&a.log, &joints)?;
     let ccfg = CalibrateConfig {
         margin: a.margin,
         collision_ratio: a.collision_ratio,

@@ -13,8 +13,8 @@
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::build_param_map;
 use crate::io::atomic::{self, AtomicFile};
-use crate::io::columns::ColumnMap;
-use crate::io::joint_log::{JointLogReader, RoundTrip, Sample};
+use crate::io::joint_log::{RoundTrip, Sample};
+use crate::io::log_source::LogSource;
 use crate::model::Model;
 use crate::observer::adapt::Method;
 use crate::observer::align::ChannelDelay;
@@ -22,7 +22,7 @@ use crate::observer::identify::FitFile;
 use crate::observer::uncertainty::TauExtSd;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
 use clap::{Args, ValueEnum};
-use std::io::{BufWriter, Read, Write};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
 /// `--observer`.
@@ -49,14 +49,18 @@ pub struct EstimateArgs {
     /// The URDF file (the nominal model).
     #[arg(long)]
     pub urdf: String,
-    /// The joint log (CSV); `-` reads stdin row by row and writes each row as it is computed;
-    /// a folder runs each of its `*.csv` logs in parallel into `--out OUTDIR/<stem>.csv`.
+    /// The joint log: a CSV file (`-` reads stdin row by row and writes each row as it is
+    /// computed), a ROS 2 bag (`run.mcap`, `run.db3` or the bag's folder: its
+    /// sensor_msgs/msg/JointState on --topic, joints matched by name), or a folder of `*.csv`
+    /// logs, run in parallel into `--out OUTDIR/<stem>.csv`.
     #[arg(long)]
     pub log: String,
     /// Frame (URDF link) of the force estimate (default: the deepest link).
     #[arg(long)]
     pub frame: Option<String>,
-    /// Output CSV (default: stdout).
+    /// Output CSV (default: stdout); a name ending in `.mcap` writes an MCAP bag instead:
+    /// geometry_msgs/msg/WrenchStamped on /sensorless/wrench (at the frame, in its axes) and
+    /// τ̂_ext as sensor_msgs/msg/JointState effort on /sensorless/tau_ext.
     #[arg(long)]
     pub out: Option<String>,
     /// `dob` (default): disturbance observer + observer estimator; `momentum`: the
@@ -118,14 +122,8 @@ pub struct EstimateArgs {
     /// Temporal filter of the contact localization.
     #[arg(long, value_enum, requires = "contacts")]
     pub contact_filter: Option<super::contacts::ContactFilterArg>,
-    /// Map the log's own column names onto ours: `KEY=PATTERN,...`, keys t, q, dq, tau;
-    /// `{i}` = 0-based joint index, `{name}` = joint name (e.g. `q=actual_q_{i},t=timestamp`).
-    #[arg(long, value_name = "KEY=PATTERN,...")]
-    pub columns: Option<String>,
-    /// Unit of the log's time column: ns, us, ms or s (default s; without it a log whose `t`
-    /// is in ms, us or ns is detected from Δq/Δt against `dq` and refused with a hint).
-    #[arg(long, value_name = "ns|us|ms|s")]
-    pub time_unit: Option<String>,
+    #[command(flatten)]
+    pub input: super::log_input::LogInputArgs,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -288,6 +286,8 @@ fn parse_learn_until(text: &str) -> Result<LearnUntil, CliError> {
 enum Sink {
     File(AtomicFile),
     Stdout(BufWriter<std::io::StdoutLock<'static>>),
+    /// `--out x.mcap`: the rows go into the bag, not into a CSV.
+    Discard(std::io::Sink),
 }
 
 impl Sink {
@@ -295,6 +295,7 @@ impl Sink {
         match self {
             Sink::File(w) => w,
             Sink::Stdout(w) => w,
+            Sink::Discard(w) => w,
         }
     }
 }
@@ -315,7 +316,10 @@ fn write_err(e: std::io::Error, out: &str) -> WriteEnd {
 
 /// Runs `estimate`.
 pub fn run(a: &EstimateArgs) -> CliResult {
-    if Path::new(&a.log).is_dir() {
+    // a bag's folder (metadata.yaml beside its files) is one log, not a folder of logs
+    if Path::new(&a.log).is_dir()
+        && crate::io::bag::bag_kind(Path::new(&a.log)) != Some(crate::io::bag::BagKind::Folder)
+    {
         return run_folder(a);
     }
     check_outputs(
@@ -327,6 +331,12 @@ pub fn run(a: &EstimateArgs) -> CliResult {
             ("--fit", a.fit.as_deref()),
         ],
     )?;
+    if a.contacts && is_mcap(a.out.as_deref()) {
+        return Err(CliError::Input(format!(
+            "--contacts with --out {}: the contact columns have no place in the MCAP output (WrenchStamped and JointState); write a CSV",
+            a.out.as_deref().unwrap_or_default()
+        )));
+    }
     let model = a.model.load(&a.urdf)?;
     let (mut cfg, mut learn_until_set) = match &a.config {
         Some(p) => read_config(p)?,
@@ -435,29 +445,8 @@ pub fn run(a: &EstimateArgs) -> CliResult {
         false => None,
     };
     let joints = model.coord_names();
-    let map =
-        ColumnMap::parse(a.columns.as_deref(), a.time_unit.as_deref()).map_err(CliError::input)?;
-    if !map.is_identity() {
-        let reader = crate::io::columns::open(&a.log, &map, &joints).map_err(CliError::input)?;
-        return run_loop(
-            a,
-            &mut est,
-            &cfg,
-            reader,
-            a.log == "-",
-            contacts.as_mut(),
-            delay,
-        );
-    }
-    if a.log == "-" {
-        let reader = JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints)
-            .map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, true, contacts.as_mut(), delay)
-    } else {
-        let reader =
-            JointLogReader::open(std::path::Path::new(&a.log), &joints).map_err(CliError::input)?;
-        run_loop(a, &mut est, &cfg, reader, false, contacts.as_mut(), delay)
-    }
+    let reader = a.input.open(&a.log, &joints)?;
+    run_loop(a, &mut est, &cfg, reader, contacts.as_mut(), delay)
 }
 
 /// `--log DIR/ --out OUTDIR/`: every `*.csv` of `DIR` (sorted by name) through [`run`] with
@@ -623,17 +612,39 @@ fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
     );
 }
 
-fn run_loop<R: Read>(
+/// Whether `--out` names an MCAP output.
+fn is_mcap(out: Option<&str>) -> bool {
+    out.is_some_and(|p| {
+        Path::new(p)
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("mcap"))
+    })
+}
+
+fn run_loop(
     a: &EstimateArgs,
     est: &mut Estimator,
     cfg: &EstimatorConfig,
-    mut reader: JointLogReader<R>,
-    streaming: bool,
+    mut reader: LogSource,
     mut contacts: Option<&mut super::contacts::ContactRun>,
     mut delay: ChannelDelay,
 ) -> CliResult {
+    let streaming = a.log == "-";
     let out_name = a.out.as_deref().unwrap_or("<stdout>").to_string();
+    let mut bag = match is_mcap(a.out.as_deref()) {
+        true => Some(
+            crate::io::bag::EstimateBag::new(
+                &out_name,
+                &est.model().frames[est.frame()].name,
+                &est.model().coord_names(),
+            )
+            .map_err(CliError::failure)?,
+        ),
+        false => None,
+    };
+    let mut tau_ext = vec![0.0; est.model().dof()];
     let mut sink = match &a.out {
+        _ if bag.is_some() => Sink::Discard(std::io::sink()),
         Some(p) => Sink::File(AtomicFile::create(Path::new(p)).map_err(CliError::failure)?),
         None => Sink::Stdout(BufWriter::with_capacity(1 << 16, std::io::stdout().lock())),
     };
@@ -669,8 +680,9 @@ fn run_loop<R: Read>(
             w.flush().map_err(|e| write_err(e, &out_name))?;
         }
         let mut k: u64 = 0;
-        let mut checks =
-            super::log_checks::LogChecks::new(log_name, a.time_unit.is_some(), cfg.cutoff_hz);
+        // a bag's stamps are ns: its time unit is known
+        let unit_known = a.input.time_unit.is_some() || reader.is_bag();
+        let mut checks = super::log_checks::LogChecks::new(log_name, unit_known, cfg.cutoff_hz);
         loop {
             let more = reader
                 .next_into(&mut sample)
@@ -691,6 +703,28 @@ fn run_loop<R: Read>(
                         sample.t
                     )))
                 })?;
+            if bag.is_some() {
+                rec.push(a, e);
+                let (t, w6) = (e.t, e.wrench);
+                tau_ext.copy_from_slice(e.tau_ext.as_slice());
+                // a WrenchStamped is read in its frame_id's axes: rotate from the world's
+                let rot = est.frame_pose(sample.q.as_slice()).rot.transpose();
+                let f = rot * nalgebra::Vector3::new(w6[0], w6[1], w6[2]);
+                let m = match wrench {
+                    true => rot * nalgebra::Vector3::new(w6[3], w6[4], w6[5]),
+                    false => nalgebra::Vector3::zeros(),
+                };
+                if let Some(b) = bag.as_mut() {
+                    b.write(t, f.into(), m.into(), &tau_ext)
+                        .map_err(|e| WriteEnd::Failed(CliError::failure(e)))?;
+                }
+                k += 1;
+                if !reported && !est.choosing_cutoff() {
+                    report_cutoff(est, cfg, k);
+                    reported = true;
+                }
+                continue;
+            }
             line.clear();
             RoundTrip(e.t).push_to(&mut line);
             let nw = if wrench { 6 } else { 3 };
@@ -750,6 +784,10 @@ fn run_loop<R: Read>(
         Ok(()) | Err(WriteEnd::Closed) => {
             if let Sink::File(f) = sink {
                 f.commit().map_err(CliError::failure)?;
+            }
+            if let Some(b) = bag {
+                let bytes = b.finish().map_err(CliError::failure)?;
+                atomic::write(Path::new(&out_name), &bytes).map_err(CliError::failure)?;
             }
             if let (Some(c), Some(p)) = (contacts, &a.plot) {
                 for f in c.write_plots(est.model(), p)? {

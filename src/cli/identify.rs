@@ -6,7 +6,6 @@
 
 use super::{emit, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::ThetaKind;
-use crate::io::joint_log::{JointLogReader, Sample};
 use crate::model::{FrictionModel, Model};
 use crate::observer::identify::{identify, Delay, Fit, IdentifyOptions};
 use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
@@ -20,7 +19,7 @@ pub struct IdentifyArgs {
     /// The URDF file (the model whose parameters are fitted).
     #[arg(long)]
     pub urdf: String,
-    /// The joint log (CSV), `-` for stdin.
+    /// The joint log: CSV (`-` for stdin), or a ROS 2 bag (`.mcap`, `.db3`, the bag's folder).
     #[arg(long)]
     pub log: String,
     /// What to fit: masses, friction, base, inertial or parameter names, comma-separated.
@@ -64,18 +63,9 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "REL", allow_negative_numbers = true)]
     pub mass_prior: Option<f64>,
     #[command(flatten)]
+    pub input: super::log_input::LogInputArgs,
+    #[command(flatten)]
     pub model: ModelArgs,
-}
-
-/// Reads every row of a joint log (`-` = stdin).
-pub(crate) fn read_log(path: &str, model: &Model) -> Result<Vec<Sample>, CliError> {
-    let joints = model.coord_names();
-    let rows = if path == "-" {
-        JointLogReader::new("<stdin>", std::io::stdin().lock(), &joints).and_then(|r| r.read_all())
-    } else {
-        JointLogReader::open(std::path::Path::new(path), &joints).and_then(|r| r.read_all())
-    };
-    rows.map_err(CliError::input)
 }
 
 /// Runs `identify`.
@@ -120,7 +110,7 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             )));
         }
     }
-    let samples = read_log(&a.log, &model)?;
+    let samples = a.input.read_all(&a.log, &model)?;
     let opts = IdentifyOptions {
         params,
         from: a.from,

@@ -24,6 +24,7 @@ mod excite;
 mod identify;
 mod inspect;
 mod log_checks;
+mod log_input;
 mod simulate;
 
 pub use bench::thread_cpu_seconds;
@@ -83,7 +84,7 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
     Eval(eval::EvalArgs),
-    /// Estimate external torques and forces from a joint log (CSV), causally.
+    /// Estimate external torques and forces from a joint log (CSV) or a ROS 2 bag, causally.
     Estimate(Box<estimate::EstimateArgs>),
     /// Contact and collision thresholds per joint from a contact-free log (TOML).
     Calibrate(calibrate::CalibrateArgs),

@@ -11,7 +11,7 @@
 //! Patterns: `{i}` is the 0-based joint index in the model's coordinate order, `{name}` the joint
 //! name. Keys not given keep the joint-log names (`t`, `q.{name}`, `dq.{name}`, `tau.{name}`).
 
-use crate::io::joint_log::{JointLogReader, LogError, RoundTrip};
+use crate::io::joint_log::RoundTrip;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read};
 use thiserror::Error;
@@ -160,27 +160,6 @@ impl ColumnMap {
     }
 }
 
-/// Opens the log at `path` (`-`: stdin) through `map` for the coordinates `joints`.
-///
-/// # Errors
-/// As [`JointLogReader::open`].
-pub fn open<S: AsRef<str>>(
-    path: &str,
-    map: &ColumnMap,
-    joints: &[S],
-) -> Result<JointLogReader<ColumnAdapter<Box<dyn Read>>>, LogError> {
-    let (name, input): (&str, Box<dyn Read>) = if path == "-" {
-        ("<stdin>", Box::new(std::io::stdin().lock()))
-    } else {
-        let f = std::fs::File::open(path).map_err(|source| LogError::Io {
-            file: path.to_string(),
-            source,
-        })?;
-        (path, Box::new(f))
-    };
-    JointLogReader::new(name, map.adapt(input, joints), joints)
-}
-
 /// The [`Read`] of [`ColumnMap::adapt`]: one input line in, one output line out.
 #[derive(Debug)]
 pub struct ColumnAdapter<R: Read> {
@@ -301,7 +280,7 @@ impl<R: Read> Read for ColumnAdapter<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::joint_log::Sample;
+    use crate::io::joint_log::{JointLogReader, Sample};
 
     fn joints() -> Vec<String> {
         vec!["shoulder".into(), "elbow".into()]

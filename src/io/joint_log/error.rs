@@ -121,6 +121,20 @@ pub enum LogError {
         /// The text found.
         value: String,
     },
+    /// An option that applies to bags only, given for a CSV log.
+    #[error(
+        "{file}: {option} applies to ROS 2 bags (.mcap, .db3, a bag folder), not to a CSV log"
+    )]
+    BagOnlyOption {
+        /// The log.
+        file: String,
+        /// The option, e.g. `--topic`.
+        option: &'static str,
+    },
+    /// A ROS 2 bag that could not be read.
+    #[cfg(feature = "ros")]
+    #[error(transparent)]
+    Bag(#[from] crate::io::bag::BagError),
     /// A time that does not increase strictly from the previous row.
     #[error("{file}: row {row} (data row {data_row}), column 't': time {current} is not after the previous row's {previous} (t must increase strictly)")]
     TimeNotIncreasing {
