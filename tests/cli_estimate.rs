@@ -1157,21 +1157,7 @@ fn panda_online_friction_adaptation_stays_bounded() {
 /// The planar log with white noise of `sigma` rad/s on the measured velocities (seeded).
 fn noisy_copy(l: &Shared, name: &str, sigma: f64) -> PathBuf {
     let mut log = l.log.clone();
-    // a small deterministic Gaussian source (Box–Muller on SplitMix64)
-    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
-    let mut uniform = || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
-    for smp in &mut log.samples {
-        for v in smp.dq.iter_mut() {
-            let (u1, u2) = (uniform().max(1e-300), uniform());
-            *v += sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-        }
-    }
+    log.add_velocity_noise(sigma, 0x9e37_79b9_7f4a_7c15);
     let dir = temp_dir(name);
     let path = dir.join("log.csv");
     log.write(&path, true);

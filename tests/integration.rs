@@ -27,6 +27,7 @@ mod contact_pipeline;
 mod data_safety;
 mod dynamics;
 mod estimation;
+mod estimator_faults;
 mod identify_friction;
 mod identify_realdata;
 mod identify_uncertainty;

@@ -67,7 +67,7 @@ pub struct EstimateArgs {
     /// generalized-momentum observer.
     #[arg(long, value_enum)]
     pub observer: Option<ObserverArg>,
-    /// Parameters to adapt: masses, inertial, friction, base or parameter names, comma-separated.
+    /// Parameters to adapt: masses, inertial, friction, base, armature or parameter names, comma-separated.
     #[arg(long, value_name = "MAP[,MAP]", value_delimiter = ',')]
     pub adapt: Vec<String>,
     /// Adaptation law: `rls` (default) or `gradient` (the paper's eq. 17).
@@ -606,8 +606,9 @@ fn header(est: &Estimator, wrench: bool) -> String {
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
     let (hz, order, sigma) = est.bandwidth();
     note!(
-        "estimate: cutoff {hz} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
+        "estimate: cutoff {hz} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) and the residual's rate of change ({:.3e} times the prior's) over the first {} samples",
         order.number(),
+        est.signal_rate_ratio(),
         samples.min(cfg.warmup_samples as u64)
     );
 }

@@ -37,7 +37,7 @@ fn selection_err(key: &'static str, reason: impl Into<String>) -> SelectionError
 }
 
 /// Builds the parameter map a list of names describes (`masses`, `inertial`, `friction`, `base`,
-/// or individual parameter names), rejecting overlaps.
+/// `armature`, or individual parameter names), rejecting overlaps.
 ///
 /// # Errors
 /// [`SelectionError`] (`adapt`) naming the parameter or map at fault.
@@ -58,6 +58,7 @@ pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, Sele
                 maps.push(ParamMap::friction(model))
             }
             "base" => maps.push(ParamMap::base(model, 0x5eed)),
+            "armature" => maps.push(ParamMap::armature(model)),
             "" => {}
             other => singles.push(other),
         }
@@ -261,6 +262,20 @@ impl ParamMap {
                     ThetaKind::of_slot(slot),
                 )
             })
+            .collect();
+        Self::from_selection(model, entries)
+    }
+
+    /// The armature (reflected rotor inertia) of every coordinate that has one (`<joint>.ia`);
+    /// [`Model::with_armature_slots`] gives every coordinate one.
+    pub fn armature(model: &Model) -> ParamMap {
+        let names = model.param_names();
+        let layout = model.layout();
+        let entries = layout
+            .armature_joints()
+            .iter()
+            .filter_map(|&k| layout.armature(k))
+            .map(|i| (names[i].clone(), vec![(i, 1.0)], ThetaKind::Armature))
             .collect();
         Self::from_selection(model, entries)
     }

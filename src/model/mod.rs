@@ -518,6 +518,17 @@ impl Model {
         m
     }
 
+    /// A copy in which every coordinate has an armature parameter (`.ia`), 0 where the URDF gave
+    /// none: what `--adapt armature` adapts on a URDF without rotor inertias.
+    pub fn with_armature_slots(&self) -> Model {
+        let mut m = self.clone();
+        for c in m.coords.iter_mut() {
+            c.armature.get_or_insert(0.0);
+        }
+        m.layout = Self::layout_of(m.bodies.len(), &m.coords, m.friction);
+        m
+    }
+
     /// A copy with another gravity vector.
     pub fn with_gravity(&self, g: Vector3<f64>) -> Model {
         let mut m = self.clone();

@@ -377,3 +377,78 @@ impl ContactDetector {
         self.in_contact
     }
 }
+
+/// The guard that keeps adaptation from ending worse than no adaptation (issue 14, fault 2).
+///
+/// Noise in the regressor (errors in variables), model error no parameter explains or a contact
+/// learnt before it was seen can drive θ̂ where it predicts worse than the starting θ₀. The guard
+/// watches both on the same free-motion stream: the running mean square of the prediction error
+/// at θ̂ (before each step: out of sample) and at θ₀, over [`AdaptationGuard::window_s`]. The
+/// estimator then uses θ̂ only while its error is not above θ₀'s (with a small hysteresis), θ₀
+/// otherwise; in contact or once frozen the last decision holds.
+#[derive(Debug, Clone)]
+pub struct AdaptationGuard {
+    /// Averaging time of the two mean squares (s).
+    pub window_s: f64,
+    /// Relative margin the adapted error must beat θ₀'s by to be taken back after a rejection.
+    pub hysteresis: f64,
+    adapted: f64,
+    nominal: f64,
+    weight: f64,
+    use_adapted: bool,
+}
+
+impl Default for AdaptationGuard {
+    fn default() -> Self {
+        Self {
+            window_s: 2.0,
+            hysteresis: 0.02,
+            adapted: 0.0,
+            nominal: 0.0,
+            weight: 0.0,
+            use_adapted: true,
+        }
+    }
+}
+
+impl AdaptationGuard {
+    /// Back to the start (θ̂ trusted until the data say otherwise).
+    pub fn reset(&mut self) {
+        *self = Self {
+            window_s: self.window_s,
+            hysteresis: self.hysteresis,
+            ..Self::default()
+        };
+    }
+
+    /// One free-motion sample over `h` seconds: `‖τ̃(θ̂)‖²` before the step and `‖τ̃(θ₀)‖²`.
+    pub fn observe(&mut self, h: f64, adapted_sq: f64, nominal_sq: f64) {
+        if !(adapted_sq.is_finite() && nominal_sq.is_finite()) {
+            self.use_adapted = false;
+            return;
+        }
+        let a = (-h / self.window_s).exp();
+        self.adapted = a * self.adapted + (1.0 - a) * adapted_sq;
+        self.nominal = a * self.nominal + (1.0 - a) * nominal_sq;
+        self.weight = a * self.weight + (1.0 - a);
+        // some evidence (a fifth of the window's weight, ~0.45 s) before any decision
+        if self.weight < 0.2 {
+            return;
+        }
+        self.use_adapted = if self.use_adapted {
+            self.adapted <= self.nominal
+        } else {
+            self.adapted < (1.0 - self.hysteresis) * self.nominal
+        };
+    }
+
+    /// Whether θ̂ is in use (otherwise θ₀).
+    pub fn use_adapted(&self) -> bool {
+        self.use_adapted
+    }
+
+    /// The two running mean squares `(θ̂, θ₀)` ((N m)²).
+    pub fn levels(&self) -> (f64, f64) {
+        (self.adapted, self.nominal)
+    }
+}

@@ -12,7 +12,7 @@
 //!
 //! Everything is allocated in [`Estimator::new`]; `step` allocates nothing.
 
-use super::adapt::{Adapter, ContactDetector, Method};
+use super::adapt::{AdaptationGuard, Adapter, ContactDetector, Method};
 use super::bandwidth::{BandwidthChooser, WarmupLog};
 use super::dob::{DisturbanceObserver, MomentumObserver, TorqueObserver};
 use super::filter::FilterOrder;
@@ -63,7 +63,8 @@ pub struct EstimatorConfig {
     pub filter_order: Option<u32>,
     /// Nominal diagonal inertia `M_n` (one per joint); absent: `diag M(q₀)` at the first sample.
     pub nominal_inertia: Option<Vec<f64>>,
-    /// Parameter maps to adapt: any of `masses`, `inertial`, `friction`, `base`, or parameter names.
+    /// Parameter maps to adapt: any of `masses`, `inertial`, `friction`, `base`, `armature`, or
+    /// parameter names.
     pub adapt: Vec<String>,
     /// `rls` (default) or `gradient` (the paper's eq. 17).
     pub method: Method,
@@ -200,6 +201,7 @@ pub struct Estimator {
     momentum: MomentumObserver,
     force: ForceEstimator,
     gate: ContactGate,
+    guard: AdaptationGuard,
     bandwidth: BandwidthChooser,
     warmup: WarmupLog,
     /// `M(q₀)` when `M_n` is taken from the first sample.
@@ -255,10 +257,14 @@ impl Estimator {
                 .map_err(|e| cfg_err("frame", e.to_string()))?,
             None => model.default_frame(),
         };
-        let model = match &cfg.payload {
+        let mut model = match &cfg.payload {
             Some(p) => model.with_payload(frame, p)?,
             None => model.clone(),
         };
+        if cfg.adapt.iter().any(|a| a == "armature") {
+            // armature adaptable on any URDF: a zero rotor inertia where none is given
+            model = model.with_armature_slots();
+        }
         let map = build_param_map(&model, &cfg.adapt)?;
         let mut theta0 = map.nominal.clone();
         for (name, v) in &cfg.initial {
@@ -349,6 +355,7 @@ impl Estimator {
             momentum: MomentumObserver::new(n, cutoff_hz),
             force,
             gate: ContactGate::new(detector, &theta0, adapter.covariance()),
+            guard: AdaptationGuard::default(),
             bandwidth,
             warmup,
             mass: DMatrix::zeros(n, if cfg.nominal_inertia.is_some() { 0 } else { n }),
@@ -415,6 +422,12 @@ impl Estimator {
     pub fn bandwidth(&self) -> (f64, FilterOrder, f64) {
         let b = &self.bandwidth;
         (b.cutoff_hz(), b.order(), b.sigma_max())
+    }
+
+    /// The residual's measured rate of change over the prior's (the lag term of the automatic
+    /// cutoff, [`super::noise::lag_aware_cutoff`]; 0 before the choice or with a given cutoff).
+    pub fn signal_rate_ratio(&self) -> f64 {
+        self.bandwidth.rate_ratio()
     }
 
     /// Whether the automatic cutoff is still being chosen.
@@ -496,12 +509,15 @@ impl Estimator {
         }
         if self.bandwidth.choosing() {
             self.warmup.push(t, q, &self.qd_buf, tau);
-            if let Some(hz) = self.bandwidth.update((k > 0).then_some(h), &self.qd_buf) {
+            if let Some(hz) = self.bandwidth.update(t, &self.qd_buf, tau) {
                 self.apply_cutoff(hz);
             }
         }
         self.tick(t, q, tau)?;
         if self.bandwidth.take_chosen() {
+            // noise term + lag term over the warm-up (issue 14, fault 3)
+            let hz = self.bandwidth.finish(self.dob.nominal_inertia());
+            self.apply_cutoff(hz);
             self.replay_warmup()?;
         }
         Ok(&self.out)
@@ -523,10 +539,17 @@ impl Estimator {
         }
         // residual τ̃ = Q[τ] − Y_f θ − y_f0 (the M_n terms cancel: both sides filter them alike)
         self.observer.residual(&self.adapter.theta, &mut self.resid);
-        // contact gate on the residual of the delayed snapshot
-        let r_gate = self.observer.residual_norm(self.gate.reference_theta());
-        let gate = self.gate.update(h, k == 0, r_gate);
         let adapting = !self.adapter.is_empty();
+        if self.bandwidth.recording() && !adapting {
+            // what the fixed model leaves unexplained: the lag term's signal (while θ adapts,
+            // the residual's change is the learning's own, and the prior stands alone)
+            self.bandwidth.record_residual(t, &self.resid, tau);
+        }
+        // contact gate on the residual of the delayed snapshot, or of θ₀ where that is lower:
+        // a push is seen at least as well as without adaptation, whatever θ̂ did (fault 2)
+        let r_nominal = self.observer.residual_norm(&self.theta0);
+        let r_gate = self.observer.residual_norm(self.gate.reference_theta());
+        let gate = self.gate.update(h, k == 0, r_gate.min(r_nominal));
         if gate.onset && self.learn_auto && adapting {
             // undo what a fast law learnt of the contact before it was seen
             self.gate.restore(&mut self.adapter);
@@ -539,12 +562,20 @@ impl Estimator {
             && t < self.learn_until_t
             && !(self.learn_auto && gate.contact);
         if learning {
+            // the guard compares θ̂ (out of sample: before its step) with θ₀ on this stream
+            let before: f64 = self.resid.iter().map(|r| r * r).sum();
+            self.guard.observe(h, before, r_nominal * r_nominal);
             self.adapter
                 .step(h, self.observer.regressor(), &mut self.resid);
             self.gate.record(h, &self.adapter);
         }
+        let theta = if self.guard.use_adapted() {
+            &self.adapter.theta
+        } else {
+            &self.theta0
+        };
         // τ̂_d (DOB), τ̂_d,model = Y_f θ + y_f0 − M_n (sQ)[q̇] (eq. 15), τ̂_ext (eq. 20)
-        self.observer.predict(&self.adapter.theta, &mut self.pred);
+        self.observer.predict(theta, &mut self.pred);
         self.dob.filtered_inertia_torque(&mut self.mn_scratch);
         for j in 0..self.n {
             self.out.tau_d_hat[j] = self.dob.output()[j];
@@ -557,7 +588,6 @@ impl Estimator {
                 self.out.tau_ext.as_mut_slice(),
             ),
             ObserverKind::Momentum => {
-                let theta = &self.adapter.theta;
                 self.observer
                     .momentum(theta, &mut self.phat, &mut self.bhat);
                 if k > 0 {
@@ -575,11 +605,11 @@ impl Estimator {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(self.out.tau_ext.as_slice())
             && finite(&self.out.wrench)
-            && finite(self.adapter.theta.as_slice()))
+            && finite(theta.as_slice()))
         {
             return Err(EstimateError::Overflow { sample: k, t });
         }
-        self.out.theta.copy_from(&self.adapter.theta);
+        self.out.theta.copy_from(theta);
         (self.out.contact, self.out.learning) = (gate.contact, learning);
         (self.out.cutoff_hz, self.out.t) = (self.bandwidth.cutoff_hz(), t);
         // keep this sample for the next step
@@ -608,6 +638,7 @@ impl Estimator {
         }
         let theta = &self.adapter.theta;
         self.observer.start(theta, &mut self.phat, &mut self.bhat);
+        self.bandwidth.set_start(tau, &self.bhat);
         for j in 0..self.n {
             self.mn_scratch[j] = -self.bhat[j];
         }
@@ -621,6 +652,7 @@ impl Estimator {
         let log = std::mem::take(&mut self.warmup);
         self.adapter.reset(&self.theta0);
         self.gate.reset(&self.theta0, self.adapter.covariance());
+        self.guard.reset();
         self.samples = 0;
         self.prev_t = 0.0;
         let mut result = Ok(());

@@ -4,40 +4,51 @@
 //! (σ of the measured joint velocity → the observers' low-pass).
 //!
 //! # How the noise is measured
-//! From the signal itself, causally. Each new sample `x_k` gives the residual of the third
-//! difference
+//! From the signal itself, causally. Each new sample `x_k` at time `t_k` gives the residual of
+//! extrapolating it from the quadratic through the three previous samples, at their actual times:
 //!
 //! ```text
-//! r_k = x_k − 3·x_{k−1} + 3·x_{k−2} − x_{k−3}
+//! r_k = x_k − Σ_{i=1..3} L_i(t_k)·x_{k−i},    L_i the Lagrange basis of t_{k−1}, t_{k−2}, t_{k−3}
 //! ```
 //!
-//! which is exactly zero for any quadratic in time (it is the error of extrapolating `x_k` from the
-//! quadratic through the three previous samples), so the signal's own motion hardly enters: on a
-//! smooth signal `r_k ≈ h³·x'''`, 1e-9 for a 1 rad/s sine of amplitude 1 at 1 kHz. For white noise of
-//! standard deviation σ, `r_k` is Gaussian with standard deviation `σ·√20` (1 + 9 + 9 + 1). A short
-//! stencil was chosen over a wider local polynomial fit because every outlier spoils as many
-//! residuals as the stencil has taps: four here.
+//! which is exactly zero for any quadratic in time, whatever the steps, so the signal's own motion
+//! hardly enters: on a smooth signal `r_k ≈ h³·x'''`, 1e-9 for a 1 rad/s sine of amplitude 1 at
+//! 1 kHz. On uniform steps `L = (3, −3, 1)` and `r_k` is the third difference
+//! `x_k − 3·x_{k−1} + 3·x_{k−2} − x_{k−3}`. For white noise of standard deviation σ, `r_k` is
+//! Gaussian with standard deviation `σ·√(1 + Σ L_i²)` (√20 on uniform steps), so each residual is
+//! divided by that gain before it enters the median. A short stencil was chosen over a wider
+//! local polynomial fit because every outlier spoils as many residuals as the stencil has taps:
+//! four here.
 //!
-//! The scale is the running **median** of `|r_k|` over the last `window` residuals, divided by
-//! `√20·Φ⁻¹(3/4)` (the median of `|N(0, 1)|` is `Φ⁻¹(3/4) ≈ 0.6745`): a sample far off (a
-//! glitch, a dropped encoder count) moves it by one rank, not by its size. The median is kept
-//! exact with a sorted copy of the window, updated by one removal and one insertion per sample
-//! into preallocated buffers.
+//! The scale is the running **median** of the normalised `|r_k|` over the last `window`
+//! residuals, divided by `Φ⁻¹(3/4)` (the median of `|N(0, 1)|` is `Φ⁻¹(3/4) ≈ 0.6745`): a sample
+//! far off (a glitch, a dropped encoder count) moves it by one rank, not by its size. The median
+//! is kept exact with a sorted copy of the window, updated by one removal and one insertion per
+//! sample into preallocated buffers.
+//!
+//! # Non-uniform steps (issue 14, fault 1)
+//! Logs from other engines jitter (±0.3 ms around 1 ms, rows dropped). The uniform third
+//! difference is then no longer exact for a quadratic: its error is of order `ẋ·δt` (the
+//! signal's rate times the timing error), which reads an acceleration of 1 rad/s² as 1e-4 rad/s
+//! of "noise" on a noise-free velocity and cuts the bandwidth from 80 Hz to below 20 Hz. With
+//! the actual times ([`NoiseEstimator::push_at`]) the extrapolation stays exact for quadratics,
+//! and a dropped row only widens one stencil.
 //!
 //! # Limitations
-//! - The sample times are taken as uniform. Non-uniform steps turn the stencil's exactness for
-//!   quadratics into an error of order `(Δh/h)·h²·x''`, negligible next to a velocity noise of
-//!   1e-4 rad/s or more at 1 kHz unless the jitter is large; the noise itself does not depend on
-//!   the step.
 //! - Correlated (coloured) noise is underestimated: the stencil sees only its high-frequency part.
 //! - A signal quantised more coarsely than its noise gives residuals that are mostly exactly 0,
 //!   hence σ = 0: the honest answer for noise below the resolution.
 //! - Non-finite samples spoil the next three residuals; non-finite residuals are skipped.
 
-/// Taps of the third difference, oldest sample first.
+/// Taps of the third difference (the residual on uniform steps), oldest sample first.
+#[cfg(test)]
 const STENCIL: [f64; 4] = [-1.0, 3.0, -3.0, 1.0];
 
+/// Samples per residual: the new one and the three it is extrapolated from.
+const TAPS: usize = 4;
+
 /// `√(Σ c²)` of [`STENCIL`]: the residual's standard deviation per unit of white-noise σ.
+#[cfg(test)]
 const STENCIL_NORM: f64 = 4.472_135_954_999_579; // √20
 
 /// `Φ⁻¹(3/4)`: the median of `|N(0, 1)|`.
@@ -63,9 +74,11 @@ pub const DEFAULT_WINDOW: usize = 1024;
 pub struct NoiseEstimator {
     channels: usize,
     window: usize,
-    /// Last `STENCIL.len()` samples per channel, channel-major ring (`samples_seen` tells the
+    /// Last [`TAPS`] samples per channel, channel-major ring (`samples_seen` tells the
     /// position).
     history: Vec<f64>,
+    /// Their times (shared by the channels), same ring positions.
+    times: [f64; TAPS],
     samples_seen: u64,
     /// `|r|` per channel in arrival order, channel-major ring of `window` entries each.
     ring: Vec<f64>,
@@ -95,7 +108,8 @@ impl NoiseEstimator {
         Self {
             channels,
             window,
-            history: vec![0.0; channels * STENCIL.len()],
+            history: vec![0.0; channels * TAPS],
+            times: [0.0; TAPS],
             samples_seen: 0,
             ring: vec![0.0; channels * window],
             sorted: vec![0.0; channels * window],
@@ -125,42 +139,58 @@ impl NoiseEstimator {
         &self.len
     }
 
-    /// Adds one sample per channel (the next instant). Allocates nothing.
+    /// Adds one sample per channel, one step after the previous one (uniform steps: the
+    /// residual is the third difference). Allocates nothing.
     pub fn push(&mut self, x: &[f64]) {
+        self.push_at(self.samples_seen as f64, x);
+    }
+
+    /// Adds one sample per channel taken at time `t` (increasing; any unit, any spacing): the
+    /// residual extrapolates it from the quadratic through the three previous samples at their
+    /// own times (module docs). Allocates nothing.
+    pub fn push_at(&mut self, t: f64, x: &[f64]) {
         debug_assert_eq!(
             x.len(),
             self.channels,
             "NoiseEstimator::push: channel count"
         );
-        let taps = STENCIL.len();
-        let slot = (self.samples_seen % taps as u64) as usize;
+        let slot = (self.samples_seen % TAPS as u64) as usize;
         self.samples_seen += 1;
-        let full = self.samples_seen >= taps as u64;
-        // The oldest sample sits just after the newest in the ring.
-        let oldest = (slot + 1) % taps;
-        let norm = 1.0 / (MEDIAN_ABS_NORMAL * STENCIL_NORM);
+        self.times[slot] = t;
+        let full = self.samples_seen >= TAPS as u64;
+        // Lagrange weights at t of the three previous samples (newest first), and the
+        // residual's noise gain √(1 + Σ L²)
+        let prev = [(slot + 3) % TAPS, (slot + 2) % TAPS, (slot + 1) % TAPS];
+        let mut weights = [0.0; 3];
+        let mut gain = 1.0;
+        if full {
+            let tp = prev.map(|s| self.times[s]);
+            for i in 0..3 {
+                let (a, b) = ((i + 1) % 3, (i + 2) % 3);
+                weights[i] = (t - tp[a]) * (t - tp[b]) / ((tp[i] - tp[a]) * (tp[i] - tp[b]));
+            }
+            gain = (1.0 + weights.iter().map(|w| w * w).sum::<f64>()).sqrt();
+        }
+        let norm = 1.0 / (MEDIAN_ABS_NORMAL * gain);
         for (c, &xc) in x.iter().enumerate() {
-            let hist = &mut self.history[c * taps..(c + 1) * taps];
+            let hist = &mut self.history[c * TAPS..(c + 1) * TAPS];
             hist[slot] = xc;
             if !full {
                 continue;
             }
-            let r: f64 = (0..taps)
-                .map(|i| STENCIL[i] * hist[(oldest + i) % taps])
-                .sum();
-            let r = r.abs();
+            let predicted: f64 = (0..3).map(|i| weights[i] * hist[prev[i]]).sum();
+            let r = ((xc - predicted) * norm).abs();
             if !r.is_finite() {
                 continue;
             }
             self.insert(c, r);
             let n = self.len[c];
             let s = &self.sorted[c * self.window..c * self.window + n];
-            let median = if n % 2 == 1 {
+            self.sigma[c] = if n % 2 == 1 {
                 s[n / 2]
             } else {
                 0.5 * (s[n / 2 - 1] + s[n / 2])
             };
-            self.sigma[c] = median * norm;
         }
     }
 
@@ -218,7 +248,8 @@ pub const MIN_CUTOFF_HZ: f64 = 2.0;
 pub const MAX_CUTOFF_HZ: f64 = 80.0;
 
 /// The observers' default low-pass for a measured-velocity noise `sigma_v` (rad/s or m/s) at a
-/// sampling step `dt` (s): returns `(cutoff in Hz, order)`.
+/// sampling step `dt` (s), when nothing is known of the signal: returns `(cutoff in Hz, order)`.
+/// It is [`lag_aware_cutoff`] with no measured signal rate (`rate_ratio = 0`).
 ///
 /// Rule: a second-order binomial filter with
 ///
@@ -239,9 +270,45 @@ pub const MAX_CUTOFF_HZ: f64 = 80.0;
 /// A zero noise (or zero step) gives the 80 Hz cap; a non-finite input gives the cap too, a
 /// choice the caller should avoid by passing a real measurement.
 pub fn default_cutoff(sigma_v: f64, dt: f64) -> (f64, super::filter::FilterOrder) {
+    lag_aware_cutoff(sigma_v, dt, 0.0)
+}
+
+/// `c` of [`lag_aware_cutoff`]: the rate of change of the external torque, per unit of nominal
+/// inertia, that [`default_cutoff`]'s calibration assumes, `(τ̇_ext / M_n)²` in rad²/s⁶:
+/// `3·1e-9·(2π·10)⁵/32` (≈ 0.092, i.e. 0.30 rad/s³: a 1 rad/s force on a unit inertia).
+pub const SIGNAL_RATE_PRIOR: f64 = 3.0 * CALIBRATION_SIGMA2_DT * 979_262_991.312_900_4 / 32.0; // (20π)⁵
+
+/// The cutoff that minimises the predicted error of a second-order filter (issue 14, fault 3):
+/// noise term + lag term, summed over the joints,
+///
+/// ```text
+/// E(g) = Σ_j M_j²·σ_v²·dt·g³/4  +  (2/g)²·Σ_j (c·M_j² + R_j)
+/// ```
+///
+/// — velocity noise of density `σ_v²·dt` through `M_j·s·Q` (`∫ω²|Q|²dω/2π = g³/4`), and the lag
+/// `2/g` (the group delay of `(g/(s+g))²`) times the rate of change of the signal: the prior
+/// `c·M_j²` ([`SIGNAL_RATE_PRIOR`]) plus `R_j`, the mean square rate of change of joint `j`'s
+/// unexplained torque measured on the data. `rate_ratio` is `Σ R_j / (c·Σ M_j²)`; the minimum is
+///
+/// ```text
+/// g⁵ = 32·c / (3·σ_v²·dt) · (1 + rate_ratio),     clamped to [2 Hz, 80 Hz]
+/// ```
+///
+/// so with no measured rate it is [`default_cutoff`], and a signal that changes fast (a leg's
+/// contact forces) moves the cutoff up with the fifth root of its rate energy.
+pub fn lag_aware_cutoff(
+    sigma_v: f64,
+    dt: f64,
+    rate_ratio: f64,
+) -> (f64, super::filter::FilterOrder) {
     let x = sigma_v * sigma_v * dt.abs() / CALIBRATION_SIGMA2_DT;
+    let boost = if rate_ratio.is_finite() && rate_ratio > 0.0 {
+        1.0 + rate_ratio
+    } else {
+        1.0
+    };
     let hz = if x > 0.0 && x.is_finite() {
-        (CALIBRATION_HZ * x.powf(-0.2)).clamp(MIN_CUTOFF_HZ, MAX_CUTOFF_HZ)
+        (CALIBRATION_HZ * (x / boost).powf(-0.2)).clamp(MIN_CUTOFF_HZ, MAX_CUTOFF_HZ)
     } else if x.is_infinite() {
         MIN_CUTOFF_HZ
     } else {
@@ -433,5 +500,55 @@ mod tests {
         }
         let (hz, _) = default_cutoff(est.sigma_max(), 1e-3);
         assert!((hz - 10.0).abs() < 0.7, "{hz}");
+    }
+
+    /// Sample times jittered ±0.3 ms around 1 ms with 1 % of rows dropped (issue 14, fault 1):
+    /// at the actual times a smooth signal still shows no noise and white noise is measured
+    /// within 15 %; the uniform stencil reads the timing error as noise.
+    #[test]
+    fn jittered_steps_are_not_read_as_noise() {
+        let mut rng = StdRng::seed_from_u64(17);
+        let jitter = rand_distr::Uniform::new(-0.3e-3, 0.3e-3).unwrap();
+        let times: Vec<f64> = (0..5000)
+            .filter(|k| k % 100 != 50)
+            .map(|k| k as f64 * 1e-3 + jitter.sample(&mut rng))
+            .collect();
+        // a velocity with accelerations of a few rad/s²
+        let v = |t: f64| 2.0 * (1.5 * t).sin() + 0.5 * (4.0 * t).cos();
+        let (mut actual, mut uniform) = (NoiseEstimator::new(1), NoiseEstimator::new(1));
+        for &t in &times {
+            actual.push_at(t, &[v(t)]);
+            uniform.push(&[v(t)]);
+        }
+        assert!(actual.sigma()[0] < 1e-7, "{}", actual.sigma()[0]);
+        assert!(uniform.sigma()[0] > 1e-4, "{}", uniform.sigma()[0]);
+        let noise = Normal::new(0.0, 1e-3).unwrap();
+        let mut est = NoiseEstimator::new(1);
+        for &t in &times {
+            est.push_at(t, &[v(t) + noise.sample(&mut rng)]);
+        }
+        assert!(
+            (est.sigma()[0] / 1e-3 - 1.0).abs() < 0.15,
+            "{}",
+            est.sigma()[0]
+        );
+    }
+
+    /// The lag-aware rule: no measured rate is the noise-only rule, and the cutoff grows with the
+    /// fifth root of `1 + rate_ratio`, within the clamps.
+    #[test]
+    fn lag_term_moves_the_cutoff_with_the_fifth_root_of_the_rate() {
+        assert_eq!(
+            lag_aware_cutoff(1e-3, 1e-3, 0.0),
+            default_cutoff(1e-3, 1e-3)
+        );
+        let (hz, _) = lag_aware_cutoff(1e-2, 1e-3, 31.0);
+        let expect = default_cutoff(1e-2, 1e-3).0 * 32f64.powf(0.2);
+        assert!((hz - expect).abs() < 1e-9, "{hz} vs {expect}");
+        assert_eq!(lag_aware_cutoff(1e-3, 1e-3, 1e12).0, MAX_CUTOFF_HZ);
+        assert_eq!(lag_aware_cutoff(0.0, 1e-3, 5.0).0, MAX_CUTOFF_HZ);
+        // the prior is the calibration: g⁵ = 32c/(3σ²dt) at σ²dt = 1e-9 is (2π·10 Hz)⁵
+        let g5 = 32.0 * SIGNAL_RATE_PRIOR / (3.0 * 1e-9);
+        assert!((g5.powf(0.2) / (2.0 * std::f64::consts::PI) - 10.0).abs() < 1e-9);
     }
 }

@@ -137,6 +137,9 @@ pub struct SimSpec {
     pub point: [f64; 3],
     /// Closed-loop bandwidth of the PD (rad/s): Kp = ω²·M_ii, Kd = 2ω·M_ii at the start pose.
     pub omega: f64,
+    /// Sample times (increasing, from 0), overriding `0, dt, 2dt, …` up to `duration`: a
+    /// controller whose ticks jitter. Each interval is integrated with `substeps` RK4 steps.
+    pub sample_times: Option<Vec<f64>>,
 }
 
 impl SimSpec {
@@ -152,7 +155,44 @@ impl SimSpec {
             force: no_force(),
             point: [0.0; 3],
             omega: 10.0,
+            sample_times: None,
         }
+    }
+
+    /// Sample times `k·dt + u_k`, `u_k` uniform in `±jitter` (seeded), the first at 0.
+    pub fn jittered_times(&self, jitter: f64, seed: u64) -> Vec<f64> {
+        let mut rng = SplitMix(seed);
+        let steps = (self.duration / self.dt).round() as usize;
+        (0..=steps)
+            .map(|k| {
+                let u = if k == 0 {
+                    0.0
+                } else {
+                    jitter * (2.0 * rng.uniform() - 1.0)
+                };
+                k as f64 * self.dt + u
+            })
+            .collect()
+    }
+}
+
+/// A small deterministic random source (SplitMix64) for noise and jitter in the tests.
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let (u1, u2) = (self.uniform().max(1e-300), self.uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 }
 
@@ -223,8 +263,14 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
     let kp: Vec<f64> = (0..n).map(|i| w * w * m0[(i, i)]).collect();
     let kd: Vec<f64> = (0..n).map(|i| 2.0 * w * m0[(i, i)]).collect();
     let mdiag: Vec<f64> = (0..n).map(|i| m0[(i, i)]).collect();
-    let steps = (spec.duration / spec.dt).round() as usize;
-    let h = spec.dt / spec.substeps as f64;
+    let times: Vec<f64> = match &spec.sample_times {
+        Some(t) => t.clone(),
+        None => {
+            let steps = (spec.duration / spec.dt).round() as usize;
+            (0..=steps).map(|k| k as f64 * spec.dt).collect()
+        }
+    };
+    let steps = times.len() - 1;
     let mut log = SimLog {
         joints: model.coord_names(),
         samples: Vec::with_capacity(steps + 1),
@@ -249,7 +295,7 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
     let mut qs = vec![0.0; n];
     let mut vs = vec![0.0; n];
     for k in 0..=steps {
-        let t = k as f64 * spec.dt;
+        let t = times[k];
         // controller on the sampled state: PD + gravity + inertial feedforward on the diagonal
         (spec.reference)(t, &mut qr, &mut qdr, &mut qddr);
         gravity_torques(model, &mut ws, &q, &mut g);
@@ -283,6 +329,7 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
             break;
         }
         // integrate to the next sample, τ held
+        let h = (times[k + 1] - t) / spec.substeps as f64;
         for sub in 0..spec.substeps {
             let t0 = t + sub as f64 * h;
             let mut deriv = |tt: f64, q: &[f64], v: &[f64], dq: &mut [f64], dv: &mut [f64]| {
@@ -346,6 +393,36 @@ impl SimLog {
             write_row(&mut w, s).expect("write row");
         }
         w.flush().expect("flush");
+    }
+
+    /// The log without the rows `drop(k)` selects (a logger that lost them): the τ of the row
+    /// before a gap is then read as held over the whole gap, as a real log would be.
+    pub fn without_rows(&self, drop: impl Fn(usize) -> bool) -> SimLog {
+        let keep = |k: &usize| !drop(*k);
+        let pick = |n: usize| (0..n).filter(keep);
+        SimLog {
+            joints: self.joints.clone(),
+            samples: pick(self.samples.len())
+                .map(|k| self.samples[k].clone())
+                .collect(),
+            tau_ext: pick(self.samples.len())
+                .map(|k| self.tau_ext[k].clone())
+                .collect(),
+            force: pick(self.samples.len()).map(|k| self.force[k]).collect(),
+            point: pick(self.samples.len()).map(|k| self.point[k]).collect(),
+            sigma: pick(self.samples.len()).map(|k| self.sigma[k]).collect(),
+        }
+    }
+
+    /// White noise of `sigma` (rad/s or m/s) added to every measured velocity (seeded); the
+    /// truth and the controller (which ran on the true state) are unchanged.
+    pub fn add_velocity_noise(&mut self, sigma: f64, seed: u64) {
+        let mut rng = SplitMix(seed);
+        for smp in &mut self.samples {
+            for v in smp.dq.iter_mut() {
+                *v += sigma * rng.normal();
+            }
+        }
     }
 
     /// Index of the first sample at or after `t`.
