@@ -1,6 +1,6 @@
 //! Issue 14, "Faults found on logs from another engine": each fault reproduced in the
-//! simulator (tests/common_sim) on a 7-DOF arm (the KUKA iiwa fixture) or a 2-DoF leg-like
-//! plant, and the estimator's fix shown through the binary.
+//! simulator (tests/common_sim) on a 7-DOF arm (the KUKA iiwa fixture), and the estimator's fix
+//! shown through the binary.
 
 use crate::common_sim::*;
 use sensorless::observer::noise::{default_cutoff, NoiseEstimator};
@@ -357,56 +357,4 @@ fn a_five_newton_push_is_detected_during_learning() {
             "{extra:?}: learning stops in contact"
         );
     }
-}
-
-/// Fault 3: a 2-DoF leg-like plant (the planar arm hanging as a leg, hip and knee) in a stance
-/// that loads the foot with pulses of up to 40 N at 2 Hz from the first sample on, and
-/// velocities as noisy as a drive's (2e-2 rad/s). The data-chosen cutoff must weigh the noise
-/// against the lag it costs on that fast force: its force error within 20 % of the best fixed
-/// cutoff's over a sweep.
-#[test]
-fn the_cutoff_weighs_noise_against_lag_on_a_fast_contact_force() {
-    let dir = temp_dir("fault3-leg");
-    let urdf = repo("robots/planar_2link.urdf");
-    let reference = sines_reference(vec![-1.2, 0.9], vec![0.05, 0.08], vec![1.3, 2.9]);
-    let mut spec = SimSpec::new(load(&urdf), "tool", 6.0, reference);
-    spec.omega = 30.0;
-    spec.force = Box::new(|t| {
-        let stance = (2.0 * std::f64::consts::TAU * t).sin().max(0.0);
-        [
-            8.0 * stance * (std::f64::consts::TAU * t).cos(),
-            0.0,
-            40.0 * stance * stance,
-        ]
-    });
-    let mut log = simulate(&spec);
-    log.add_velocity_noise(2e-2, 33);
-    let path = write(&log, &dir, "leg.csv");
-    let force_error = |extra: &[&str]| {
-        let (out, err) = estimate(&urdf, &path, "tool", extra);
-        (score(&out, &log, 0.5, 6.0).force_rel, err)
-    };
-    let (auto, err) = force_error(&[]);
-    let chosen = reported_cutoff(&err);
-    let sweep: Vec<(f64, f64)> = [
-        2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 13.0, 16.0, 20.0, 25.0, 32.0, 40.0, 50.0, 63.0, 80.0,
-    ]
-    .iter()
-    .map(|&hz| (hz, force_error(&["--cutoff-hz", &hz.to_string()]).0))
-    .collect();
-    let (best_hz, best) = sweep
-        .iter()
-        .copied()
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .unwrap();
-    eprintln!(
-        "fault 3: chosen {chosen:.2} Hz: force rel RMS {:.2} %; best fixed {best_hz} Hz: {:.2} %; sweep {:?}",
-        100.0 * auto,
-        100.0 * best,
-        sweep.iter().map(|(h, e)| format!("{h} Hz {:.2} %", 100.0 * e)).collect::<Vec<_>>()
-    );
-    assert!(
-        auto <= 1.2 * best,
-        "chosen {chosen} Hz: {auto} vs best {best_hz} Hz: {best}"
-    );
 }

@@ -606,9 +606,8 @@ fn header(est: &Estimator, wrench: bool) -> String {
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
     let (hz, order, sigma) = est.bandwidth();
     note!(
-        "estimate: cutoff {hz} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) and the residual's rate of change ({:.3e} times the prior's) over the first {} samples",
+        "estimate: cutoff {hz} Hz, filter order {}, chosen from the measured velocity noise {sigma:.3e} (rad/s or m/s, largest over joints) over the first {} samples",
         order.number(),
-        est.signal_rate_ratio(),
         samples.min(cfg.warmup_samples as u64)
     );
 }

@@ -424,12 +424,6 @@ impl Estimator {
         (b.cutoff_hz(), b.order(), b.sigma_max())
     }
 
-    /// The residual's measured rate of change over the prior's (the lag term of the automatic
-    /// cutoff, [`super::noise::lag_aware_cutoff`]; 0 before the choice or with a given cutoff).
-    pub fn signal_rate_ratio(&self) -> f64 {
-        self.bandwidth.rate_ratio()
-    }
-
     /// Whether the automatic cutoff is still being chosen.
     pub fn choosing_cutoff(&self) -> bool {
         self.bandwidth.choosing()
@@ -509,15 +503,12 @@ impl Estimator {
         }
         if self.bandwidth.choosing() {
             self.warmup.push(t, q, &self.qd_buf, tau);
-            if let Some(hz) = self.bandwidth.update(t, &self.qd_buf, tau) {
+            if let Some(hz) = self.bandwidth.update(t, &self.qd_buf) {
                 self.apply_cutoff(hz);
             }
         }
         self.tick(t, q, tau)?;
         if self.bandwidth.take_chosen() {
-            // noise term + lag term over the warm-up (issue 14, fault 3)
-            let hz = self.bandwidth.finish(self.dob.nominal_inertia());
-            self.apply_cutoff(hz);
             self.replay_warmup()?;
         }
         Ok(&self.out)
@@ -540,11 +531,6 @@ impl Estimator {
         // residual τ̃ = Q[τ] − Y_f θ − y_f0 (the M_n terms cancel: both sides filter them alike)
         self.observer.residual(&self.adapter.theta, &mut self.resid);
         let adapting = !self.adapter.is_empty();
-        if self.bandwidth.recording() && !adapting {
-            // what the fixed model leaves unexplained: the lag term's signal (while θ adapts,
-            // the residual's change is the learning's own, and the prior stands alone)
-            self.bandwidth.record_residual(t, &self.resid, tau);
-        }
         // contact gate on the residual of the delayed snapshot, or of θ₀ where that is lower:
         // a push is seen at least as well as without adaptation, whatever θ̂ did (fault 2)
         let r_nominal = self.observer.residual_norm(&self.theta0);
@@ -638,7 +624,6 @@ impl Estimator {
         }
         let theta = &self.adapter.theta;
         self.observer.start(theta, &mut self.phat, &mut self.bhat);
-        self.bandwidth.set_start(tau, &self.bhat);
         for j in 0..self.n {
             self.mn_scratch[j] = -self.bhat[j];
         }

@@ -248,8 +248,7 @@ pub const MIN_CUTOFF_HZ: f64 = 2.0;
 pub const MAX_CUTOFF_HZ: f64 = 80.0;
 
 /// The observers' default low-pass for a measured-velocity noise `sigma_v` (rad/s or m/s) at a
-/// sampling step `dt` (s), when nothing is known of the signal: returns `(cutoff in Hz, order)`.
-/// It is [`lag_aware_cutoff`] with no measured signal rate (`rate_ratio = 0`).
+/// sampling step `dt` (s): returns `(cutoff in Hz, order)`.
 ///
 /// Rule: a second-order binomial filter with
 ///
@@ -270,45 +269,9 @@ pub const MAX_CUTOFF_HZ: f64 = 80.0;
 /// A zero noise (or zero step) gives the 80 Hz cap; a non-finite input gives the cap too, a
 /// choice the caller should avoid by passing a real measurement.
 pub fn default_cutoff(sigma_v: f64, dt: f64) -> (f64, super::filter::FilterOrder) {
-    lag_aware_cutoff(sigma_v, dt, 0.0)
-}
-
-/// `c` of [`lag_aware_cutoff`]: the rate of change of the external torque, per unit of nominal
-/// inertia, that [`default_cutoff`]'s calibration assumes, `(τ̇_ext / M_n)²` in rad²/s⁶:
-/// `3·1e-9·(2π·10)⁵/32` (≈ 0.092, i.e. 0.30 rad/s³: a 1 rad/s force on a unit inertia).
-pub const SIGNAL_RATE_PRIOR: f64 = 3.0 * CALIBRATION_SIGMA2_DT * 979_262_991.312_900_4 / 32.0; // (20π)⁵
-
-/// The cutoff that minimises the predicted error of a second-order filter (issue 14, fault 3):
-/// noise term + lag term, summed over the joints,
-///
-/// ```text
-/// E(g) = Σ_j M_j²·σ_v²·dt·g³/4  +  (2/g)²·Σ_j (c·M_j² + R_j)
-/// ```
-///
-/// — velocity noise of density `σ_v²·dt` through `M_j·s·Q` (`∫ω²|Q|²dω/2π = g³/4`), and the lag
-/// `2/g` (the group delay of `(g/(s+g))²`) times the rate of change of the signal: the prior
-/// `c·M_j²` ([`SIGNAL_RATE_PRIOR`]) plus `R_j`, the mean square rate of change of joint `j`'s
-/// unexplained torque measured on the data. `rate_ratio` is `Σ R_j / (c·Σ M_j²)`; the minimum is
-///
-/// ```text
-/// g⁵ = 32·c / (3·σ_v²·dt) · (1 + rate_ratio),     clamped to [2 Hz, 80 Hz]
-/// ```
-///
-/// so with no measured rate it is [`default_cutoff`], and a signal that changes fast (a leg's
-/// contact forces) moves the cutoff up with the fifth root of its rate energy.
-pub fn lag_aware_cutoff(
-    sigma_v: f64,
-    dt: f64,
-    rate_ratio: f64,
-) -> (f64, super::filter::FilterOrder) {
     let x = sigma_v * sigma_v * dt.abs() / CALIBRATION_SIGMA2_DT;
-    let boost = if rate_ratio.is_finite() && rate_ratio > 0.0 {
-        1.0 + rate_ratio
-    } else {
-        1.0
-    };
     let hz = if x > 0.0 && x.is_finite() {
-        (CALIBRATION_HZ * (x / boost).powf(-0.2)).clamp(MIN_CUTOFF_HZ, MAX_CUTOFF_HZ)
+        (CALIBRATION_HZ * x.powf(-0.2)).clamp(MIN_CUTOFF_HZ, MAX_CUTOFF_HZ)
     } else if x.is_infinite() {
         MIN_CUTOFF_HZ
     } else {
@@ -532,23 +495,5 @@ mod tests {
             "{}",
             est.sigma()[0]
         );
-    }
-
-    /// The lag-aware rule: no measured rate is the noise-only rule, and the cutoff grows with the
-    /// fifth root of `1 + rate_ratio`, within the clamps.
-    #[test]
-    fn lag_term_moves_the_cutoff_with_the_fifth_root_of_the_rate() {
-        assert_eq!(
-            lag_aware_cutoff(1e-3, 1e-3, 0.0),
-            default_cutoff(1e-3, 1e-3)
-        );
-        let (hz, _) = lag_aware_cutoff(1e-2, 1e-3, 31.0);
-        let expect = default_cutoff(1e-2, 1e-3).0 * 32f64.powf(0.2);
-        assert!((hz - expect).abs() < 1e-9, "{hz} vs {expect}");
-        assert_eq!(lag_aware_cutoff(1e-3, 1e-3, 1e12).0, MAX_CUTOFF_HZ);
-        assert_eq!(lag_aware_cutoff(0.0, 1e-3, 5.0).0, MAX_CUTOFF_HZ);
-        // the prior is the calibration: g⁵ = 32c/(3σ²dt) at σ²dt = 1e-9 is (2π·10 Hz)⁵
-        let g5 = 32.0 * SIGNAL_RATE_PRIOR / (3.0 * 1e-9);
-        assert!((g5.powf(0.2) / (2.0 * std::f64::consts::PI) - 10.0).abs() < 1e-9);
     }
 }
