@@ -266,7 +266,7 @@ pub fn run(a: &InspectArgs) -> CliResult {
                 out,
                 "  base parameters: {} identifiable combinations of {} inertial parameters ({} with friction)",
                 b.inertial,
-                10 * model.nbodies(),
+                model.layout().inertial_len(),
                 b.with_friction
             );
             for d in &b.map.descriptions {
