@@ -1,17 +1,24 @@
-//! SVG figures: panels of time series stacked vertically, over plotters' SVG backend.
+//! Figures: panels of time series stacked vertically, written as SVG and PNG over plotters'
+//! SVG and bitmap backends.
 //!
-//! Entry point: [`plot_panels`], which writes one SVG file holding one [`Panel`] per row, all
-//! sharing the x range, each with a title, labelled axes and a legend box. The paper's figures
-//! draw ground truth dotted and estimates solid: pick that per [`Series`] with [`LineStyle`].
+//! Entry points: [`plot_panels`] (one SVG file holding one [`Panel`] per row, all sharing the x
+//! range, each with a title, labelled axes and a legend beside the chart, and the same figure as
+//! a PNG beside it) and [`plot_figure`] with [`FigureOptions`] (an x window, a logarithmic x
+//! axis); [`render_svg`] and [`render_png`] give the bytes without writing. The paper's figures
+//! draw ground truth dotted and estimates solid; [`LineStyle::Wide`] draws a truth as a wide
+//! pale band that stays visible under an estimate drawn on top of it.
 //!
 //! Robustness: non-finite points are skipped (the line is broken there rather than joined across
 //! the gap), a constant or empty series still gets a nonzero axis range, and series longer than
 //! [`MAX_POINTS`] are decimated so that a 10 kHz log does not make a 10 MB SVG.
 //!
-//! SVG only: text is written as SVG `<text>`, so no font files or font rendering are needed.
+//! Text: the SVG holds `<text>` elements; the PNG is rasterised with DejaVu Sans, embedded in the
+//! binary (`assets/fonts/DejaVuSans.ttf`, its licence beside it), so that no system font or tool
+//! is needed.
 
 use std::path::{Path, PathBuf};
 
+use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use thiserror::Error;
@@ -20,12 +27,18 @@ use thiserror::Error;
 /// last one), which keeps a panel of several series well below 1 MB.
 pub const MAX_POINTS: usize = 4000;
 
-/// Width of the figure in pixels.
-const WIDTH: u32 = 1000;
+/// Width of the figure in pixels (chart and legend column).
+const WIDTH: u32 = 1200;
+/// Width of the legend column right of each chart, in pixels.
+const LEGEND_WIDTH: u32 = 250;
 /// Height of one panel in pixels.
 const PANEL_HEIGHT: u32 = 320;
 /// Height of the figure title band in pixels.
 const TITLE_HEIGHT: u32 = 40;
+
+/// The font of every text, embedded for the PNG (DejaVu Sans 2.37, Bitstream Vera licence:
+/// `assets/fonts/LICENSE`).
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
 /// A qualitative palette (Tableau 10, first eight), distinguishable in print and for the common
 /// colour-vision deficiencies; [`Series::color_index`] wraps around it.
@@ -74,7 +87,7 @@ pub enum PlotError {
         /// What plotters said.
         reason: String,
     },
-    /// The SVG could not be written.
+    /// The figure could not be written.
     #[error("{}: cannot write: {source}", path.display())]
     Io {
         /// The output file.
@@ -95,6 +108,9 @@ pub enum LineStyle {
     Dotted,
     /// Dashes (references, e.g. a force set-point).
     Dashed,
+    /// A wide, pale continuous band in the series' colour, drawn before (under) every other
+    /// style: a ground truth that an estimate drawn on top of it cannot hide.
+    Wide,
 }
 
 /// One curve: `y` against `x`, both in the units of the panel's axis labels.
@@ -124,35 +140,53 @@ pub struct Panel<'a> {
     pub series: Vec<Series<'a>>,
 }
 
-/// Writes one SVG figure with `panels` stacked vertically.
+/// Options of [`plot_figure`] beyond the panels.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FigureOptions {
+    /// The x window shown (`None`: the finite extent of all series); each panel's y range
+    /// then covers the points inside it only.
+    pub x_range: Option<(f64, f64)>,
+    /// A logarithmic x axis (points at x ≤ 0 are left out).
+    pub x_log: bool,
+}
+
+/// The PNG written beside an SVG: the same path with the extension `png`.
+pub fn png_path(svg: &Path) -> PathBuf {
+    svg.with_extension("png")
+}
+
+/// Writes one figure with `panels` stacked vertically: the SVG at `path` and the same figure as
+/// a PNG at [`png_path`]`(path)`.
 ///
 /// Every panel shares the x range (the finite extent of all series of all panels) and the x label
-/// `x_label`; its y range covers its own finite points with a 5 % margin. Each panel has a legend
-/// box in its upper-right corner.
+/// `x_label`; its y range covers its own finite points with a 5 % margin. Each panel's legend
+/// stands right of its chart, outside the data.
 ///
 /// # Errors
 ///
 /// - [`PlotError::NoPanels`] for an empty `panels`;
 /// - [`PlotError::LengthMismatch`] when a series' `x` and `y` differ in length;
-/// - [`PlotError::Draw`] if plotters fails, [`PlotError::Io`] if the file cannot be written
+/// - [`PlotError::Draw`] if plotters fails, [`PlotError::Io`] if a file cannot be written
 ///   (e.g. its directory does not exist).
 ///
 /// # Example
 ///
 /// ```
-/// use sensorless::plot::{plot_panels, LineStyle, Panel, Series};
+/// use sensorless::plot::{plot_panels, png_path, LineStyle, Panel, Series};
 ///
 /// let t: Vec<f64> = (0..100).map(|i| i as f64 * 0.01).collect();
 /// let f: Vec<f64> = t.iter().map(|t| (5.0 * t).sin()).collect();
 /// let panel = Panel {
 ///     title: "Contact force".into(),
 ///     y_label: "force (N)".into(),
-///     series: vec![Series { label: "true".into(), x: &t, y: &f, style: LineStyle::Dotted, color_index: 0 }],
+///     series: vec![Series { label: "true".into(), x: &t, y: &f, style: LineStyle::Wide, color_index: 0 }],
 /// };
 /// let path = std::env::temp_dir().join(format!("sensorless_doc_{}.svg", std::process::id()));
 /// plot_panels(&path, "Fig. 8", "time (s)", &[panel]).unwrap();
 /// assert!(std::fs::read_to_string(&path).unwrap().contains("Contact force"));
+/// assert!(std::fs::read(png_path(&path)).unwrap().starts_with(b"\x89PNG"));
 /// std::fs::remove_file(&path).unwrap();
+/// std::fs::remove_file(png_path(&path)).unwrap();
 /// ```
 pub fn plot_panels(
     path: &Path,
@@ -160,6 +194,36 @@ pub fn plot_panels(
     x_label: &str,
     panels: &[Panel],
 ) -> Result<(), PlotError> {
+    plot_figure(path, title, x_label, panels, &FigureOptions::default())
+}
+
+/// [`plot_panels`] with [`FigureOptions`].
+///
+/// # Errors
+/// As [`plot_panels`].
+pub fn plot_figure(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+    opts: &FigureOptions,
+) -> Result<(), PlotError> {
+    let svg = render_svg(path, title, x_label, panels, opts)?;
+    let png = render_png(path, title, x_label, panels, opts)?;
+    // Rendered in memory and written here: the backends' own file output reports I/O failures
+    // only as a drawing error, without the path.
+    let write = |p: &Path, bytes: &[u8]| {
+        std::fs::write(p, bytes).map_err(|source| PlotError::Io {
+            path: p.to_path_buf(),
+            source,
+        })
+    };
+    write(path, svg.as_bytes())?;
+    write(&png_path(path), &png)
+}
+
+/// Checks the panels and computes the x range.
+fn layout(path: &Path, panels: &[Panel], opts: &FigureOptions) -> Result<(f64, f64), PlotError> {
     if panels.is_empty() {
         return Err(PlotError::NoPanels {
             path: path.to_path_buf(),
@@ -178,139 +242,250 @@ pub fn plot_panels(
             }
         }
     }
-
-    let x_range = padded_range(
-        panels
-            .iter()
-            .flat_map(|p| &p.series)
-            .flat_map(|s| s.x.iter().zip(s.y).filter(|(_, y)| y.is_finite()))
-            .map(|(x, _)| *x),
-        0.0,
-    );
-
-    // Render into memory and write the file ourselves: the backend's own file output reports I/O
-    // failures only as a drawing error, without the path.
-    let mut svg = String::new();
-    let height = TITLE_HEIGHT + PANEL_HEIGHT * panels.len() as u32;
-    draw(&mut svg, (WIDTH, height), title, x_label, x_range, panels).map_err(|reason| {
-        PlotError::Draw {
-            path: path.to_path_buf(),
-            reason,
-        }
-    })?;
-    std::fs::write(path, svg).map_err(|source| PlotError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    if let Some(r) = opts.x_range {
+        return Ok(r);
+    }
+    let xs = panels
+        .iter()
+        .flat_map(|p| &p.series)
+        .flat_map(|s| s.x.iter().zip(s.y).filter(|(_, y)| y.is_finite()))
+        .map(|(x, _)| *x)
+        .filter(|x| !opts.x_log || *x > 0.0);
+    if opts.x_log {
+        let (lo, hi) = padded_range(xs.map(f64::ln), 0.0);
+        Ok((lo.exp(), hi.exp()))
+    } else {
+        Ok(padded_range(xs, 0.0))
+    }
 }
 
-/// Draws the whole figure into `svg`; errors are plotters' messages.
-fn draw(
-    svg: &mut String,
-    size: (u32, u32),
+fn size(panels: &[Panel]) -> (u32, u32) {
+    (WIDTH, TITLE_HEIGHT + PANEL_HEIGHT * panels.len() as u32)
+}
+
+/// The figure as SVG text (`path` names it in errors).
+///
+/// # Errors
+/// As [`plot_panels`], without [`PlotError::Io`].
+pub fn render_svg(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+    opts: &FigureOptions,
+) -> Result<String, PlotError> {
+    let x_range = layout(path, panels, opts)?;
+    register_font();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size(panels)).into_drawing_area();
+        draw(root, title, x_label, x_range, opts.x_log, panels).map_err(|reason| {
+            PlotError::Draw {
+                path: path.to_path_buf(),
+                reason,
+            }
+        })?;
+    }
+    Ok(svg)
+}
+
+/// The figure as PNG bytes (8-bit RGB; `path` names it in errors).
+///
+/// # Errors
+/// As [`plot_panels`], without [`PlotError::Io`].
+pub fn render_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+    opts: &FigureOptions,
+) -> Result<Vec<u8>, PlotError> {
+    let x_range = layout(path, panels, opts)?;
+    register_font();
+    let (w, h) = size(panels);
+    let draw_err = |reason: String| PlotError::Draw {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut pixels = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        draw(root, title, x_label, x_range, opts.x_log, panels).map_err(draw_err)?;
+    }
+    let mut png = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut png, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().map_err(|e| draw_err(e.to_string()))?;
+        writer
+            .write_image_data(&pixels)
+            .map_err(|e| draw_err(e.to_string()))?;
+    }
+    Ok(png)
+}
+
+/// Registers the embedded font as `sans-serif` for plotters' text layout (once per process).
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // the embedded file is a valid TrueType font: this cannot fail at run time
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Draws the whole figure; errors are plotters' messages.
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
     title: &str,
     x_label: &str,
     x_range: (f64, f64),
+    x_log: bool,
     panels: &[Panel],
 ) -> Result<(), String> {
-    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
-    let root = SVGBackend::with_string(svg, size).into_drawing_area();
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(err)?;
     let body = root.titled(title, ("sans-serif", 24)).map_err(err)?;
     for (panel, area) in panels.iter().zip(body.split_evenly((panels.len(), 1))) {
+        let (chart_area, legend_area) = area.split_horizontally(WIDTH - LEGEND_WIDTH);
+        let in_window = |x: f64| x >= x_range.0 && x <= x_range.1;
         let y_range = padded_range(
             panel
                 .series
                 .iter()
-                .flat_map(|s| s.x.iter().zip(s.y).filter(|(x, _)| x.is_finite()))
+                .flat_map(|s| s.x.iter().zip(s.y).filter(|(x, _)| in_window(**x)))
                 .map(|(_, y)| *y),
             0.05,
         );
-        let mut chart = ChartBuilder::on(&area)
-            .caption(&panel.title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(panel.y_label.as_str())
-            .label_style(("sans-serif", 13))
-            // One light line between bold ones: the default ten crowd a 300 px panel.
-            .max_light_lines(1)
-            .draw()
-            .map_err(err)?;
-        for s in &panel.series {
-            draw_series(&mut chart, s).map_err(err)?;
-        }
-        if !panel.series.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .draw()
+        if x_log {
+            let mut chart = chart_builder(&chart_area, &panel.title)
+                .build_cartesian_2d((x_range.0..x_range.1).log_scale(), y_range.0..y_range.1)
                 .map_err(err)?;
+            mesh_and_series(&mut chart, panel, x_label, x_range).map_err(err)?;
+        } else {
+            let mut chart = chart_builder(&chart_area, &panel.title)
+                .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
+                .map_err(err)?;
+            mesh_and_series(&mut chart, panel, x_label, x_range).map_err(err)?;
         }
+        draw_legend(&legend_area, panel).map_err(err)?;
     }
     root.present().map_err(err)?;
     Ok(())
 }
 
-type Chart<'a, 'b> = ChartContext<
-    'a,
-    SVGBackend<'b>,
-    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
->;
+/// A panel's chart builder: caption, margins, axis label areas.
+fn chart_builder<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: &'b str,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(area);
+    b.caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70);
+    b
+}
 
-/// Draws one series as one or more lines (split at non-finite points) and registers its legend
-/// entry once.
-fn draw_series(
-    chart: &mut Chart<'_, '_>,
-    s: &Series,
-) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
-    let color = PALETTE[s.color_index % PALETTE.len()];
-    let shape = color.stroke_width(2);
-    let mut runs = finite_runs(s.x, s.y);
-    if runs.is_empty() {
-        // Keep the legend entry, so that a series which is all NaN is visibly empty, not missing.
-        runs.push(Vec::new());
-    }
-    for (i, run) in runs.into_iter().enumerate() {
-        let anno = match s.style {
-            LineStyle::Solid => chart.draw_series(LineSeries::new(run, shape))?,
-            // Dots: dash as long as the line is wide, so round-ish marks.
-            LineStyle::Dotted => chart.draw_series(DashedLineSeries::new(run, 2, 4, shape))?,
-            LineStyle::Dashed => chart.draw_series(DashedLineSeries::new(run, 8, 5, shape))?,
-        };
-        if i == 0 {
-            let style = s.style;
-            anno.label(s.label.as_str()).legend(move |(x, y)| {
-                let pts = vec![(x, y), (x + 24, y)];
-                let (size, gap) = match style {
-                    LineStyle::Solid => (24, 0),
-                    LineStyle::Dotted => (2, 4),
-                    LineStyle::Dashed => (8, 5),
-                };
-                DashedPathElement::new(pts, size, gap, shape)
-            });
+/// The axes, grid and curves of one panel (Wide series first, so they lie under the others).
+fn mesh_and_series<DB: DrawingBackend, X>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, plotters::coord::types::RangedCoordf64>>,
+    panel: &Panel,
+    x_label: &str,
+    x_range: (f64, f64),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    X: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(panel.y_label.as_str())
+        .label_style(("sans-serif", 13))
+        // One light line between bold ones: the default ten crowd a 300 px panel.
+        .max_light_lines(1)
+        .draw()?;
+    let wide_first = panel
+        .series
+        .iter()
+        .filter(|s| s.style == LineStyle::Wide)
+        .chain(panel.series.iter().filter(|s| s.style != LineStyle::Wide));
+    for s in wide_first {
+        let runs = finite_runs(s.x, s.y, x_range);
+        for run in runs {
+            match s.style {
+                LineStyle::Solid => chart.draw_series(LineSeries::new(run, stroke(s)))?,
+                // Dots: dash as long as the line is wide, so round-ish marks.
+                LineStyle::Dotted => {
+                    chart.draw_series(DashedLineSeries::new(run, 2, 4, stroke(s)))?
+                }
+                LineStyle::Dashed => {
+                    chart.draw_series(DashedLineSeries::new(run, 8, 5, stroke(s)))?
+                }
+                LineStyle::Wide => chart.draw_series(LineSeries::new(run, stroke(s)))?,
+            };
         }
     }
     Ok(())
 }
 
+/// A series' pen: its palette colour, 2 px; a [`LineStyle::Wide`] band 7 px of the colour
+/// mixed 55 % with white.
+fn stroke(s: &Series) -> ShapeStyle {
+    let c = PALETTE[s.color_index % PALETTE.len()];
+    match s.style {
+        LineStyle::Wide => {
+            let pale = |v: u8| (f64::from(v) * 0.45 + 255.0 * 0.55).round() as u8;
+            RGBColor(pale(c.0), pale(c.1), pale(c.2)).stroke_width(7)
+        }
+        _ => c.stroke_width(2),
+    }
+}
+
+/// The legend of one panel in the column right of its chart: a sample of each line and its
+/// label, top to bottom in the panel's order.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (x0, mut y) = (8i32, 40i32);
+    let font = ("sans-serif", 13).into_font().color(&BLACK);
+    for s in &panel.series {
+        let pts = vec![(x0, y), (x0 + 28, y)];
+        let (size, gap) = match s.style {
+            LineStyle::Solid | LineStyle::Wide => (28, 0),
+            LineStyle::Dotted => (2, 4),
+            LineStyle::Dashed => (8, 5),
+        };
+        if gap == 0 {
+            area.draw(&PathElement::new(pts, stroke(s)))?;
+        } else {
+            area.draw(&DashedPathElement::new(pts, size, gap, stroke(s)))?;
+        }
+        area.draw(&Text::new(s.label.clone(), (x0 + 36, y - 7), font.clone()))?;
+        y += 22;
+    }
+    Ok(())
+}
+
 /// The points kept for drawing: every k-th index (k chosen so at most about [`MAX_POINTS`]
-/// remain) plus the last, split into runs of consecutive finite points.
-fn finite_runs(x: &[f64], y: &[f64]) -> Vec<Vec<(f64, f64)>> {
+/// remain in the window) plus the last, inside `window` (one point beyond each end, so a line
+/// reaches the frame), split into runs of consecutive finite points.
+fn finite_runs(x: &[f64], y: &[f64], window: (f64, f64)) -> Vec<Vec<(f64, f64)>> {
     let n = x.len().min(y.len());
-    let stride = n.div_ceil(MAX_POINTS).max(1);
+    let first = x[..n].iter().position(|&v| v >= window.0).unwrap_or(n);
+    let last_in = x[..n].iter().rposition(|&v| v <= window.1).unwrap_or(0);
+    let (lo, hi) = (
+        first.saturating_sub(1),
+        (last_in + 1).min(n.saturating_sub(1)),
+    );
     let mut runs = Vec::new();
+    if n == 0 || lo > hi {
+        return runs;
+    }
+    let stride = (hi - lo + 1).div_ceil(MAX_POINTS).max(1);
     let mut run = Vec::new();
-    let last = n.saturating_sub(1);
-    for i in (0..n).filter(|i| i % stride == 0 || *i == last) {
+    for i in (lo..=hi).filter(|i| (i - lo) % stride == 0 || *i == hi) {
         let (xi, yi) = (x[i], y[i]);
         if xi.is_finite() && yi.is_finite() {
             run.push((xi, yi));
@@ -401,6 +576,7 @@ mod tests {
         plot_panels(&path, "Fig. 8: force estimate", "time (s)", &panels).unwrap();
         let svg = std::fs::read_to_string(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(png_path(&path)).unwrap();
         assert!(
             svg.starts_with("<svg") || svg.starts_with("<?xml"),
             "{}",
@@ -472,6 +648,7 @@ mod tests {
         plot_panels(&path, "robustness", "t (s)", &panels).unwrap();
         let svg = std::fs::read_to_string(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(png_path(&path)).unwrap();
         assert!(svg.contains("gappy") && svg.contains("nothing"));
         assert!(!svg.contains("NaN") && !svg.contains("inf"));
     }
@@ -506,8 +683,9 @@ mod tests {
         plot_panels(&path, "decimation", "t (s)", &panels).unwrap();
         let bytes = std::fs::metadata(&path).unwrap().len();
         std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(png_path(&path)).unwrap();
         assert!(bytes < 1_000_000, "{bytes} bytes");
-        let runs = finite_runs(&t, &a);
+        let runs = finite_runs(&t, &a, (f64::NEG_INFINITY, f64::INFINITY));
         assert_eq!(runs.len(), 1);
         assert!(runs[0].len() <= MAX_POINTS + 1, "{}", runs[0].len());
         // The last sample survives decimation, so the line reaches the end of the x range.

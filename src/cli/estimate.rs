@@ -104,8 +104,9 @@ pub struct EstimateArgs {
     /// RLS forgetting factor per millisecond, in [0.9, 1] (1 = none).
     #[arg(long, allow_negative_numbers = true)]
     pub forgetting: Option<f64>,
-    /// Also plot τ̂_ext per joint and the force over time into this SVG file.
-    #[arg(long, value_name = "FILE.svg")]
+    /// Also plot τ̂_ext per joint and the force over time into this file: PNG when its name ends
+    /// in `.png`, else SVG.
+    #[arg(long, value_name = "FILE.svg|FILE.png")]
     pub plot: Option<String>,
     /// Print on stderr the RMS of τ̂_ext (all joints) and of ‖f̂‖ (where σ_min ≥ 0.1 m) over
     /// t ≥ T: in free motion, the estimator's error.
@@ -914,7 +915,7 @@ impl Record {
             );
         }
         if let Some(path) = &a.plot {
-            use crate::plot::{plot_panels, LineStyle, Panel, Series};
+            use crate::plot::{render_png, render_svg, FigureOptions, LineStyle, Panel, Series};
             let joints = est.model().coord_names();
             let taus: Vec<Vec<f64>> = (0..n)
                 .map(|j| (0..self.t.len()).map(|k| self.tau[k * n + j]).collect())
@@ -957,17 +958,25 @@ impl Record {
                     series: force_series,
                 },
             ];
-            atomic::write_with(Path::new(path), |tmp| {
-                plot_panels(
-                    tmp,
-                    &format!("sensorless estimate: {}", a.log),
-                    "time t [s]",
-                    &panels,
-                )
-                .map_err(|e| {
-                    CliError::failure(e.to_string().replace(&tmp.display().to_string(), path))
-                })
-            })?;
+            // titled with the log's file name (its folder is the user's business), drawn as
+            // PNG when the file asks for it, else SVG
+            let log_name = Path::new(&a.log)
+                .file_name()
+                .map_or(a.log.clone(), |f| f.to_string_lossy().into_owned());
+            let title = format!("sensorless estimate: {log_name}");
+            let target = Path::new(path);
+            let opts = FigureOptions::default();
+            let bytes = if target
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+            {
+                render_png(target, &title, "time t [s]", &panels, &opts)
+            } else {
+                render_svg(target, &title, "time t [s]", &panels, &opts).map(String::into_bytes)
+            }
+            .map_err(CliError::failure)?;
+            atomic::write(target, &bytes)
+                .map_err(|e| CliError::Failure(format!("--plot {path}: {e}")))?;
         }
         Ok(())
     }

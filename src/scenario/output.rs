@@ -4,7 +4,7 @@
 use super::run::Trace;
 use super::ScenarioError;
 use crate::io::joint_log::RoundTrip;
-use crate::plot::{plot_panels, LineStyle, Panel, Series};
+use crate::plot::{plot_figure, plot_panels, png_path, FigureOptions, LineStyle, Panel, Series};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -478,7 +478,7 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
                 label: format!("{} true", tr.param_names[j]),
                 x: &tr.t,
                 y: &truths[j],
-                style: LineStyle::Dotted,
+                style: LineStyle::Wide,
                 color_index: j,
             });
             series.push(Series {
@@ -496,19 +496,20 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
             "time t [s]",
             &[Panel {
                 title: "adapted parameters".into(),
-                y_label: "value [kg, or SI]".into(),
+                y_label: parameter_axis_label(&tr.param_names),
                 series,
             }],
         )
         .map_err(|e| perr(&p, e))?;
         files.push(p.display().to_string());
+        files.push(png_path(&p).display().to_string());
     }
     {
         let dob: Vec<Vec<f64>> = (0..n).map(|j| col(tr, &tr.tau_d_hat, n, j)).collect();
         let mdl: Vec<Vec<f64>> = (0..n).map(|j| col(tr, &tr.tau_d_model, n, j)).collect();
         let panels: Vec<Panel> = (0..n)
             .map(|j| Panel {
-                title: format!("joint {}", tr.joints[j]),
+                title: joint_title(&tr.joints[j]),
                 y_label: "torque [N m]".into(),
                 series: vec![
                     Series {
@@ -537,6 +538,7 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
         )
         .map_err(|e| perr(&p, e))?;
         files.push(p.display().to_string());
+        files.push(png_path(&p).display().to_string());
     }
     let has_force = tr.f_true.iter().any(|f| f.iter().any(|v| *v != 0.0));
     if has_force {
@@ -562,7 +564,7 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
                         label: "true force".into(),
                         x: &tr.t,
                         y: &ft[a],
-                        style: LineStyle::Dotted,
+                        style: LineStyle::Wide,
                         color_index: 0,
                     },
                     Series {
@@ -576,14 +578,19 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
             })
             .collect();
         let p = dir.join("fig8_force.svg");
-        plot_panels(
+        plot_figure(
             &p,
             "Fig. 8: force estimation by the force estimator (on the robot, world axes)",
             "time t [s]",
             &panels,
+            &FigureOptions {
+                x_range: force_window(tr),
+                ..FigureOptions::default()
+            },
         )
         .map_err(|e| perr(&p, e))?;
         files.push(p.display().to_string());
+        files.push(png_path(&p).display().to_string());
     }
     if let (Some(fr), Some(nrm)) = (&tr.f_ref, tr.normal) {
         let along = |v: &[f64; 3]| v[0] * nrm[0] + v[1] * nrm[1] + v[2] * nrm[2];
@@ -610,7 +617,7 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
                         label: "actual force".into(),
                         x: &tr.t,
                         y: &f,
-                        style: LineStyle::Solid,
+                        style: LineStyle::Wide,
                         color_index: 1,
                     },
                     Series {
@@ -625,6 +632,56 @@ pub fn write_plots(tr: &Trace, dir: &Path) -> Result<Vec<String>, ScenarioError>
         )
         .map_err(|e| perr(&p, e))?;
         files.push(p.display().to_string());
+        files.push(png_path(&p).display().to_string());
     }
     Ok(files)
+}
+
+/// A panel title for joint `name`: the name itself when it already says "joint" (`joint1`,
+/// `panda_joint1`), else `joint <name>`.
+fn joint_title(name: &str) -> String {
+    if name.to_lowercase().contains("joint") {
+        name.to_string()
+    } else {
+        format!("joint {name}")
+    }
+}
+
+/// The y label of Fig. 6 from the adapted parameters' names: their quantities and units.
+fn parameter_axis_label(names: &[String]) -> String {
+    let unit = |n: &str| match n.rsplit('.').next().unwrap_or("") {
+        "mass" => ("mass", "kg"),
+        "fv" => ("viscous friction", "N m s/rad"),
+        "fc" => ("Coulomb friction", "N m"),
+        "armature" => ("armature", "kg m²"),
+        "mx" | "my" | "mz" => ("first moment", "kg m"),
+        "ixx" | "ixy" | "iyy" | "ixz" | "iyz" | "izz" => ("inertia", "kg m²"),
+        _ => ("base parameter", "SI"),
+    };
+    let mut kinds: Vec<(&str, &str)> = Vec::new();
+    for n in names {
+        let k = unit(n);
+        if !kinds.contains(&k) {
+            kinds.push(k);
+        }
+    }
+    match kinds.as_slice() {
+        [(q, u)] => format!("{q} [{u}]"),
+        _ => format!(
+            "value [{}]",
+            kinds.iter().map(|(_, u)| *u).collect::<Vec<_>>().join("; ")
+        ),
+    }
+}
+
+/// The x window of Fig. 8: while the external force acts (the paper's 6–12 s on `paper-force`),
+/// so that the learning transient before it does not set the y range; `None` when the force
+/// lasts the whole run.
+fn force_window(tr: &Trace) -> Option<(f64, f64)> {
+    let on = |k: usize| tr.f_true[k].iter().any(|v| *v != 0.0);
+    let first = (0..tr.t.len()).find(|&k| on(k))?;
+    let last = (0..tr.t.len()).rev().find(|&k| on(k))?;
+    let (t0, t1) = (*tr.t.first()?, *tr.t.last()?);
+    let (a, b) = (tr.t[first], tr.t[last]);
+    (b > a && (a > t0 || b < t1)).then_some((a, b))
 }

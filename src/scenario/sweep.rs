@@ -6,7 +6,7 @@ use super::run::Trace;
 use super::ScenarioError;
 use crate::model::Model;
 use crate::observer::Estimator;
-use crate::plot::{plot_panels, LineStyle, Panel, Series};
+use crate::plot::{plot_figure, FigureOptions, LineStyle, Panel, Series};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -130,15 +130,19 @@ pub fn write_sweep(points: &[SweepPoint], name: &str, dir: &Path) -> Result<(), 
         },
     ];
     let path = dir.join("cutoff_sweep.svg");
-    plot_panels(
+    plot_figure(
         &path,
         &format!("{name}: external-torque error against the observers' cutoff"),
-        "cutoff [Hz]",
+        "cutoff [Hz] (log scale)",
         &[Panel {
             title: "relative RMS error of tau_ext".into(),
             y_label: "error [%]".into(),
             series,
         }],
+        &FigureOptions {
+            x_log: true,
+            ..FigureOptions::default()
+        },
     )
     .map_err(|e| ScenarioError::Write {
         path: path.display().to_string(),
