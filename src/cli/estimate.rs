@@ -10,6 +10,9 @@
 //! coordinate, `param.<name>` per adapted parameter, `sigma_min` (smallest singular value of the
 //! frame Jacobian used), `contact` and `learning` (0/1), `cutoff_hz`.
 
+mod folder;
+mod uncertainty;
+
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::build_param_map;
 use crate::io::atomic::{self, AtomicFile};
@@ -19,7 +22,6 @@ use crate::model::Model;
 use crate::observer::adapt::Method;
 use crate::observer::align::ChannelDelay;
 use crate::observer::identify::FitFile;
-use crate::observer::uncertainty::TauExtSd;
 use crate::observer::{EstimateError, Estimator, EstimatorConfig, LearnUntil, ObserverKind};
 use clap::{Args, ValueEnum};
 use std::io::{BufWriter, Write};
@@ -321,7 +323,7 @@ pub fn run(a: &EstimateArgs) -> CliResult {
     if Path::new(&a.log).is_dir()
         && crate::io::bag::bag_kind(Path::new(&a.log)) != Some(crate::io::bag::BagKind::Folder)
     {
-        return run_folder(a);
+        return folder::run_folder(a);
     }
     check_outputs(
         &[("--out", a.out.as_deref()), ("--plot", a.plot.as_deref())],
@@ -450,102 +452,6 @@ pub fn run(a: &EstimateArgs) -> CliResult {
     run_loop(a, &mut est, &cfg, reader, contacts.as_mut(), delay)
 }
 
-/// `--log DIR/ --out OUTDIR/`: every `*.csv` of `DIR` (sorted by name) through [`run`] with
-/// `--out OUTDIR/<stem>.csv` and the other flags as given, the logs in parallel on rayon's pool
-/// (`RAYON_NUM_THREADS` sets its size). Each output is the one a run on that log alone writes.
-/// A log that fails is named on stderr while the others finish; then the exit is an error.
-fn run_folder(a: &EstimateArgs) -> CliResult {
-    use rayon::prelude::*;
-    let dir = Path::new(&a.log);
-    let Some(out_dir) = a.out.as_deref().map(Path::new) else {
-        return Err(CliError::Input(format!(
-            "--log {}: a folder of logs needs --out OUTDIR/ (one output per log)",
-            a.log
-        )));
-    };
-    if a.plot.is_some() || a.rms_from.is_some() {
-        return Err(CliError::Input(format!(
-            "--log {}: --plot and --rms-from take one log, not a folder",
-            a.log
-        )));
-    }
-    let entries = std::fs::read_dir(dir)
-        .map_err(|e| CliError::Input(format!("--log {}: cannot read the folder: {e}", a.log)))?;
-    let mut logs: Vec<std::path::PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")))
-        .collect();
-    logs.sort();
-    if logs.is_empty() {
-        return Err(CliError::Input(format!(
-            "--log {}: no *.csv log in the folder",
-            a.log
-        )));
-    }
-    if out_dir.exists() && !out_dir.is_dir() {
-        return Err(CliError::Input(format!(
-            "--out {}: with a folder of logs, --out is a folder",
-            out_dir.display()
-        )));
-    }
-    if out_dir.is_dir() && crate::io::atomic::same_file(out_dir, dir) {
-        return Err(CliError::Input(format!(
-            "--out {}: is the folder of the logs: the outputs would replace them",
-            out_dir.display()
-        )));
-    }
-    std::fs::create_dir_all(out_dir).map_err(|e| {
-        CliError::Failure(format!("--out {}: cannot create: {e}", out_dir.display()))
-    })?;
-    let runs: Vec<EstimateArgs> = logs
-        .iter()
-        .map(|log| {
-            let stem = log.file_stem().unwrap_or_default();
-            let mut one = a.clone();
-            one.log = log.display().to_string();
-            one.out = Some(
-                out_dir
-                    .join(stem)
-                    .with_extension("csv")
-                    .display()
-                    .to_string(),
-            );
-            one
-        })
-        .collect();
-    let results: Vec<CliResult> = runs.par_iter().map(run).collect();
-    let failed: Vec<&str> = runs
-        .iter()
-        .zip(&results)
-        .filter_map(|(one, r)| {
-            let e = r.as_ref().err()?;
-            let text = match e {
-                CliError::Input(t) | CliError::Failure(t) => t,
-            };
-            note!("estimate: {}: failed: {text}", one.log);
-            Some(one.log.as_str())
-        })
-        .collect();
-    if failed.is_empty() {
-        return Ok(());
-    }
-    let any_failure = results
-        .iter()
-        .any(|r| matches!(r, Err(CliError::Failure(_))));
-    let text = format!(
-        "{} of {} logs failed: {} (the others were written to {})",
-        failed.len(),
-        runs.len(),
-        failed.join(", "),
-        out_dir.display()
-    );
-    Err(if any_failure {
-        CliError::Failure(text)
-    } else {
-        CliError::Input(text)
-    })
-}
-
 /// `--delay S`, or the delay the `--fit` file was fitted with.
 fn channel_delay(a: &EstimateArgs) -> Result<ChannelDelay, CliError> {
     #[derive(serde::Deserialize)]
@@ -657,8 +563,8 @@ fn run_loop(
     let mut sample = Sample::new(n);
     let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
     let mut rec = Record::default();
-    let mut sd = fit_uncertainty(a, est)?;
-    let mut exceed = ExceedCount::new(n);
+    let mut sd = uncertainty::fit_uncertainty(a, est)?;
+    let mut exceed = uncertainty::ExceedCount::new(n);
     let result = (|| -> Result<(), WriteEnd> {
         let w = sink.writer();
         let mut head = header(est, wrench);
@@ -798,75 +704,6 @@ fn run_loop(
             rec.finish(a, est)
         }
         Err(WriteEnd::Failed(e)) => Err(e),
-    }
-}
-
-/// The `tau_ext_sd.<joint>` columns: present when the `--fit` file carries the residual model
-/// ([`crate::observer::uncertainty`]).
-fn fit_uncertainty(a: &EstimateArgs, est: &Estimator) -> Result<Option<TauExtSd>, CliError> {
-    let Some(path) = &a.fit else {
-        return Ok(None);
-    };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
-    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
-        CliError::Input(format!(
-            "--fit {path}: {e} (expected the JSON of `identify --json`)"
-        ))
-    })?;
-    let Some(model) = fit.tau_ext_sd else {
-        return Ok(None);
-    };
-    model
-        .check(&est.model().coord_names())
-        .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
-    Ok(Some(TauExtSd::new(model)))
-}
-
-/// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's
-/// values (for its median), reported on stderr: the calibration check in free motion.
-struct ExceedCount {
-    rows: usize,
-    over: Vec<usize>,
-    sds: Vec<Vec<f64>>,
-}
-
-impl ExceedCount {
-    fn new(n: usize) -> Self {
-        Self {
-            rows: 0,
-            over: vec![0; n],
-            sds: vec![Vec::new(); n],
-        }
-    }
-
-    fn add(&mut self, tau: &[f64], sd: &[f64]) {
-        self.rows += 1;
-        for j in 0..self.over.len() {
-            self.over[j] += usize::from(tau[j].abs() > 3.0 * sd[j]);
-            self.sds[j].push(sd[j]);
-        }
-    }
-
-    fn report(&mut self, t0: f64, joints: &[String]) {
-        let parts: Vec<String> = (0..self.over.len())
-            .map(|j| {
-                let s = &mut self.sds[j];
-                s.sort_by(|a, b| a.total_cmp(b));
-                let median = s.get(s.len() / 2).copied().unwrap_or(f64::NAN);
-                format!(
-                    "{} {:.2} % (median sd {:.4})",
-                    joints[j],
-                    100.0 * self.over[j] as f64 / self.rows.max(1) as f64,
-                    median
-                )
-            })
-            .collect();
-        note!(
-            "estimate: over t >= {t0} ({} rows): |tau_ext| > 3 tau_ext_sd on {}",
-            self.rows,
-            parts.join(", ")
-        );
     }
 }
 

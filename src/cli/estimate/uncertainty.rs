@@ -1,0 +1,80 @@
+//! `tau_ext_sd.<joint>` in `estimate`: the residual model of a `--fit` file, and the calibration
+//! check reported on stderr (issue 14).
+
+use super::EstimateArgs;
+use crate::cli::CliError;
+use crate::observer::identify::FitFile;
+use crate::observer::uncertainty::TauExtSd;
+use crate::observer::Estimator;
+
+/// The `tau_ext_sd.<joint>` columns: present when the `--fit` file carries the residual model
+/// ([`crate::observer::uncertainty`]).
+pub(super) fn fit_uncertainty(
+    a: &EstimateArgs,
+    est: &Estimator,
+) -> Result<Option<TauExtSd>, CliError> {
+    let Some(path) = &a.fit else {
+        return Ok(None);
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
+    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
+        CliError::Input(format!(
+            "--fit {path}: {e} (expected the JSON of `identify --json`)"
+        ))
+    })?;
+    let Some(model) = fit.tau_ext_sd else {
+        return Ok(None);
+    };
+    model
+        .check(&est.model().coord_names())
+        .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
+    Ok(Some(TauExtSd::new(model)))
+}
+
+/// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's
+/// values (for its median), reported on stderr: the calibration check in free motion.
+pub(super) struct ExceedCount {
+    rows: usize,
+    over: Vec<usize>,
+    sds: Vec<Vec<f64>>,
+}
+
+impl ExceedCount {
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            rows: 0,
+            over: vec![0; n],
+            sds: vec![Vec::new(); n],
+        }
+    }
+
+    pub(super) fn add(&mut self, tau: &[f64], sd: &[f64]) {
+        self.rows += 1;
+        for j in 0..self.over.len() {
+            self.over[j] += usize::from(tau[j].abs() > 3.0 * sd[j]);
+            self.sds[j].push(sd[j]);
+        }
+    }
+
+    pub(super) fn report(&mut self, t0: f64, joints: &[String]) {
+        let parts: Vec<String> = (0..self.over.len())
+            .map(|j| {
+                let s = &mut self.sds[j];
+                s.sort_by(|a, b| a.total_cmp(b));
+                let median = s.get(s.len() / 2).copied().unwrap_or(f64::NAN);
+                format!(
+                    "{} {:.2} % (median sd {:.4})",
+                    joints[j],
+                    100.0 * self.over[j] as f64 / self.rows.max(1) as f64,
+                    median
+                )
+            })
+            .collect();
+        note!(
+            "estimate: over t >= {t0} ({} rows): |tau_ext| > 3 tau_ext_sd on {}",
+            self.rows,
+            parts.join(", ")
+        );
+    }
+}
