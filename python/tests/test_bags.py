@@ -78,7 +78,7 @@ def test_the_written_mcap_reads_back(cli, panda):
             msg = typestore.deserialize_cdr(message.data, schema.name)
             messages[channel.topic].append((message.log_time, msg))
     model = sensorless.Model.from_urdf(str(urdf))
-    joints, frame = model.joint_names, model.default_frame()
+    joints, frame = model.joint_names, model.default_frame
     rows = len(ref["t"])
     wrenches, taus = messages["/sensorless/wrench"], messages["/sensorless/tau_ext"]
     assert len(wrenches) == len(taus) == rows
