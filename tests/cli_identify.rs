@@ -200,16 +200,16 @@ fn streaming_chunks_give_the_whole_log_result() {
         },
     )
     .unwrap();
-    for j in 0..whole.values.len() {
-        let (a, b) = (whole.values[j], chunked.values[j]);
-        // relative to the parameter's scale (as the fit's: its URDF value, at least 1e-3)
-        let scale = a.abs().max(whole.nominal[j].abs()).max(1e-3);
-        assert!(
-            (a - b).abs() <= 1e-6 * scale,
-            "{}: {a} whole, {b} in chunks",
-            whole.names[j]
-        );
-    }
+    // Chunks change only the order in which YᵀY and Yᵀτ are summed, so the two solutions agree
+    // to rounding amplified by the fit's conditioning: normwise, as least-squares error bounds
+    // are (a base parameter near zero is not resolved to 1e-9 absolute).
+    let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+    let size = norm(&mut whole.values.iter().copied());
+    let diff = norm(&mut whole.values.iter().zip(&chunked.values).map(|(a, b)| a - b));
+    assert!(
+        diff <= 1e-7 * size,
+        "chunked solution off by {diff:e} (whole ‖θ‖ = {size:e})"
+    );
     // the residual of this noise-free log is ~4e-5 N m, itself rounding-sized: summing the
     // normal equations in chunks reorders the sums, so compare against the torques' scale
     // (tens of N m), to 1e-9 of it
