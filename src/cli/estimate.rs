@@ -181,6 +181,17 @@ pub(crate) fn edit_distance(a: &str, b: &str) -> usize {
     row[b.len()]
 }
 
+/// Reads the `--fit` file (the JSON of `identify --json`).
+fn read_fit(path: &str) -> Result<FitFile, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| {
+        CliError::Input(format!(
+            "--fit {path}: {e} (expected the JSON of `identify --json`)"
+        ))
+    })
+}
+
 /// Applies `--fit FILE`: fitted values of adapted parameters become their initial values; the
 /// others correct the model. Base-parameter fits (no URDF can hold them) are adapted from their
 /// fitted values with learning frozen, unless `--adapt`/`--learn-until` say otherwise.
@@ -190,13 +201,7 @@ fn apply_fit(
     path: &str,
     learn_until_set: bool,
 ) -> Result<Model, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
-    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
-        CliError::Input(format!(
-            "--fit {path}: {e} (expected the JSON of `identify --json`)"
-        ))
-    })?;
+    let fit = read_fit(path)?;
     // the fit's friction model (offset, asymmetry, Stribeck terms get their slots in π)
     let model = fit
         .model_for(&model)

@@ -3,7 +3,6 @@
 
 use super::EstimateArgs;
 use crate::cli::CliError;
-use crate::observer::identify::FitFile;
 use crate::observer::uncertainty::TauExtSd;
 use crate::observer::Estimator;
 
@@ -16,13 +15,7 @@ pub(super) fn fit_uncertainty(
     let Some(path) = &a.fit else {
         return Ok(None);
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Input(format!("--fit {path}: cannot read: {e}")))?;
-    let fit: FitFile = serde_json::from_str(&text).map_err(|e| {
-        CliError::Input(format!(
-            "--fit {path}: {e} (expected the JSON of `identify --json`)"
-        ))
-    })?;
+    let fit = super::read_fit(path)?;
     let Some(model) = fit.tau_ext_sd else {
         return Ok(None);
     };
