@@ -246,7 +246,8 @@ impl Shape {
 
     /// The parry geometry and the pose of parry's local frame in the body frame (the shape
     /// pose, with the quarter turn of a cylinder), for the simulator's contact queries
-    /// ([`crate::sim::obstacle`]).
+    /// (`crate::sim::obstacle`, so only with the `sim` feature).
+    #[cfg(feature = "sim")]
     pub(crate) fn parry(&self) -> (&SharedShape, Transform) {
         (
             &self.shape,
