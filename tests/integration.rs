@@ -20,6 +20,7 @@ mod cli_excite;
 mod cli_geometry;
 mod cli_identify;
 mod cli_model;
+mod cli_payload;
 mod cli_simulate;
 mod cli_simulate_any;
 mod cli_simulate_files;

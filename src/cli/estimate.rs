@@ -203,9 +203,18 @@ fn apply_fit(
 ) -> Result<Model, CliError> {
     let fit = read_fit(path)?;
     // the fit's friction model (offset, asymmetry, Stribeck terms get their slots in π)
-    let model = fit
+    let mut model = fit
         .model_for(&model)
         .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
+    // a load fitted by `identify --payload-at`, added at its frame
+    if let Some(p) = &fit.payload {
+        let frame = model
+            .frame_id(&p.frame)
+            .map_err(|e| CliError::Input(format!("--fit {path}: payload: {e}")))?;
+        model = model
+            .with_payload(frame, &p.values())
+            .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
+    }
     let is_base = |name: &str| name.starts_with("base.");
     let has_base =
         fit.map.iter().any(|m| m == "base") || fit.params.iter().any(|p| is_base(&p.name));

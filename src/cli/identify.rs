@@ -7,7 +7,9 @@
 use super::{emit, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::ThetaKind;
 use crate::model::{FrictionModel, Model};
-use crate::observer::identify::{identify, Delay, Fit, IdentifyOptions};
+use crate::observer::identify::{
+    identify, Delay, Fit, IdentifyOptions, PayloadEstimate, PayloadInertia, PayloadOptions,
+};
 use crate::spatial::{SpatialInertia, PARAMS_PER_BODY};
 use clap::Args;
 use nalgebra::{Matrix3, Vector3};
@@ -22,9 +24,19 @@ pub struct IdentifyArgs {
     /// The joint log: CSV (`-` for stdin), or a ROS 2 bag (`.mcap`, `.db3`, the bag's folder).
     #[arg(long)]
     pub log: String,
-    /// What to fit: masses, friction, base, inertial or parameter names, comma-separated.
-    #[arg(long, value_name = "MAP[,MAP]")]
-    pub params: String,
+    /// What to fit: masses, friction, base, inertial or parameter names, comma-separated
+    /// (optional with `--payload-at`).
+    #[arg(long, value_name = "MAP[,MAP]", required_unless_present = "payload_at")]
+    pub params: Option<String>,
+    /// Fit an unknown load rigidly attached at this frame (URDF link): mass, centre of mass and,
+    /// when the log excites it, rotational inertia, the rest of the model known. `--json` holds
+    /// it for `estimate --fit`; the summary prints the `estimate --payload` flags.
+    #[arg(long, value_name = "FRAME")]
+    pub payload_at: Option<String>,
+    /// With `--payload-at`: `auto` (the inertia when identified, else a point mass), `fit`
+    /// (always the 10 parameters) or `point-mass`.
+    #[arg(long, value_name = "auto|fit|point-mass", requires = "payload_at")]
+    pub payload_inertia: Option<String>,
     /// Start of the contact-free window (s; default: the first row).
     #[arg(long, value_name = "T0", allow_hyphen_values = true)]
     pub from: Option<f64>,
@@ -80,6 +92,8 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
     let model = a.model.load(&a.urdf)?;
     let params: Vec<String> = a
         .params
+        .as_deref()
+        .unwrap_or("")
         .split(',')
         .map(|s| s.trim().to_string())
         .filter(|s| !s.is_empty())
@@ -127,6 +141,17 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             .transpose()
             .map_err(|e| CliError::Input(format!("--friction: {e}")))?,
         mass_prior: a.mass_prior,
+        payload: match &a.payload_at {
+            Some(frame) => Some(PayloadOptions {
+                frame: frame.clone(),
+                inertia: match &a.payload_inertia {
+                    Some(t) => PayloadInertia::parse(t)
+                        .map_err(|e| CliError::Input(format!("--payload-inertia {e}")))?,
+                    None => PayloadInertia::Auto,
+                },
+            }),
+            None => None,
+        },
     };
     if let Some(p) = a.mass_prior {
         if !(p.is_finite() && p >= 0.0) {
@@ -188,11 +213,15 @@ fn parse_delay(text: Option<&str>) -> Result<Delay, CliError> {
 /// The human-readable fit.
 fn summary(fit: &Fit) -> String {
     let mut s = String::new();
+    let mut maps = fit.map.clone();
+    if let Some(p) = &fit.payload {
+        maps.push(format!("payload at {}", p.frame));
+    }
     let _ = writeln!(
         s,
         "fitted {} parameters ({}) over t = [{}, {}] s ({} rows)",
         fit.names.len(),
-        fit.map.join(","),
+        maps.join(", "),
         fit.window[0],
         fit.window[1],
         fit.rows
@@ -291,7 +320,44 @@ fn summary(fit: &Fit) -> String {
         .map(|v| format!("{v:.4}"))
         .collect();
     let _ = writeln!(s, "  per joint: {}", per.join(", "));
+    if let Some(p) = &fit.payload {
+        payload_summary(&mut s, p);
+    }
     s
+}
+
+/// The payload lines of [`summary`]: the load and the `estimate` flags that apply it.
+fn payload_summary(s: &mut String, p: &PayloadEstimate) {
+    let _ = writeln!(
+        s,
+        "payload at {} ({}): mass {:.6} kg (sd {:.2e}), COM [{:.6}, {:.6}, {:.6}] m (sd [{:.2e}, {:.2e}, {:.2e}]) in the frame's axes",
+        p.frame,
+        p.shape,
+        p.mass,
+        p.mass_sd,
+        p.com[0],
+        p.com[1],
+        p.com[2],
+        p.com_sd[0],
+        p.com_sd[1],
+        p.com_sd[2]
+    );
+    if let (Some(i), Some(sd)) = (p.inertia, p.inertia_sd) {
+        let v: Vec<String> = i
+            .iter()
+            .zip(sd)
+            .map(|(v, e)| format!("{v:.3e} (sd {e:.1e})"))
+            .collect();
+        let _ = writeln!(
+            s,
+            "  inertia about the COM [ixx, ixy, ixz, iyy, iyz, izz] kg m²: {}",
+            v.join(", ")
+        );
+    }
+    if let Some(n) = &p.note {
+        let _ = writeln!(s, "  point mass: {n}");
+    }
+    let _ = writeln!(s, "  estimate {}", p.estimate_flags());
 }
 
 /// The URDF text with the fitted masses and friction written in: returns the text and the parts
@@ -399,6 +465,13 @@ pub(crate) fn fitted_urdf(
                 }
             }
             ThetaKind::Inertial(b, _) if whole.contains(&b) => {}
+            ThetaKind::Payload(_) => {
+                if fit.kinds.iter().position(|k| *k == ThetaKind::Payload(0)) == Some(j) {
+                    skipped.push(
+                        "the payload is not written into the URDF: use `identify --json` and `estimate --fit`, or `estimate --payload`".into(),
+                    );
+                }
+            }
             ThetaKind::Inertial(..) | ThetaKind::Armature => skipped.push(format!(
                 "{} is not written (only masses and friction go into the URDF): use `identify --json` and `estimate --fit`",
                 fit.names[j]

@@ -8,8 +8,10 @@
 //! identifiable combinations, by QR with column pivoting), and [`ParamMap::combine`].
 
 mod base;
+mod payload;
 
 pub use base::{base_parameter_counts, BaseParameters, BaseTooLarge, MAX_BASE_COLUMNS};
+pub use payload::{payload_form, PayloadShape, PAYLOAD_PARAM_NAMES};
 
 use super::{torque_regressor, Workspace};
 use crate::error::UnknownName;
@@ -122,6 +124,9 @@ pub enum ThetaKind {
     Armature,
     /// A base-parameter combination (no constraint).
     Base,
+    /// Parameter `k` (0..10, [`SpatialInertia::to_params`] order) of a load attached at a frame
+    /// ([`ParamMap::add_payload`]): its mass kept ≥ 0.
+    Payload(usize),
 }
 
 impl ThetaKind {
@@ -150,12 +155,17 @@ impl ThetaKind {
     /// The scale of a parameter of magnitude `value` (its URDF value, or the larger of that and
     /// a starting value): the unit of the adapter's covariance and step clamp and of
     /// identification's normal matrix and regularisation. Floors keep parameters the URDF sets
-    /// to zero adaptable: 0.1 for friction, 0.01 for armature, 1e-3 otherwise.
+    /// to zero adaptable: 0.1 for friction, 0.01 for armature, a tool's size for a load
+    /// (1 kg, 0.1 kg m, 0.01 kg m²), 1e-3 otherwise.
     pub fn scale(self, value: f64) -> f64 {
         let s = value.abs();
         match self {
             ThetaKind::Viscous | ThetaKind::Coulomb => s.max(0.1),
             ThetaKind::Armature => s.max(0.01),
+            // a load of the order of a tool: 1 kg, 0.1 m from the frame, 0.01 kg m²
+            ThetaKind::Payload(0) => s.max(1.0),
+            ThetaKind::Payload(1..=3) => s.max(0.1),
+            ThetaKind::Payload(_) => s.max(0.01),
             _ => s.max(1e-3),
         }
     }
@@ -164,7 +174,7 @@ impl ThetaKind {
     /// `scale` (infinite: unbounded). Masses stay positive and within three orders of magnitude
     /// of the URDF (data that no mass explains must not drive θ to infinity); friction and
     /// armature are non-negative and below 1000 scales; inertial and base entries are bounded by
-    /// the physical projection of their body instead.
+    /// the physical projection of their body instead; a load's mass is non-negative.
     pub fn bounds(self, nominal: f64, scale: f64) -> (f64, f64) {
         match self {
             ThetaKind::Mass(_) => {
@@ -172,7 +182,10 @@ impl ThetaKind {
                 (1e-3 * m, 1e3 * m)
             }
             ThetaKind::Viscous | ThetaKind::Coulomb | ThetaKind::Armature => (0.0, 1e3 * scale),
-            ThetaKind::Inertial(..) | ThetaKind::Base => (f64::NEG_INFINITY, f64::INFINITY),
+            ThetaKind::Payload(0) => (0.0, f64::INFINITY),
+            ThetaKind::Inertial(..) | ThetaKind::Base | ThetaKind::Payload(_) => {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            }
         }
     }
 }

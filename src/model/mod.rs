@@ -447,8 +447,10 @@ impl Model {
         m
     }
 
-    /// The model with a known payload rigidly added at frame `frame`: `[m]` or `[m, cx, cy, cz]`
-    /// (COM in frame axes).
+    /// The model with a known payload rigidly added at frame `frame`: `[m]`, `[m, cx, cy, cz]`
+    /// (COM in frame axes, a point mass) or `[m, cx, cy, cz, ixx, ixy, ixz, iyy, iyz, izz]`
+    /// (with its rotational inertia about the COM, frame axes: what `identify --payload-at`
+    /// fits).
     ///
     /// # Errors
     /// [`crate::dynamics::params::SelectionError`] (`payload`) for a malformed payload or a frame
@@ -462,15 +464,15 @@ impl Model {
             key: "payload",
             reason,
         };
-        if !(payload.len() == 1 || payload.len() == 4)
+        if !matches!(payload.len(), 1 | 4 | 10)
             || payload.iter().any(|v| !v.is_finite())
             || payload[0] < 0.0
         {
             return Err(err(
-                "expected MASS or MASS,CX,CY,CZ (finite, mass >= 0)".into()
+                "expected MASS, MASS,CX,CY,CZ or those and IXX,IXY,IXZ,IYY,IYZ,IZZ (finite, mass >= 0)".into()
             ));
         }
-        let com = if payload.len() == 4 {
+        let com = if payload.len() >= 4 {
             Vector3::new(payload[1], payload[2], payload[3])
         } else {
             Vector3::zeros()
@@ -479,8 +481,13 @@ impl Model {
         let Some(b) = f.body else {
             return Err(err(format!("frame '{}' is fixed to the base", f.name)));
         };
-        let load = SpatialInertia::from_com(payload[0], &com, &nalgebra::Matrix3::zeros())
-            .transformed(&f.placement);
+        let i_com = match payload {
+            [_, _, _, _, xx, xy, xz, yy, yz, zz] => {
+                nalgebra::Matrix3::new(*xx, *xy, *xz, *xy, *yy, *yz, *xz, *yz, *zz)
+            }
+            _ => nalgebra::Matrix3::zeros(),
+        };
+        let load = SpatialInertia::from_com(payload[0], &com, &i_com).transformed(&f.placement);
         let mut pi = self.params();
         let range = self.layout().body(b);
         let cur = SpatialInertia::from_params(&pi.as_slice()[range.clone()]).add(&load);

@@ -241,7 +241,8 @@ impl Adapter {
                 kind @ (ThetaKind::Mass(_)
                 | ThetaKind::Viscous
                 | ThetaKind::Coulomb
-                | ThetaKind::Armature) => {
+                | ThetaKind::Armature
+                | ThetaKind::Payload(_)) => {
                     // the physical range (params.rs: one place for scales and bounds)
                     let (lo, hi) = kind.bounds(self.map.nominal[j], self.scale[j]);
                     self.theta[j] = self.theta[j].clamp(lo, hi);

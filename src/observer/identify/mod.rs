@@ -51,13 +51,15 @@
 
 mod filter;
 mod normal;
+mod payload;
 mod physical;
 mod solve;
 
 pub use filter::zero_phase_lowpass;
+pub use payload::{PayloadEstimate, PayloadInertia, PayloadOptions, PAYLOAD_INERTIA_SD_RATIO};
 
 use crate::dynamics::params::build_param_map;
-use crate::dynamics::params::{project_physical, ParamMap, ThetaKind};
+use crate::dynamics::params::{project_physical, ParamMap, PayloadShape, ThetaKind};
 use crate::io::joint_log::Sample;
 use crate::model::{FrictionModel, FrictionTerm, Model, Slot};
 use crate::observer::uncertainty::ResidualModel;
@@ -94,6 +96,9 @@ pub struct IdentifyOptions {
     /// its URDF value (`--mass-prior`; `None`: [`DEFAULT_MASS_PRIOR`] with `--physical`, none
     /// without; 0: none). Module docs, "Masses".
     pub mass_prior: Option<f64>,
+    /// An unknown load rigidly attached at a frame, fitted with the rest of the model known
+    /// (`--payload-at`; [`PayloadOptions`]). `params` may then be empty.
+    pub payload: Option<PayloadOptions>,
 }
 
 /// The default relative prior of a fitted mass with `--physical` (module docs, "Masses").
@@ -130,6 +135,7 @@ impl Default for IdentifyOptions {
             chunk_rows: 0,
             friction: None,
             mass_prior: None,
+            payload: None,
         }
     }
 }
@@ -213,6 +219,11 @@ pub struct Fit {
     /// Per joint, the residual variance at the fit as `[c0, c1]` of `c0 + c1·q̇²`
     /// ([`crate::observer::uncertainty`]).
     pub residual_variance: Vec<[f64; 2]>,
+    /// The covariance of the fitted values (module docs, "Uncertainty"; `sd` is the root of its
+    /// diagonal).
+    pub covariance: DMatrix<f64>,
+    /// With [`IdentifyOptions::payload`]: the load fitted, in the form `estimate --payload` reads.
+    pub payload: Option<PayloadEstimate>,
 }
 
 /// One fitted parameter in the JSON of `identify --json`.
@@ -278,6 +289,10 @@ pub struct FitFile {
     /// `tau_ext_sd.<joint>` from it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau_ext_sd: Option<ResidualModel>,
+    /// A load fitted at a frame (`identify --payload-at`): `estimate --fit` adds it to the model
+    /// at that frame (its parameters are not in `params`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload: Option<PayloadEstimate>,
 }
 
 impl FitFile {
@@ -303,6 +318,7 @@ impl Fit {
     pub fn to_file(&self, model: &Model) -> FitFile {
         FitFile {
             params: (0..self.names.len())
+                .filter(|&j| !matches!(self.kinds[j], ThetaKind::Payload(_)))
                 .map(|j| FitParam {
                     name: self.names[j].clone(),
                     value: self.values[j],
@@ -330,6 +346,7 @@ impl Fit {
                 variance_at_rest: self.residual_variance.iter().map(|c| c[0]).collect(),
                 variance_per_speed2: self.residual_variance.iter().map(|c| c[1]).collect(),
             }),
+            payload: self.payload.clone(),
         }
     }
 }
@@ -394,7 +411,7 @@ pub fn identify(
     let fm = opts.friction.unwrap_or(model.friction_model());
     if !fm.contains(FrictionTerm::Stribeck) {
         let m = model.with_friction_model(fm, None);
-        let mut fit = identify_model(&m, samples, opts)?;
+        let mut fit = fit_model(&m, samples, opts)?;
         fit.friction = fm;
         return Ok(fit);
     }
@@ -403,7 +420,7 @@ pub fn identify(
     let mut scores = Vec::new();
     for &vs in &STRIBECK_VELOCITIES {
         let m = model.with_friction_model(fm, Some(vs));
-        let mut fit = identify_model(&m, samples, opts)?;
+        let mut fit = fit_model(&m, samples, opts)?;
         scores.push([vs, fit.rms_residual_nm]);
         fit.friction = fm;
         fit.stribeck_velocity = Some(vs);
@@ -426,16 +443,31 @@ impl Fit {
     }
 }
 
-/// [`identify`] on a model whose friction model is the one to fit.
-fn identify_model(
+/// [`identify`] on a model whose friction model is the one to fit: with a payload, its fits
+/// ([`payload`]), else one.
+fn fit_model(
     model: &Model,
     samples: &[Sample],
     opts: &IdentifyOptions,
 ) -> Result<Fit, IdentifyError> {
-    if opts.params.iter().all(|p| p.trim().is_empty()) {
+    match &opts.payload {
+        Some(p) => payload::fit(model, samples, opts, p),
+        None => identify_model(model, samples, opts, None),
+    }
+}
+
+/// One fit of `opts.params` (and of a load of the given shape at a frame) on a model whose
+/// friction model is the one to fit.
+fn identify_model(
+    model: &Model,
+    samples: &[Sample],
+    opts: &IdentifyOptions,
+    payload: Option<(usize, PayloadShape)>,
+) -> Result<Fit, IdentifyError> {
+    if opts.params.iter().all(|p| p.trim().is_empty()) && payload.is_none() {
         return Err(cfg_err(
             "--params",
-            "nothing to fit: give masses, friction, base (comma-separated)",
+            "nothing to fit: give masses, friction, base (comma-separated), or --payload-at",
         ));
     }
     if !(opts.filter_hz.is_finite() && opts.filter_hz > 0.0) {
@@ -453,7 +485,11 @@ fn identify_model(
         }
     }
     let maps = fitted_maps(opts);
-    let map = build_param_map(model, &maps).map_err(|e| cfg_err("--params", e.to_string()))?;
+    let mut map = build_param_map(model, &maps).map_err(|e| cfg_err("--params", e.to_string()))?;
+    if let Some((frame, shape)) = payload {
+        map.add_payload(model, frame, shape)
+            .map_err(|e| cfg_err("--payload-at", e.reason))?;
+    }
     let np = map.len();
     if np == 0 {
         return Err(cfg_err(
@@ -587,8 +623,9 @@ fn identify_model(
         .cholesky()
         .map(|c| c.inverse())
         .unwrap_or_else(|| DMatrix::from_element(np, np, f64::NAN));
+    let covariance = DMatrix::from_fn(np, np, |a, b| cov[(a, b)] * sigma2 * scale[a] * scale[b]);
     let sd: Vec<f64> = (0..np)
-        .map(|c| (cov[(c, c)] * sigma2).max(0.0).sqrt() * scale[c])
+        .map(|c| covariance[(c, c)].max(0.0).sqrt())
         .collect();
 
     let mut theta = DVector::from_fn(np, |c, _| z[c] * scale[c]);
@@ -636,6 +673,8 @@ fn identify_model(
         residual_variance: (0..n)
             .map(|j| all.residual_variance_model(d_best, j, &zf))
             .collect(),
+        covariance,
+        payload: None,
     })
 }
 
