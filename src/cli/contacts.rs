@@ -10,7 +10,7 @@ use super::{CliError, ModelArgs};
 use crate::contact::localize::LocalizeConfig;
 use crate::contact::thresholds::Thresholds;
 use crate::contact::{ContactConfig, ContactPipeline, FilterKind};
-use crate::io::joint_log::RoundTrip;
+use crate::io::joint_log::{csv_field, RoundTrip};
 use crate::model::Model;
 use clap::ValueEnum;
 use std::fmt::Write as _;
@@ -98,7 +98,8 @@ impl ContactRun {
             },
             ..cfg.localize
         };
-        let links = model.bodies().iter().map(|b| b.name.clone()).collect();
+        // quoted once here (a link name with a comma stays one field), not on every row
+        let links = model.bodies().iter().map(|b| csv_field(&b.name)).collect();
         let n = model.dof();
         Ok(ContactRun {
             pipeline: ContactPipeline::new(model, surfaces, th, cfg),

@@ -16,7 +16,7 @@ mod uncertainty;
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::build_param_map;
 use crate::io::atomic::{self, AtomicFile};
-use crate::io::joint_log::{RoundTrip, Sample};
+use crate::io::joint_log::{csv_record, RoundTrip, Sample};
 use crate::io::log_source::LogSource;
 use crate::model::Model;
 use crate::observer::adapt::Method;
@@ -142,7 +142,10 @@ pub(super) fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliErro
     if table.contains_key("estimator") {
         // a table spelt almost like `[estimator]` beside it is a typo whose settings would be lost
         for (key, v) in &table {
-            if key != "estimator" && v.is_table() && edit_distance(key, "estimator") <= 3 {
+            if key != "estimator"
+                && v.is_table()
+                && crate::error::edit_distance(key, "estimator") <= 3
+            {
                 return Err(CliError::Input(format!(
                     "{path}: table [{key}]: not a table the estimator reads (did you mean [estimator]? its settings would be ignored)"
                 )));
@@ -162,23 +165,11 @@ pub(super) fn read_config(path: &str) -> Result<(EstimatorConfig, bool), CliErro
             e.to_string().trim()
         ))
     })?;
+    // a NaN cutoff or a negative gain is refused here, naming the file, not as a later
+    // non-finite estimate
+    cfg.validate()
+        .map_err(|e| CliError::Input(format!("{path}: {what}: {e}")))?;
     Ok((cfg, learn_until_set))
-}
-
-/// Levenshtein distance between two short names (for "did you mean").
-pub(crate) fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut prev = row[0];
-        row[0] = i + 1;
-        for (j, &cb) in b.iter().enumerate() {
-            let cur = row[j + 1];
-            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
-            prev = cur;
-        }
-    }
-    row[b.len()]
 }
 
 /// Reads the `--fit` file (the JSON of `identify --json`).
@@ -450,6 +441,13 @@ pub fn run(a: &EstimateArgs) -> CliResult {
     };
     let delay = channel_delay(a)?;
     let mut est = Estimator::new(&model, &cfg).map_err(|e| CliError::Input(e.to_string()))?;
+    let frame = &est.model().frames()[est.frame()].name;
+    let how = match (&a.frame, &cfg.frame) {
+        (Some(_), _) => "--frame",
+        (None, Some(_)) => "from --config",
+        (None, None) => "the default, the deepest link; --frame NAME for another",
+    };
+    note!("estimate: force at frame '{frame}' ({how})");
     let mut contacts = match a.contacts {
         true => Some(super::contacts::ContactRun::new(
             &model,
@@ -512,16 +510,9 @@ fn header(est: &Estimator, wrench: bool) -> String {
         fields.push(format!("param.{p}"));
     }
     fields.extend(["sigma_min", "contact", "learning", "cutoff_hz"].map(String::from));
-    // through the csv crate: a joint or link name with a comma, quote or newline is quoted, so
-    // the header stays as wide as the rows
-    let mut w = csv::WriterBuilder::new()
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(Vec::new());
-    let ok = w.write_record(&fields).is_ok();
-    match w.into_inner() {
-        Ok(bytes) if ok => String::from_utf8(bytes).unwrap_or_default(),
-        _ => fields.join(",") + "\n",
-    }
+    // a joint or link name with a comma, quote or newline is quoted: the header stays as wide
+    // as the rows
+    csv_record(&fields)
 }
 
 fn report_cutoff(est: &Estimator, cfg: &EstimatorConfig, samples: u64) {
@@ -576,7 +567,7 @@ fn run_loop(
     let n = est.model().dof();
     let mut sample = Sample::new(n);
     let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
-    let mut rec = Record::default();
+    let mut rec = Record::new(a);
     let mut sd = uncertainty::fit_uncertainty(a, est)?;
     let mut exceed = uncertainty::ExceedCount::new(n);
     let result = (|| -> Result<(), WriteEnd> {
@@ -721,48 +712,67 @@ fn run_loop(
     }
 }
 
-/// What `--plot` and `--rms-from` need of every row (kept only when asked for).
+/// What `--plot` needs of every row (kept only when asked for), and `--rms-from`'s running sums
+/// (a log of any length in constant memory).
 #[derive(Default)]
 struct Record {
     t: Vec<f64>,
     tau: Vec<f64>,
     force: Vec<[f64; 3]>,
-    sigma: Vec<f64>,
+    rms: Option<RunningRms>,
+}
+
+/// Sums of squares over `t >= from`: of τ̂_ext over all joints, and of ‖f̂‖ where σ_min ≥ 0.1 m.
+#[derive(Default)]
+struct RunningRms {
+    from: f64,
+    rows: usize,
+    tau_sq: f64,
+    tau_n: usize,
+    force_sq: f64,
+    force_rows: usize,
 }
 
 impl Record {
-    fn push(&mut self, a: &EstimateArgs, e: &crate::observer::Estimates) {
-        if a.plot.is_none() && a.rms_from.is_none() {
-            return;
+    fn new(a: &EstimateArgs) -> Self {
+        Self {
+            rms: a.rms_from.map(|from| RunningRms {
+                from,
+                ..RunningRms::default()
+            }),
+            ..Self::default()
         }
-        self.t.push(e.t);
-        self.tau.extend_from_slice(e.tau_ext.as_slice());
-        self.force.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
-        self.sigma.push(e.sigma_min);
+    }
+
+    fn push(&mut self, a: &EstimateArgs, e: &crate::observer::Estimates) {
+        if let Some(r) = &mut self.rms {
+            if e.t >= r.from {
+                r.rows += 1;
+                r.tau_sq += e.tau_ext.iter().map(|v| v * v).sum::<f64>();
+                r.tau_n += e.tau_ext.len();
+                if e.sigma_min >= 0.1 {
+                    r.force_sq += e.wrench[..3].iter().map(|v| v * v).sum::<f64>();
+                    r.force_rows += 1;
+                }
+            }
+        }
+        if a.plot.is_some() {
+            self.t.push(e.t);
+            self.tau.extend_from_slice(e.tau_ext.as_slice());
+            self.force.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
+        }
     }
 
     fn finish(&self, a: &EstimateArgs, est: &Estimator) -> CliResult {
         let n = est.model().dof();
-        if let Some(t0) = a.rms_from {
-            let (mut st, mut nt, mut sf, mut nf, mut total) = (0.0, 0usize, 0.0, 0usize, 0usize);
-            for (k, &t) in self.t.iter().enumerate() {
-                if t < t0 {
-                    continue;
-                }
-                total += 1;
-                for j in 0..n {
-                    st += self.tau[k * n + j].powi(2);
-                    nt += 1;
-                }
-                if self.sigma[k] >= 0.1 {
-                    sf += self.force[k].iter().map(|v| v * v).sum::<f64>();
-                    nf += 1;
-                }
-            }
+        if let Some(r) = &self.rms {
             note!(
-                "estimate: over t >= {t0} ({total} rows): RMS of tau_ext over all joints {:.4} N m; RMS of |f| {:.4} N over the {nf} rows with sigma_min >= 0.1 m",
-                (st / nt.max(1) as f64).sqrt(),
-                (sf / nf.max(1) as f64).sqrt()
+                "estimate: over t >= {} ({} rows): RMS of tau_ext over all joints {:.4} N m; RMS of |f| {:.4} N over the {} rows with sigma_min >= 0.1 m",
+                r.from,
+                r.rows,
+                (r.tau_sq / r.tau_n.max(1) as f64).sqrt(),
+                (r.force_sq / r.force_rows.max(1) as f64).sqrt(),
+                r.force_rows
             );
         }
         if let Some(path) = &a.plot {

@@ -1,6 +1,7 @@
-//! `sensorless eval`: the model evaluated at one state, as one JSON object.
+//! `sensorless eval`: the model evaluated at one state, as one JSON object (interfaces.md: the
+//! default, for scripts), or with `--summary` as a short table for people.
 
-use super::{matrix_json, parse_joint_vector, print_json, CliError, CliResult, ModelArgs};
+use super::{emit, matrix_json, parse_joint_vector, print_json, CliError, CliResult, ModelArgs};
 use crate::dynamics::{
     coriolis_torques, forward_dynamics, frame_jacobian, frame_jdot_qd, friction_torques,
     gravity_torques, inverse_dynamics, kinetic_energy, mass_matrix, potential_energy,
@@ -9,6 +10,7 @@ use crate::dynamics::{
 use clap::Args;
 use nalgebra::{DMatrix, DVector};
 use serde_json::json;
+use std::fmt::Write as _;
 
 /// Arguments of `eval`.
 #[derive(Args, Debug)]
@@ -30,8 +32,95 @@ pub struct EvalArgs {
     /// Frame (URDF link) for pose and Jacobian (default: the deepest link).
     #[arg(long)]
     pub frame: Option<String>,
+    /// Print a summary for people (per-joint τ, g, c, friction, the mass matrix's diagonal, the
+    /// frame's pose, the energies) instead of the JSON object
+    #[arg(long, conflicts_with = "json")]
+    pub summary: bool,
+    /// Print the JSON object (the default; for scripts)
+    #[arg(long)]
+    pub json: bool,
     #[command(flatten)]
     pub model: ModelArgs,
+}
+
+/// Six significant digits, for people (the JSON keeps full precision).
+fn sig(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{v:.5e}")
+    } else {
+        let digits = if a == 0.0 {
+            0
+        } else {
+            (5 - a.log10().floor() as i32).clamp(0, 9) as usize
+        };
+        format!("{v:.digits$}")
+    }
+}
+
+/// The summary `--summary` prints: a table of the per-joint quantities, then the frame and the
+/// energies. Every number is also in the JSON, at full precision.
+fn summary(out: &serde_json::Value, dof: usize) -> String {
+    let text = |v: &serde_json::Value| v.as_str().unwrap_or("").to_string();
+    let num = |v: &serde_json::Value| sig(v.as_f64().unwrap_or(f64::NAN));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "robot '{}', {dof} coordinates (SI units: rad or m, N m or N)",
+        text(&out["robot"])
+    );
+    let mut cols = vec![
+        "q",
+        "dq",
+        "ddq_input",
+        "tau",
+        "gravity",
+        "coriolis",
+        "friction",
+    ];
+    if out.get("ddq").is_some() {
+        cols.push("ddq");
+    }
+    let joints: Vec<String> = out["joints"]
+        .as_array()
+        .map(|a| a.iter().map(text).collect())
+        .unwrap_or_default();
+    let width = joints.iter().map(|j| j.len()).max().unwrap_or(5).max(5);
+    let _ = write!(s, "  {:width$}", "joint");
+    for c in &cols {
+        let label = if *c == "ddq_input" { "ddq" } else { c };
+        let label = if *c == "ddq" { "ddq (from tau)" } else { label };
+        let _ = write!(s, " {label:>14}");
+    }
+    let _ = writeln!(s, " {:>14}", "M[j][j]");
+    for (k, j) in joints.iter().enumerate() {
+        let _ = write!(s, "  {j:width$}");
+        for c in &cols {
+            let _ = write!(s, " {:>14}", num(&out[*c][k]));
+        }
+        let _ = writeln!(s, " {:>14}", num(&out["mass_matrix"][k][k]));
+    }
+    let f = &out["frame"];
+    let p = |i: usize| num(&f["position"][i]);
+    let _ = writeln!(
+        s,
+        "  frame '{}': position [{}, {}, {}] m (world)",
+        text(&f["name"]),
+        p(0),
+        p(1),
+        p(2)
+    );
+    let _ = writeln!(
+        s,
+        "  kinetic energy {} J, potential energy {} J",
+        num(&out["kinetic_energy"]),
+        num(&out["potential_energy"])
+    );
+    let _ = writeln!(
+        s,
+        "  (the mass matrix, Jacobian, regressor and parameters: `eval` without --summary prints them as JSON)"
+    );
+    s
 }
 
 /// The most matrix entries `eval` prints (about 500 MB of JSON; a 1 500-joint chain).
@@ -146,6 +235,10 @@ pub fn run(a: &EvalArgs) -> CliResult {
     });
     if tau_in.is_some() {
         out["ddq"] = json!(qdd.as_slice());
+    }
+    if a.summary {
+        emit(&summary(&out, n));
+        return Ok(());
     }
     print_json(&out)
 }

@@ -46,6 +46,9 @@ fn selection_err(key: &'static str, reason: impl Into<String>) -> SelectionError
 pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, SelectionError> {
     let mut maps = Vec::new();
     let mut singles: Vec<&str> = Vec::new();
+    // the masses map's own names (`<link>.mass`), as its output columns write them
+    let mass_entries = ParamMap::mass_entries(model);
+    let mut picked_masses = Vec::new();
     for n in names {
         match n.as_str() {
             "masses" => maps.push(ParamMap::masses(model)),
@@ -62,10 +65,20 @@ pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, Sele
             "base" => maps.push(ParamMap::base(model, 0x5eed)),
             "armature" => maps.push(ParamMap::armature(model)),
             "" => {}
-            other => singles.push(other),
+            other => match mass_entries.iter().find(|e| e.0 == other) {
+                Some(e) => picked_masses.push(e.clone()),
+                None => singles.push(other),
+            },
         }
     }
+    if !picked_masses.is_empty() {
+        maps.push(ParamMap::from_selection(model, picked_masses));
+    }
     if !singles.is_empty() {
+        let all = model.param_names();
+        if let Some(unknown) = singles.iter().find(|n| !all.iter().any(|a| a == *n)) {
+            return Err(unknown_adapt_name(unknown, &all, &mass_entries));
+        }
         maps.push(
             ParamMap::subset(model, &singles).map_err(|e| selection_err("adapt", e.to_string()))?,
         );
@@ -89,6 +102,37 @@ pub fn build_param_map(model: &Model, names: &[String]) -> Result<ParamMap, Sele
         }
     }
     Ok(ParamMap::combine(model, &maps))
+}
+
+/// An `--adapt` name that is neither a map nor a parameter: the closest name, and what exists.
+fn unknown_adapt_name(name: &str, params: &[String], masses: &[Entry]) -> SelectionError {
+    const MAPS: [&str; 4] = ["masses", "inertial", "friction", "base"];
+    let candidates = MAPS
+        .iter()
+        .copied()
+        .chain(masses.iter().map(|e| e.0.as_str()))
+        .chain(params.iter().map(String::as_str));
+    let hint = match crate::error::closest(name, candidates) {
+        Some(c) => format!("did you mean '{c}'? "),
+        None => String::new(),
+    };
+    let list = |names: &mut dyn Iterator<Item = &str>| {
+        let all: Vec<&str> = names.collect();
+        let mut s = all.iter().take(6).copied().collect::<Vec<_>>().join(", ");
+        if all.len() > 6 {
+            s.push_str(&format!(", ... ({} in all)", all.len()));
+        }
+        s
+    };
+    selection_err(
+        "adapt",
+        format!(
+            "unknown parameter '{name}': {hint}expected a map ({}) or parameter names: {} (masses), {} (inertial and friction)",
+            MAPS.join(", "),
+            list(&mut masses.iter().map(|e| e.0.as_str())),
+            list(&mut params.iter().map(String::as_str)),
+        ),
+    )
 }
 
 /// A linear map `π = A·θ + b` with a sparse `A` (each θ touches a few entries of π).
@@ -238,7 +282,12 @@ impl ParamMap {
     /// One mass per body with the shape fixed: θ_i scales body i's whole 10-vector
     /// (`<link>.mass`). Bodies without mass cannot be scaled and stay fixed.
     pub fn masses(model: &Model) -> ParamMap {
-        let entries = model
+        Self::from_selection(model, Self::mass_entries(model))
+    }
+
+    /// The entries of [`ParamMap::masses`], one per body with mass.
+    fn mass_entries(model: &Model) -> Vec<Entry> {
+        model
             .bodies
             .iter()
             .enumerate()
@@ -254,8 +303,7 @@ impl ParamMap {
                     .collect();
                 (format!("{}.mass", b.name), col, ThetaKind::Mass(i))
             })
-            .collect();
-        Self::from_selection(model, entries)
+            .collect()
     }
 
     /// Viscous and Coulomb friction per coordinate (`<joint>.fv`, `<joint>.fc`); empty when the

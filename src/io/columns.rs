@@ -11,7 +11,7 @@
 //! Patterns: `{i}` is the 0-based joint index in the model's coordinate order, `{name}` the joint
 //! name. Keys not given keep the joint-log names (`t`, `q.{name}`, `dq.{name}`, `tau.{name}`).
 
-use crate::io::joint_log::RoundTrip;
+use crate::io::joint_log::{csv_field, RoundTrip};
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read};
 use thiserror::Error;
@@ -187,14 +187,6 @@ fn fields(line: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
-fn quoted(name: &str) -> String {
-    if name.contains([',', '"']) {
-        format!("\"{}\"", name.replace('"', "\"\""))
-    } else {
-        name.to_string()
-    }
-}
-
 impl<R: Read> ColumnAdapter<R> {
     /// Rewrites `self.line` into `self.out`.
     fn rewrite(&mut self) {
@@ -232,7 +224,7 @@ impl<R: Read> ColumnAdapter<R> {
                 .iter()
                 .map(|n| {
                     let key = n.trim().trim_start_matches('\u{feff}');
-                    quoted(self.renames.get(key).map_or(n.as_str(), String::as_str))
+                    csv_field(self.renames.get(key).map_or(n.as_str(), String::as_str))
                 })
                 .collect();
             self.out.extend_from_slice(renamed.join(",").as_bytes());
@@ -248,7 +240,7 @@ impl<R: Read> ColumnAdapter<R> {
                         *v = RoundTrip(x / self.scale).to_string();
                     }
                 }
-                let row: Vec<String> = f.iter().map(|s| quoted(s)).collect();
+                let row: Vec<String> = f.iter().map(|s| csv_field(s)).collect();
                 self.out.extend_from_slice(row.join(",").as_bytes());
                 self.out.extend_from_slice(eol);
             }

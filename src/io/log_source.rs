@@ -81,7 +81,14 @@ impl LogSource {
         } else {
             Box::new(options.columns.adapt(input, joints))
         };
-        JointLogReader::new(name, input, joints).map(|r| LogSource::Csv(Box::new(r)))
+        let reader = JointLogReader::new(name, input, joints)?;
+        // a stream's last row is complete only with its line end (a file's may lack it)
+        let reader = if path == "-" {
+            reader.streamed()
+        } else {
+            reader
+        };
+        Ok(LogSource::Csv(Box::new(reader)))
     }
 
     #[cfg(feature = "ros")]

@@ -95,6 +95,87 @@ pub struct EstimatorConfig {
     pub warmup_samples: usize,
 }
 
+impl EstimatorConfig {
+    /// Checks every setting that needs no model (ranges, finiteness), so a file's bad value is
+    /// refused where it is read, naming its key, rather than surfacing later as a non-finite
+    /// estimate. [`Estimator::new`] checks these and the model-dependent ones (frame, maps).
+    ///
+    /// # Errors
+    /// [`EstimateError::Config`] naming the first setting at fault.
+    pub fn validate(&self) -> Result<(), EstimateError> {
+        let finite = |key: &str, v: f64, ok: bool, expected: &str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(cfg_err(key, format!("{v}: expected {expected}")))
+            }
+        };
+        if let Some(c) = self.cutoff_hz {
+            finite("cutoff_hz", c, c > 0.0, "a positive frequency (Hz)")?;
+        }
+        if let Some(k) = self.filter_order {
+            if FilterOrder::from_number(k).is_none() {
+                return Err(cfg_err("filter_order", format!("{k}: expected 1 or 2")));
+            }
+        }
+        finite(
+            "gamma",
+            self.gamma,
+            self.gamma >= 0.0,
+            "a non-negative gain (1/s)",
+        )?;
+        finite(
+            "forgetting",
+            self.forgetting,
+            self.forgetting > 0.0 && self.forgetting <= 1.0,
+            "a factor in (0, 1]",
+        )?;
+        finite(
+            "sigma_damping",
+            self.sigma_damping,
+            self.sigma_damping >= 0.0,
+            "a non-negative singular value (m)",
+        )?;
+        finite(
+            "contact_ratio",
+            self.contact_ratio,
+            self.contact_ratio > 0.0,
+            "a positive ratio",
+        )?;
+        finite(
+            "contact_floor",
+            self.contact_floor,
+            self.contact_floor >= 0.0,
+            "a non-negative torque (N m)",
+        )?;
+        if let Some(t) = self.contact_arm_s {
+            finite("contact_arm_s", t, t >= 0.0, "a non-negative time (s)")?;
+        }
+        match &self.learn_until {
+            Some(LearnUntil::Time(t)) => finite("learn_until", *t, true, "a time in s or 'auto'")?,
+            Some(LearnUntil::Keyword(k)) if k != "auto" => {
+                return Err(cfg_err(
+                    "learn_until",
+                    format!("'{k}': expected a time in s or 'auto'"),
+                ))
+            }
+            _ => {}
+        }
+        if let Some(p) = &self.payload {
+            if !(p.len() == 1 || p.len() == 4) || p.iter().any(|v| !v.is_finite()) || p[0] < 0.0 {
+                return Err(cfg_err(
+                    "payload",
+                    "expected [mass] or [mass, cx, cy, cz], finite, with mass >= 0",
+                ));
+            }
+        }
+        if let Some((name, v)) = self.initial.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(cfg_err("initial", format!("'{name}' = {v} is not finite")));
+        }
+        Ok(())
+    }
+}
+
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
@@ -250,6 +331,7 @@ impl Estimator {
     /// # Errors
     /// [`EstimateError::Config`] naming the setting at fault.
     pub fn new(model: &Model, cfg: &EstimatorConfig) -> Result<Estimator, EstimateError> {
+        cfg.validate()?;
         let n = model.dof();
         let frame = match &cfg.frame {
             Some(f) => model
@@ -257,6 +339,17 @@ impl Estimator {
                 .map_err(|e| cfg_err("frame", e.to_string()))?,
             None => model.default_frame(),
         };
+        if model.frames()[frame].body.is_none() {
+            // welded to the root: its Jacobian is zero, and the force would read 0 whatever acts
+            let deepest = &model.frames()[model.default_frame()].name;
+            return Err(cfg_err(
+                "frame",
+                format!(
+                    "'{}' is moved by no joint (it is fixed to the root link), so no force on it reaches the joint torques: choose a link a joint moves (default: '{deepest}', the deepest)",
+                    model.frames()[frame].name
+                ),
+            ));
+        }
         let mut model = match &cfg.payload {
             Some(p) => model.with_payload(frame, p)?,
             None => model.clone(),
@@ -277,16 +370,7 @@ impl Estimator {
                     ),
                 )
             })?;
-            if !v.is_finite() {
-                return Err(cfg_err("initial", format!("'{name}' = {v} is not finite")));
-            }
             theta0[j] = *v;
-        }
-        if !(cfg.gamma.is_finite() && cfg.gamma >= 0.0) {
-            return Err(cfg_err("gamma", "must be a non-negative number"));
-        }
-        if !(cfg.forgetting > 0.0 && cfg.forgetting <= 1.0) {
-            return Err(cfg_err("forgetting", "must be in (0, 1]"));
         }
         // one default order, whether the cutoff is given or chosen (issue 14, fault 4)
         let order = match cfg.filter_order {

@@ -705,6 +705,11 @@ impl Scenario {
                 return bad("contact.damping", "must be finite and >= 0");
             }
         }
+        if let Err(crate::observer::EstimateError::Config { key, reason }) =
+            self.estimator.validate()
+        {
+            return bad(&format!("estimator.{key}"), &reason);
+        }
         Ok(())
     }
 }

@@ -3,7 +3,7 @@
 
 use super::run::Trace;
 use super::ScenarioError;
-use crate::io::joint_log::RoundTrip;
+use crate::io::joint_log::{csv_field, csv_record, RoundTrip};
 use crate::plot::{plot_figure, plot_panels, png_path, FigureOptions, LineStyle, Panel, Series};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -287,18 +287,6 @@ pub fn summary(
     out
 }
 
-/// A CSV header row through the csv crate's quoting (a joint named `a,b` or `say "hi"` stays
-/// one column), with its newline.
-fn csv_header(fields: &[String]) -> String {
-    let mut w = csv::WriterBuilder::new()
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(Vec::new());
-    // writing into a Vec cannot fail
-    let _ = w.write_record(fields);
-    let bytes = w.into_inner().unwrap_or_default();
-    String::from_utf8_lossy(&bytes).into_owned()
-}
-
 /// `log.csv`: the measured signals in the joint-log format.
 pub fn write_log(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
     let n = tr.joints.len();
@@ -309,7 +297,7 @@ pub fn write_log(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
             fields.push(format!("{p}.{j}"));
         }
     }
-    s.push_str(&csv_header(&fields));
+    s.push_str(&csv_record(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
         for v in [&tr.q_meas, &tr.dq_meas, &tr.tau] {
@@ -371,7 +359,7 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
     if pipeline {
         fields.extend(["collision", "contact_link"].map(String::from));
     }
-    s.push_str(&csv_header(&fields));
+    s.push_str(&csv_record(&fields));
     for k in 0..tr.t.len() {
         let _ = write!(s, "{}", RoundTrip(tr.t[k]));
         for j in 0..n {
@@ -409,8 +397,7 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
         );
         match tr.contact_true.get(k).copied().flatten() {
             Some(c) => {
-                let link = csv_header(&[tr.frame_names[c.frame].clone()]);
-                let _ = write!(s, ",{}", link.trim_end_matches('\n'));
+                let _ = write!(s, ",{}", csv_field(&tr.frame_names[c.frame]));
                 for v in c.point.iter().chain(&c.force) {
                     let _ = write!(s, ",{}", RoundTrip(*v));
                 }
@@ -420,8 +407,7 @@ pub fn write_timeseries(tr: &Trace, path: &Path) -> Result<(), ScenarioError> {
         if pipeline {
             let _ = write!(s, ",{},", tr.collision[k]);
             if let (true, Some(b)) = (tr.collision[k] > 0, tr.contact_body[k]) {
-                let link = csv_header(&[tr.body_names[b].clone()]);
-                s.push_str(link.trim_end_matches('\n'));
+                s.push_str(&csv_field(&tr.body_names[b]));
             }
         }
         s.push('\n');

@@ -169,15 +169,18 @@ impl Factor {
             let mut nominal = pi[i];
             for d in 0..(nin - rank) {
                 let c = k[(b, d)];
-                if c.abs() > 1e-9 {
-                    let j = perm[rank + d];
+                let j = perm[rank + d];
+                nominal += c * pi[j];
+                // The text shows 6 decimals (m, m²): a coefficient that would print as 0.000000
+                // is the round-off of placements written with few digits (rpy 1.5708 for π/2),
+                // left out of the text but kept in the nominal value.
+                if c.abs() >= 5e-7 {
                     text.push_str(&format!(
                         " {} {:.6}·{}",
                         if c < 0.0 { "-" } else { "+" },
                         c.abs(),
                         names[j]
                     ));
-                    nominal += c * pi[j];
                 }
             }
             descriptions.push(text);

@@ -135,6 +135,16 @@ pub enum LogError {
     #[cfg(feature = "ros")]
     #[error(transparent)]
     Bag(#[from] crate::io::bag::BagError),
+    /// A stream that ended inside its last row (no line end after it).
+    #[error("{file}: row {row} (data row {data_row}): the input ended inside this row, before its line end: the stream was cut (its last number may be a prefix of the one written); the rows before it were used")]
+    CutRow {
+        /// The file (`<stdin>`).
+        file: String,
+        /// Row (file line, header = 1).
+        row: u64,
+        /// Index among the data rows, from 1.
+        data_row: u64,
+    },
     /// A time that does not increase strictly from the previous row.
     #[error("{file}: row {row} (data row {data_row}), column 't': time {current} is not after the previous row's {previous} (t must increase strictly)")]
     TimeNotIncreasing {

@@ -18,7 +18,9 @@
 //!
 //! # Streaming
 //! [`JointLogReader::next_into`] returns a row as soon as its line is complete, without waiting for
-//! more input, so the same code serves a file and a pipe (`--log -`).
+//! more input, so the same code serves a file and a pipe (`--log -`). On a stream
+//! ([`JointLogReader::streamed`]) a last row without its line end is refused: the producer was
+//! cut off inside it, and its last number may be a prefix of the one written (`0.12` of `0.125`).
 
 mod error;
 mod layout;
@@ -26,12 +28,12 @@ mod write;
 
 pub use error::LogError;
 pub use layout::LogLayout;
-pub use write::{write_header, write_row, RoundTrip};
+pub use write::{csv_field, csv_record, write_header, write_row, RoundTrip};
 
 use layout::clean_name;
 use nalgebra::DVector;
 use std::fs::File;
-use std::io::Read;
+use std::io::{self, Read};
 use std::path::Path;
 
 /// One row of a joint log, in coordinate order. Reused from row to row by
@@ -88,13 +90,36 @@ impl Sample {
 #[derive(Debug)]
 pub struct JointLogReader<R: Read> {
     file: String,
-    reader: csv::Reader<R>,
+    reader: csv::Reader<LineEnd<R>>,
     layout: LogLayout,
     /// Header names (cleaned as matched), for the column named in an error.
     header: Vec<String>,
     record: csv::StringRecord,
     data_rows: u64,
     prev_t: Option<f64>,
+    /// A stream: a last row without a line end is refused as cut.
+    streamed: bool,
+}
+
+/// The csv reader's input, remembering its last byte and whether it has ended: the csv crate
+/// returns a last row without a line end as complete, so only here can a cut row be told apart.
+#[derive(Debug)]
+struct LineEnd<R> {
+    inner: R,
+    last: Option<u8>,
+    ended: bool,
+}
+
+impl<R: Read> Read for LineEnd<R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        if n > 0 {
+            self.last = Some(buf[n - 1]);
+        } else if !buf.is_empty() {
+            self.ended = true;
+        }
+        Ok(n)
+    }
 }
 
 impl JointLogReader<File> {
@@ -132,7 +157,11 @@ impl<R: Read> JointLogReader<R> {
             // terminator the csv crate ends a record at '\r' and counts the '\n' into the next
             // record, which shifts every row number of a CRLF file by one.
             .terminator(csv::Terminator::Any(b'\n'))
-            .from_reader(reader);
+            .from_reader(LineEnd {
+                inner: reader,
+                last: None,
+                ended: false,
+            });
         let raw = reader.headers().map_err(|e| LogError::from_csv(file, e))?;
         let layout = LogLayout::from_header(file, raw, joints)?;
         let header = raw
@@ -148,7 +177,16 @@ impl<R: Read> JointLogReader<R> {
             record: csv::StringRecord::new(),
             data_rows: 0,
             prev_t: None,
+            streamed: false,
         })
+    }
+
+    /// Marks the input as a stream (stdin, a pipe): a last row that ends without a line end is
+    /// then [`LogError::CutRow`] instead of a row, since the writer was stopped inside it. (A
+    /// file's last line may lack its line end; a stream's row is complete only with it.)
+    pub fn streamed(mut self) -> Self {
+        self.streamed = true;
+        self
     }
 
     /// The columns found in the header.
@@ -176,7 +214,8 @@ impl<R: Read> JointLogReader<R> {
     /// # Errors
     /// [`LogError::NoDataRows`] at the end of a log without any data row;
     /// [`LogError::FieldCount`], [`LogError::NotANumber`], [`LogError::NonFinite`],
-    /// [`LogError::TimeNotIncreasing`] for a bad row; [`LogError::Io`] / [`LogError::Malformed`]
+    /// [`LogError::TimeNotIncreasing`] for a bad row; [`LogError::CutRow`] for a streamed last row
+    /// without its line end; [`LogError::Io`] / [`LogError::Malformed`]
     /// when the input fails.
     pub fn next_into(&mut self, sample: &mut Sample) -> Result<bool, LogError> {
         loop {
@@ -229,6 +268,16 @@ impl<R: Read> JointLogReader<R> {
                 expected: self.layout.ncols,
                 found,
                 detail,
+            });
+        }
+        let input = self.reader.get_ref();
+        if self.streamed && input.ended && input.last != Some(b'\n') {
+            // the csv crate reads its input only once its buffer is used up, so a record
+            // returned after the end of input is the last one, and it had no line end
+            return Err(LogError::CutRow {
+                file: self.file.clone(),
+                row: at.row(),
+                data_row: at.data_row,
             });
         }
         let t = at.number(self.layout.t)?;

@@ -96,13 +96,31 @@ fn may_tie(x: f64) -> bool {
     k <= 25 && (m as u128) * 5u128.pow(k) < 1_000_000_000_000_000_000
 }
 
-/// Writes a CSV field, quoted where the name would otherwise break the row.
-fn write_name<W: Write>(w: &mut W, name: &str) -> std::io::Result<()> {
-    if name.contains([',', '"', '\n', '\r']) {
-        write!(w, "\"{}\"", name.replace('"', "\"\""))
-    } else {
-        w.write_all(name.as_bytes())
+/// One CSV record, `fields` through the csv crate's quoting (a name with a comma, quote or line
+/// end becomes one quoted field, as every CSV reader reads it back), with its `\n`. Every CSV
+/// header the crate writes goes through here, so a joint or link name cannot widen a header
+/// beyond its rows.
+pub fn csv_record<S: AsRef<[u8]>>(fields: &[S]) -> String {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // Writing into a Vec cannot fail; the fallback only keeps this infallible.
+    let ok = w.write_record(fields).is_ok();
+    match w.into_inner() {
+        Ok(bytes) if ok => String::from_utf8_lossy(&bytes).into_owned(),
+        _ => String::from("\n"),
     }
+}
+
+/// One CSV field as [`csv_record`] quotes it, without a line end: for a name written inside a
+/// row built number by number (quote it once, before the loop).
+pub fn csv_field(name: &str) -> String {
+    if name.is_empty() {
+        return String::new();
+    }
+    let mut record = csv_record(&[name]);
+    record.pop();
+    record
 }
 
 /// Writes the joint-log header for `joints`: `t`, `q.<joint>`…, `dq.<joint>`… (when `with_dq`),
@@ -115,19 +133,16 @@ pub fn write_header<W: Write, S: AsRef<str>>(
     joints: &[S],
     with_dq: bool,
 ) -> std::io::Result<()> {
-    w.write_all(b"t")?;
     let groups: &[&str] = if with_dq {
         &["q.", "dq.", "tau."]
     } else {
         &["q.", "tau."]
     };
+    let mut fields = vec![String::from("t")];
     for prefix in groups {
-        for j in joints {
-            w.write_all(b",")?;
-            write_name(w, &format!("{prefix}{}", j.as_ref()))?;
-        }
+        fields.extend(joints.iter().map(|j| format!("{prefix}{}", j.as_ref())));
     }
-    w.write_all(b"\n")
+    w.write_all(csv_record(&fields).as_bytes())
 }
 
 /// Writes one row in the order of [`write_header`]: `t`, q, dq (when `sample.has_dq`; the header

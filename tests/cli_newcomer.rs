@@ -1,0 +1,137 @@
+//! What a newcomer meets first (issue 18), through the real binary: `estimate` says which frame
+//! it used and refuses one no joint moves, `--adapt` takes the masses map's own names and
+//! suggests the closest for a typo, and base-parameter expressions carry no `0.000000·` terms.
+
+use crate::data_safety::{log_text, run, scratch, stderr, URDF};
+use std::path::Path;
+use std::process::Output;
+
+/// Exit 2, every culprit on stderr, nothing on stdout, no panic.
+fn assert_bad(o: &Output, culprits: &[&str]) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(o.stdout.is_empty(), "nothing on stdout");
+    for c in culprits {
+        assert!(e.contains(c), "no '{c}' in: {e}");
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn planar_log(tag: &str) -> (std::path::PathBuf, String) {
+    let d = scratch(tag);
+    let log = d.join("log.csv");
+    std::fs::write(&log, log_text(400)).unwrap();
+    let l = s(&log).to_string();
+    (d, l)
+}
+
+#[test]
+fn estimate_names_its_frame_and_refuses_one_no_joint_moves() {
+    let (d, log) = planar_log("frame");
+    let o = run(&["estimate", "--urdf", URDF, "--log", &log]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("force at frame 'tool' (the default, the deepest link"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&[
+        "estimate", "--urdf", URDF, "--log", &log, "--frame", "link1",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("force at frame 'link1' (--frame)"),
+        "{}",
+        stderr(&o)
+    );
+    // the root link: its Jacobian is zero, every force would read 0
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        &log,
+        "--frame",
+        "base_link",
+    ]);
+    assert_bad(&o, &["frame", "'base_link'", "moved by no joint", "'tool'"]);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn adapt_takes_the_masses_names_and_suggests_the_closest() {
+    let (d, log) = planar_log("adapt-names");
+    let out = d.join("est.csv");
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        &log,
+        "--adapt",
+        "link2.mass,joint1.fv",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut r = csv::Reader::from_path(&out).unwrap();
+    let head: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert!(head.contains(&"param.link2.mass".to_string()), "{head:?}");
+    assert!(head.contains(&"param.joint1.fv".to_string()), "{head:?}");
+    assert!(!head.contains(&"param.link1.mass".to_string()), "{head:?}");
+
+    let o = run(&[
+        "estimate",
+        "--urdf",
+        URDF,
+        "--log",
+        &log,
+        "--adapt",
+        "link2.mas",
+    ]);
+    assert_bad(
+        &o,
+        &[
+            "'link2.mas'",
+            "did you mean 'link2.mass'?",
+            "masses, inertial, friction, base",
+        ],
+    );
+    let o = run(&[
+        "estimate", "--urdf", URDF, "--log", &log, "--adapt", "mases",
+    ]);
+    assert_bad(&o, &["did you mean 'masses'?"]);
+    let o = run(&[
+        "estimate", "--urdf", URDF, "--log", &log, "--adapt", "xyzzy",
+    ]);
+    assert_bad(&o, &["'xyzzy'", "link1.mass", "masses, inertial"]);
+    assert!(!stderr(&o).contains("did you mean"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// The iiwa's placements are written with few digits (rpy 1.5708), so its base-parameter
+/// factorisation has coefficients of 1e-7 and less that printed as `0.000000·`.
+#[test]
+fn base_parameter_expressions_have_no_zero_terms() {
+    let urdf = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/robots/kuka_iiwa14.urdf"
+    );
+    let o = run(&["inspect", urdf]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = out
+        .lines()
+        .filter(|l| l.trim_start().starts_with("base."))
+        .collect();
+    assert!(lines.len() > 20, "{out}");
+    for l in &lines {
+        assert!(!l.contains(" 0.000000·"), "{l}");
+    }
+    // the terms that matter stay
+    assert!(lines.iter().any(|l| l.contains(" 1.000000·")), "{out}");
+}
