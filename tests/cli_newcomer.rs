@@ -1,6 +1,8 @@
 //! What a newcomer meets first (issue 18), through the real binary: `estimate` says which frame
 //! it used and refuses one no joint moves, `--adapt` takes the masses map's own names and
-//! suggests the closest for a typo, and base-parameter expressions carry no `0.000000·` terms.
+//! suggests the closest for a typo, base-parameter expressions carry no `0.000000·` terms, `eval
+//! --summary` is a table for people, and `identify` labels an ill-conditioned
+//! fit.
 
 use crate::data_safety::{log_text, run, scratch, stderr, URDF};
 use std::path::Path;
@@ -134,4 +136,70 @@ fn base_parameter_expressions_have_no_zero_terms() {
     }
     // the terms that matter stay
     assert!(lines.iter().any(|l| l.contains(" 1.000000·")), "{out}");
+}
+
+/// `eval` prints its JSON by default (interfaces.md), keys in the order written (`robot`,
+/// `joints` first); `--summary` prints a table for people with every joint and the same τ.
+#[test]
+fn eval_summary_for_people_and_json_by_default() {
+    let o = run(&["eval", URDF, "--q", "0.3,-0.5", "--dq", "0.1,0.2"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let keys: Vec<&String> = v.as_object().unwrap().keys().collect();
+    assert_eq!(keys[..3], ["robot", "joints", "q"], "{keys:?}");
+    let tau0 = v["tau"][0].as_f64().unwrap();
+
+    let o = run(&[
+        "eval",
+        URDF,
+        "--q",
+        "0.3,-0.5",
+        "--dq",
+        "0.1,0.2",
+        "--summary",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        serde_json::from_str::<serde_json::Value>(&out).is_err(),
+        "{out}"
+    );
+    assert!(out.contains("robot 'planar_2link', 2 coordinates"), "{out}");
+    let row = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("joint1 "))
+        .unwrap_or_else(|| panic!("{out}"));
+    // columns: q, dq, ddq, tau, ...: tau is the fourth number, to six significant digits
+    let tau_text: f64 = row.split_whitespace().nth(4).unwrap().parse().unwrap();
+    assert!(
+        (tau_text - tau0).abs() <= 1e-5 * tau0.abs(),
+        "{row} vs {tau0}"
+    );
+    assert!(out.contains("frame 'tool'"), "{out}");
+    let o = run(&["eval", URDF, "--q", "0.3,-0.5", "--summary", "--json"]);
+    assert_eq!(o.status.code(), Some(2), "--summary and --json conflict");
+}
+
+/// Every inertial parameter of the planar arm cannot be identified from its motion: the fit is
+/// labelled ill-conditioned, with what to do, on stdout and stderr.
+#[test]
+fn identify_labels_an_ill_conditioned_fit() {
+    let (d, log) = planar_log("identify-cond");
+    let o = run(&[
+        "identify", "--urdf", URDF, "--log", &log, "--params", "inertial",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    for text in [out.as_ref(), stderr(&o).as_str()] {
+        assert!(text.contains("ill-conditioned"), "{text}");
+        assert!(text.contains("--params base"), "{text}");
+    }
+    let o = run(&[
+        "identify", "--urdf", URDF, "--log", &log, "--params", "masses",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(!out.contains("ill-conditioned"), "{out}");
+    std::fs::remove_dir_all(&d).unwrap();
 }

@@ -171,6 +171,10 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             if a.log == "-" { "<stdin>" } else { &a.log }
         ))
     })?;
+    let log_name = if a.log == "-" { "<stdin>" } else { &a.log };
+    if let Some(w) = super::fit_checks::conditioning_advice(&fit) {
+        note!("warning: {log_name}: {w}");
+    }
     if let Some(out) = &a.out {
         let text = std::fs::read_to_string(&a.urdf)
             .map_err(|e| CliError::Input(format!("{}: cannot read: {e}", a.urdf)))?;
@@ -259,6 +263,9 @@ fn summary(fit: &Fit) -> String {
         "infinite (some parameters are not identifiable from this window)".to_string()
     };
     let _ = writeln!(s, "condition number (scaled normal matrix): {cond}");
+    if let Some(advice) = super::fit_checks::conditioning_advice(fit) {
+        let _ = writeln!(s, "  {advice}");
+    }
     let _ = writeln!(
         s,
         "sd: from the weighted residual, assumed white before the {} Hz low-pass",

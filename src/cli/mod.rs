@@ -21,6 +21,7 @@ mod contacts;
 mod estimate;
 mod eval;
 mod excite;
+mod fit_checks;
 mod identify;
 mod inspect;
 mod log_checks;

@@ -1,0 +1,24 @@
+//! Warnings on an `identify` fit that its numbers alone do not show: an ill-conditioned fit
+//! (parameter combinations the motion barely excites, whose values are noise).
+
+use crate::observer::identify::Fit;
+
+/// Above this condition number of the scaled normal matrix (the square of the regressor's),
+/// some fitted combinations are excited 1e4 times less than the best one: their values are
+/// dominated by noise and model error.
+pub(super) const ILL_CONDITIONED: f64 = 1e8;
+
+/// What to do about an ill-conditioned fit, or `None` when it is fine.
+pub(super) fn conditioning_advice(fit: &Fit) -> Option<String> {
+    if fit.condition.is_finite() && fit.condition <= ILL_CONDITIONED {
+        return None;
+    }
+    let what = if fit.condition.is_finite() {
+        format!("{:.1e}, above {ILL_CONDITIONED:.0e}", fit.condition)
+    } else {
+        "infinite".to_string()
+    };
+    Some(format!(
+        "the fit is ill-conditioned (condition number {what}): some parameter combinations are barely excited by this window's motion and their fitted values are unreliable; fit `--params base` (only the identifiable combinations), use a longer or richer motion (`sensorless excite`), or raise --regularization to hold them near the URDF's values"
+    ))
+}
