@@ -9,8 +9,8 @@ mod common_sim;
 
 mod bad_flags;
 mod bad_input;
-mod cli_bags;
 mod bad_values;
+mod cli_bags;
 mod cli_check;
 mod cli_collision;
 mod cli_columns;
