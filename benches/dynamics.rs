@@ -1,10 +1,10 @@
 //! Criterion benches of the hot paths on the UR5 and the 7-DOF Panda (fingers locked), and a peer
 //! group running dynibo on the same URDFs in the same process.
 //!
-//! `cargo bench --bench dynamics` runs criterion (2 s per path, 20 samples), then prints the
+//! `cargo bench --features bench --bench dynamics` runs criterion (2 s per path, 20 samples), then prints the
 //! ratio `sensorless / dynibo` per path, from interleaved timed batches (median of 31), and the
 //! ratio to the faster of dynibo and Pinocchio (issue 7's figure rescaled by dynibo's drift).
-//! `cargo bench --bench dynamics -- NONE` skips criterion and prints the ratios alone.
+//! `cargo bench --features bench --bench dynamics -- NONE` skips criterion and prints the ratios alone.
 //!
 //! The models are built without friction (`--no-friction`): the rigid-body terms alone, what the
 //! peers compute. The Panda's fingers are locked at 0 (`--lock panda_finger_joint1=0`) for

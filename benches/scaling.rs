@@ -2,7 +2,7 @@
 //! O(n), O(n) and O(n²) (the regressor is n × 10n, and each body's 6×10 block is carried up its
 //! whole support path).
 //!
-//! `cargo bench --bench scaling` times each on generated serial chains of 10, 30 and 100 revolute
+//! `cargo bench --features bench --bench scaling` times each on generated serial chains of 10, 30 and 100 revolute
 //! links (URDF text through the real parser: axes cycling z, y, x and a general one, offsets and
 //! rpy on every joint, a different inertia on every link), then prints the cost per link and the
 //! growth exponent between sizes, from criterion's own medians when they are there.

@@ -14,9 +14,9 @@ cargo build --release -q
 for part in $parts; do
 case $part in
 ratios)
-    echo '`cargo bench --bench dynamics -- NONE` (one interleaved run; ratio to the faster of dynibo 0.5.3 and Pinocchio 4.1):'
+    echo '`cargo bench --features bench --bench dynamics -- NONE` (one interleaved run; ratio to the faster of dynibo 0.5.3 and Pinocchio 4.1):'
     echo
-    cargo bench -q --bench dynamics -- NONE 2>/dev/null | awk '
+    cargo bench -q --features bench --bench dynamics -- NONE 2>/dev/null | awk '
         $1 == "ur5" || $1 == "panda" { r[$1 "," $2] = $7 }
         END {
             print "| sensorless / faster peer | RNEA | CRBA | ABA | regressor | frame Jacobian |"

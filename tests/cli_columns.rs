@@ -145,3 +145,70 @@ fn a_bad_columns_option_is_bad_usage_naming_the_entry() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("--columns") && e.contains("'q=actual_q'"), "{e}");
 }
+
+/// Runs `sensorless ARGS…` in `dir`, expecting success; returns stdout.
+fn run_ok(dir: &std::path::Path, args: &[&str]) -> Vec<u8> {
+    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+/// `identify` and `calibrate` read the log through the same `--columns`/`--time-unit` mapping as
+/// `estimate`: a libfranka-style export (time in ms, `q{i}`/`dq{i}`/`tau_J{i}`) gives the same fit
+/// and the same thresholds file as our own layout.
+#[test]
+fn identify_and_calibrate_read_a_mapped_layout_as_our_own() {
+    let dir = std::env::temp_dir().join(format!("sensorless-columns-fit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = ur5_log();
+    let seconds = |k: u64| format!("{:?}", k as f64 / 1000.0);
+    let ours = csv(&log, "t", |_, j, kind| format!("{kind}.{j}"), seconds, None);
+    let franka_names = |i: usize, _: &str, kind: &str| match kind {
+        "tau" => format!("tau_J{i}"),
+        k => format!("{k}{i}"),
+    };
+    let franka = csv(&log, "time", franka_names, |k| k.to_string(), None);
+    std::fs::write(dir.join("ours.csv"), &ours).unwrap();
+    std::fs::write(dir.join("franka.csv"), &franka).unwrap();
+    let urdf = repo("robots/ur5.urdf");
+    let mapped = ["--columns", FRANKA_COLUMNS, "--time-unit", "ms"];
+
+    // identify on the contact-free first second (the log pushes on joint 2 from t = 1 s)
+    let identify = |log: &str, extra: &[&str]| {
+        let mut args = vec!["identify", "--urdf", &urdf, "--log", log];
+        args.extend(["--params", "masses", "--until", "0.95", "--json"]);
+        args.extend(extra);
+        run_ok(&dir, &args)
+    };
+    let fit_ours = identify("ours.csv", &[]);
+    assert!(!fit_ours.is_empty());
+    assert_eq!(identify("franka.csv", &mapped), fit_ours);
+
+    let calibrate = |log: &str, out: &str, extra: &[&str]| {
+        let mut args = vec!["calibrate", "--urdf", &urdf, "--log", log];
+        args.extend(["--until", "0.95", "--out", out]);
+        args.extend(extra);
+        run_ok(&dir, &args);
+        std::fs::read_to_string(dir.join(out)).unwrap()
+    };
+    let thresholds_ours = calibrate("ours.csv", "ours.toml", &[]);
+    let thresholds_franka = calibrate("franka.csv", "franka.toml", &mapped);
+    // the files name their source log; everything else is the same
+    let body = |s: &str| {
+        s.lines()
+            .filter(|l| !l.contains(".csv"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(thresholds_ours.matches("[[joint]]").count(), 6);
+    assert_eq!(body(&thresholds_franka), body(&thresholds_ours));
+    std::fs::remove_dir_all(&dir).ok();
+}
