@@ -331,3 +331,76 @@ fn rms_from_matches_the_rows_it_summarises() {
     assert!((number_after("RMS of |f| ") - f_rms).abs() <= 5e-5 + 1e-4 * f_rms);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A ROS 2 bag whose second JointState claims a 4 GB string (its `name[0]` length field) is
+/// refused naming the topic, the message and the field, before anything is allocated for it:
+/// the run is held to 3 GB of address space, so an allocation of the claimed length would abort
+/// it instead of exiting 2.
+#[cfg(all(unix, feature = "ros"))]
+#[test]
+fn a_bag_message_claiming_a_4_gb_string_is_refused_without_allocating() {
+    use sensorless::io::bag::{encode, joint_state_definition, JointState, Time, JOINT_STATE};
+    let dir = scratch("bag-4gb");
+    let path = dir.join("hostile.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::Cursor::new(Vec::new()))
+        .unwrap();
+    let schema = w
+        .add_schema(JOINT_STATE, "ros2msg", joint_state_definition().as_bytes())
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/joint_states", "cdr", &Default::default())
+        .unwrap();
+    for k in 0..3u32 {
+        let t = 0.001 * f64::from(k + 1);
+        let msg = JointState {
+            header: sensorless::io::bag::Header {
+                stamp: Time::from_seconds(t),
+                frame_id: String::new(),
+            },
+            name: vec!["joint1".into(), "joint2".into()],
+            position: vec![0.1, 0.2],
+            velocity: vec![0.0, 0.0],
+            effort: vec![1.0, 2.0],
+        };
+        let mut data = encode(&msg).unwrap();
+        if k == 1 {
+            // payload: stamp 8, frame_id length 4 + its NUL 1, pad to 16, name count 4, then
+            // name[0]'s length: "joint1" + NUL
+            let at = 4 + 20;
+            assert_eq!(&data[at..at + 4], &7u32.to_le_bytes());
+            data[at..at + 4].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        }
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: k,
+            log_time: u64::from(k + 1) * 1_000_000,
+            publish_time: u64::from(k + 1) * 1_000_000,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::write(&path, w.into_inner().into_inner()).unwrap();
+    for command in [&["estimate"][..], &["identify", "--params", "masses"]] {
+        let o = std::process::Command::new("sh")
+            .arg("-c")
+            .arg("ulimit -v 3000000 && exec \"$0\" \"$@\"")
+            .arg(env!("CARGO_BIN_EXE_sensorless"))
+            .args(command)
+            .args(["--urdf", URDF, "--log", s(&path)])
+            .output()
+            .unwrap();
+        assert_bad(
+            &o,
+            &[
+                "hostile.mcap",
+                "/joint_states",
+                "message 2",
+                "`name[0]`",
+                "4294967280",
+            ],
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

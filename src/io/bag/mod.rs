@@ -24,8 +24,8 @@ mod storage;
 mod write;
 
 pub use msgs::{
-    decode, encode, joint_state_definition, wrench_stamped_definition, Header, JointState, Time,
-    Vector3, Wrench, WrenchStamped, JOINT_STATE, WRENCH_STAMPED,
+    decode, encode, joint_state_definition, wrench_stamped_definition, CdrLayout, Header,
+    JointState, LengthCheck, Time, Vector3, Wrench, WrenchStamped, JOINT_STATE, WRENCH_STAMPED,
 };
 pub use storage::{sniff, Storage, TopicInfo};
 pub use write::{EstimateBag, EXTERNAL_TORQUE_TOPIC, WRENCH_TOPIC};

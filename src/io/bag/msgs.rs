@@ -115,11 +115,155 @@ pub struct WrenchStamped {
 
 /// Decodes a CDR message (its 4-byte encapsulation header first, either byte order).
 ///
+/// Every length field is first checked against the bytes left in the message
+/// ([`CdrLayout::walk`]): the `cdr` crate allocates (and zeroes) a string's claimed length
+/// before it reads it, so a corrupt or hostile message claiming a 4 GB string would take 4 GB.
+///
 /// # Errors
-/// The `cdr` crate's error, as text.
-pub fn decode<'de, T: Deserialize<'de>>(data: &[u8]) -> Result<T, String> {
+/// The length field at fault (named by its field, e.g. `name[2]`), or the `cdr` crate's error,
+/// as text.
+pub fn decode<'de, T: Deserialize<'de> + CdrLayout>(data: &[u8]) -> Result<T, String> {
+    T::walk(&mut LengthCheck::new(data)?)?;
     // the bound stops a corrupt length field from reading past the message
     cdr::deserialize_from(data, cdr::Bounded(data.len() as u64)).map_err(|e| e.to_string())
+}
+
+/// A message type's CDR wire layout, walked by [`decode`] before it allocates anything.
+pub trait CdrLayout {
+    /// Walks the fields in wire order, checking every length field against the bytes left.
+    ///
+    /// # Errors
+    /// The field whose length (or fixed size) runs past the end of the message.
+    fn walk(c: &mut LengthCheck<'_>) -> Result<(), String>;
+}
+
+/// A cursor over a CDR message that only checks sizes: alignment as the `cdr` crate reads it
+/// (each primitive on a multiple of its size, counted from after the encapsulation header).
+#[derive(Debug)]
+pub struct LengthCheck<'a> {
+    payload: &'a [u8],
+    pos: usize,
+    little_endian: bool,
+}
+
+impl<'a> LengthCheck<'a> {
+    /// Reads the encapsulation header (its second byte odd: little-endian).
+    ///
+    /// # Errors
+    /// A message shorter than the header.
+    pub fn new(data: &'a [u8]) -> Result<Self, String> {
+        if data.len() < 4 {
+            return Err(format!(
+                "{} bytes: shorter than the 4-byte CDR encapsulation header",
+                data.len()
+            ));
+        }
+        Ok(Self {
+            payload: &data[4..],
+            pos: 0,
+            little_endian: data[1] & 1 == 1,
+        })
+    }
+
+    fn left(&self) -> usize {
+        self.payload.len().saturating_sub(self.pos)
+    }
+
+    fn take(&mut self, bytes: u64, align: usize, what: &str) -> Result<(), String> {
+        let pad = (align - self.pos % align) % align;
+        let need = bytes.saturating_add(pad as u64);
+        if need > self.left() as u64 {
+            return Err(format!(
+                "field `{what}` needs {bytes} bytes but only {} are left in the message (a corrupt length field: refused before allocating it)",
+                self.left().saturating_sub(pad)
+            ));
+        }
+        self.pos += need as usize;
+        Ok(())
+    }
+
+    fn length(&mut self, what: &str) -> Result<u64, String> {
+        let at = self.pos + (4 - self.pos % 4) % 4;
+        self.take(4, 4, &format!("{what} (its length)"))?;
+        let b: [u8; 4] = self.payload[at..at + 4].try_into().unwrap_or_default();
+        Ok(u64::from(if self.little_endian {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        }))
+    }
+
+    /// `bytes` of fixed-size fields aligned to `align` (a struct of primitives).
+    ///
+    /// # Errors
+    /// Fewer bytes left than that.
+    pub fn fixed(&mut self, bytes: u64, align: usize, what: &str) -> Result<(), String> {
+        self.take(bytes, align, what)
+    }
+
+    /// A `string`: its length (counting the terminating NUL), then its bytes.
+    ///
+    /// # Errors
+    /// A length running past the end of the message.
+    pub fn string(&mut self, what: &str) -> Result<(), String> {
+        let len = self.length(what)?;
+        self.take(len, 1, what)
+    }
+
+    /// A `string[]`: its count, then each string.
+    ///
+    /// # Errors
+    /// A count or a string length running past the end of the message.
+    pub fn strings(&mut self, what: &str) -> Result<(), String> {
+        let count = self.length(what)?;
+        // each string takes at least its 4-byte length: a count beyond that is refused at once
+        if count.saturating_mul(4) > self.left() as u64 {
+            return Err(format!(
+                "field `{what}` claims {count} strings but only {} bytes are left in the message (a corrupt length field: refused before allocating it)",
+                self.left()
+            ));
+        }
+        for k in 0..count {
+            self.string(&format!("{what}[{k}]"))?;
+        }
+        Ok(())
+    }
+
+    /// A `float64[]`: its count, then the values (aligned to 8 when there are any).
+    ///
+    /// # Errors
+    /// A count running past the end of the message.
+    pub fn f64s(&mut self, what: &str) -> Result<(), String> {
+        let count = self.length(what)?;
+        if count == 0 {
+            return Ok(());
+        }
+        self.take(count.saturating_mul(8), 8, what)
+    }
+}
+
+impl CdrLayout for Header {
+    fn walk(c: &mut LengthCheck<'_>) -> Result<(), String> {
+        c.fixed(8, 4, "header.stamp")?;
+        c.string("header.frame_id")
+    }
+}
+
+impl CdrLayout for JointState {
+    fn walk(c: &mut LengthCheck<'_>) -> Result<(), String> {
+        Header::walk(c)?;
+        c.strings("name")?;
+        c.f64s("position")?;
+        c.f64s("velocity")?;
+        c.f64s("effort")
+    }
+}
+
+impl CdrLayout for WrenchStamped {
+    fn walk(c: &mut LengthCheck<'_>) -> Result<(), String> {
+        Header::walk(c)?;
+        c.fixed(48, 8, "wrench")
+    }
 }
 
 /// Encodes a message as little-endian CDR with its encapsulation header (what ROS 2 writes).
@@ -152,6 +296,66 @@ mod tests {
         assert_eq!(decode::<JointState>(&bytes).unwrap(), m);
         // a truncated message is an error, not a panic
         assert!(decode::<JointState>(&bytes[..bytes.len() - 3]).is_err());
+        // the length check agrees with the crate on every prefix: none decodes, none passes
+        for cut in 0..bytes.len() {
+            let prefix = &bytes[..cut];
+            let walked = LengthCheck::new(prefix).and_then(|mut c| JointState::walk(&mut c));
+            assert!(
+                walked.is_err(),
+                "a message cut at {cut} bytes passed the walk"
+            );
+        }
+        let w = WrenchStamped {
+            header: m.header.clone(),
+            wrench: Wrench {
+                force: Vector3 {
+                    x: 1.0,
+                    y: -2.0,
+                    z: 3.5,
+                },
+                torque: Vector3::default(),
+            },
+        };
+        assert_eq!(decode::<WrenchStamped>(&encode(&w).unwrap()).unwrap(), w);
+    }
+
+    /// A length field claiming 4 GB is refused by the walk, naming the field, before the `cdr`
+    /// crate would allocate it; in either byte order.
+    #[test]
+    fn a_huge_length_field_is_refused_naming_the_field() {
+        let m = JointState {
+            name: vec!["a".into(), "b".into()],
+            position: vec![1.0, 2.0],
+            ..JointState::default()
+        };
+        let good = encode(&m).unwrap();
+        // payload: stamp 8, frame_id length 4 + "\0" 1, pad to 16, name count 4, name[0] length
+        let at = 4 + 20;
+        assert_eq!(
+            &good[at..at + 4],
+            &2u32.to_le_bytes(),
+            "name[0] is 'a' + NUL"
+        );
+        let mut bad = good.clone();
+        bad[at..at + 4].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        let e = decode::<JointState>(&bad).unwrap_err();
+        assert!(e.contains("`name[0]`") && e.contains("4294967280"), "{e}");
+        // the name count, and the position count
+        let mut bad = good.clone();
+        bad[at - 4..at].copy_from_slice(&u32::MAX.to_le_bytes());
+        let e = decode::<JointState>(&bad).unwrap_err();
+        assert!(
+            e.contains("`name`") && e.contains("4294967295 strings"),
+            "{e}"
+        );
+        // big-endian: the same message with its bytes swapped per field is read the same way
+        let mut be = bad.clone();
+        be[1] = 0;
+        be[12..16].copy_from_slice(&1u32.to_be_bytes()); // frame_id: its NUL only
+        be[at - 4..at].copy_from_slice(&2u32.to_be_bytes());
+        be[at..at + 4].copy_from_slice(&0x7FFF_FFFFu32.to_be_bytes());
+        let e = decode::<JointState>(&be).unwrap_err();
+        assert!(e.contains("`name[0]`") && e.contains("2147483647"), "{e}");
     }
 
     #[test]
