@@ -195,8 +195,24 @@ impl Transform {
     /// them already).
     #[inline]
     pub fn rotation_about_sin_cos(axis: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
-        let k = skew(axis);
-        Matrix3::identity() + k * s + k * k * (1.0 - c)
+        // I + s·[a]× + (1 − c)·[a]×², with [a]×² = a·aᵀ − 1 for a unit axis: c·1 + s·[a]× +
+        // (1 − c)·a·aᵀ (15 products, not the 27 of the squared skew)
+        let (x, y, z) = (axis.x, axis.y, axis.z);
+        let t = 1.0 - c;
+        let (tx, ty, tz) = (t * x, t * y, t * z);
+        let (sx, sy, sz) = (s * x, s * y, s * z);
+        let (txy, txz, tyz) = (tx * y, tx * z, ty * z);
+        Matrix3::new(
+            tx * x + c,
+            txy - sz,
+            txz + sy,
+            txy + sz,
+            ty * y + c,
+            tyz - sx,
+            txz - sy,
+            tyz + sx,
+            tz * z + c,
+        )
     }
 
     /// Composition `self ∘ other`: if `self` is `a_from_b` and `other` is `b_from_c`, the result is
@@ -342,7 +358,32 @@ fn planar_sym<const I: usize, const J: usize, const K: usize>(
     out
 }
 
+/// `W·R` for `R` the rotation in the plane `(i, j)`: columns `i` and `j` of `W` turn,
+/// `w_i' = c w_i + s w_j`, `w_j' = c w_j − s w_i`, the third stays (12 products, not 27).
+#[inline(always)]
+fn planar_right<const I: usize, const J: usize>(w: &Matrix3<f64>, c: f64, s: f64) -> Matrix3<f64> {
+    let mut out = *w;
+    for r in 0..3 {
+        out[(r, I)] = c * w[(r, I)] + s * w[(r, J)];
+        out[(r, J)] = c * w[(r, J)] - s * w[(r, I)];
+    }
+    out
+}
+
 impl JointRotation {
+    /// `W·R`: a frame's rotation `W` followed by this joint rotation (a world pose carried one
+    /// joint down the tree).
+    #[inline(always)]
+    pub fn right_mul(&self, w: &Matrix3<f64>) -> Matrix3<f64> {
+        match *self {
+            JointRotation::Identity => *w,
+            JointRotation::X { c, s } => planar_right::<1, 2>(w, c, s),
+            JointRotation::Y { c, s } => planar_right::<2, 0>(w, c, s),
+            JointRotation::Z { c, s } => planar_right::<0, 1>(w, c, s),
+            JointRotation::General(r) => w * r,
+        }
+    }
+
     /// The rotation as a matrix.
     pub fn matrix(&self) -> Matrix3<f64> {
         Matrix3::from_columns(&[
@@ -723,6 +764,8 @@ mod tests {
             assert!((Vector3::from(w) - r * Vector3::from(v)).amax() < 1e-15);
             let expected = r * sym * r.transpose();
             assert!((rot.conjugate_symmetric(&sym) - expected).amax() < 1e-15);
+            let w = sample_transform().rot;
+            assert!((rot.right_mul(&w) - w * r).amax() < 1e-15, "{rot:?}");
         }
         let general = JointRotation::General(Transform::rotation_about(
             &Vector3::new(0.6, 0.0, 0.8),

@@ -4,10 +4,12 @@
 //!
 //! Covered: RNEA (with and without external wrenches), the gravity, Coriolis and momentum
 //! variants, CRBA, ABA on the UR5 and the dense mimic path on the free Panda, the torque
-//! regressor and its momentum form (full, and times a parameter map), frame Jacobian, velocity and `J̇q̇`; one `Estimator::step`
-//! tick after warm-up (masses map with RLS, the full inertial map with the gradient law, no
-//! adaptation, the momentum observer); `Simulator::advance` with a force profile, with a wall and
-//! with an obstacle on the Panda's link 6.
+//! regressor and its momentum form (full, and times a parameter map), frame Jacobian, velocity
+//! and `J̇q̇`; one `Estimator::step` tick after warm-up (masses map with RLS, the full inertial
+//! map with the gradient law, no adaptation, the momentum observer, the base parameters with RLS
+//! and with the gradient law, RLS with forgetting and a payload, friction, the wrench); the
+//! contact pipeline of `estimate --contacts` (both filters); `Simulator::advance` with a force
+//! profile, with a wall and with an obstacle on the Panda's link 6.
 
 use nalgebra::DMatrix;
 use sensorless::dynamics::{
@@ -279,6 +281,18 @@ fn configs(n: usize) -> Vec<(&'static str, EstimatorConfig)> {
                 filter_order: Some(1),
                 ..cfg(&[], Method::Rls, ObserverKind::Momentum)
             },
+        ),
+        (
+            "inertial and friction, rls with forgetting, payload",
+            EstimatorConfig {
+                forgetting: 0.999,
+                payload: Some(vec![0.5, 0.0, 0.0, 0.05]),
+                ..cfg(&["inertial", "friction"], Method::Rls, ObserverKind::Dob)
+            },
+        ),
+        (
+            "base parameters, gradient",
+            cfg(&["base"], Method::Gradient, ObserverKind::Dob),
         ),
         (
             "fixed cutoff, masses, gradient, wrench",

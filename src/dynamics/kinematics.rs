@@ -1,6 +1,6 @@
 //! Forward kinematics, frame poses and frame Jacobians.
 
-use super::{check_len, expand, update_poses, velocity_step, Workspace};
+use super::{check_len, expand, update_poses, velocity_step, AlignedPose, Workspace};
 use crate::model::{AxisKind, JointKind, Model};
 use crate::spatial::{Motion, Transform};
 use nalgebra::{DMatrix, Vector3};
@@ -32,8 +32,14 @@ pub fn frame_pose(model: &Model, ws: &mut Workspace, q: &[f64], frame: usize) ->
 /// rows `vx vy vz wx wy wz` in world axes, `v = J(q) q̇` the velocity of the frame origin.
 /// Returns the frame's pose.
 ///
+/// It runs in the zero-configuration-aligned body frames of `model/aligned.rs`, as the mass
+/// matrix does: carrying a world pose across an axis-aligned joint mixes two columns of the
+/// rotation (12 products instead of a 27-product composition), each joint axis in the world is a
+/// column of it. The URDF body poses of [`Workspace::world_from_body`] are therefore **not**
+/// updated: call [`forward_kinematics`] for those.
+///
 /// # Panics
-/// If `j` is not `6 × dof` (a programming error).
+/// If `q.len() != dof` or `j` is not `6 × dof` (programming errors).
 pub fn frame_jacobian(
     model: &Model,
     ws: &mut Workspace,
@@ -41,29 +47,50 @@ pub fn frame_jacobian(
     frame: usize,
     j: &mut DMatrix<f64>,
 ) -> Transform {
+    check_len(model, q, "frame_jacobian q");
     assert!(
         j.nrows() == 6 && j.ncols() == model.dof(),
         "frame_jacobian: output must be 6x{}",
         model.dof()
     );
-    forward_kinematics(model, ws, q);
-    let pose = frame_world(model, ws, frame);
-    let n = model.dof();
     let js = j.as_mut_slice();
     js.fill(0.0);
-    let mut body = model.frames[frame].body;
-    while let Some(i) = body {
-        let b = &model.bodies[i];
-        let x = &ws.xw[i];
-        // the joint axis in world axes: one column of the body's rotation when axis-aligned
-        let axis = match b.axis_kind {
-            AxisKind::X => x.rot.column(0) * (b.axis.x * b.multiplier),
-            AxisKind::Y => x.rot.column(1) * (b.axis.y * b.multiplier),
-            AxisKind::Z => x.rot.column(2) * (b.axis.z * b.multiplier),
-            AxisKind::General => x.rot * b.axis * b.multiplier,
+    let f = &model.frames[frame];
+    let Some(tip) = f.body else {
+        return f.placement;
+    };
+    // world poses of the aligned frames of bodies 0..=tip, which hold every ancestor of the tip
+    // (parent < child)
+    let aligned = &model.aligned[..=tip];
+    let xw = &mut ws.xwa[..=tip];
+    for (i, a) in aligned.iter().enumerate() {
+        let x = AlignedPose::at(a, a.multiplier * q[a.coord] + a.offset);
+        let t = Vector3::from(x.trans);
+        xw[i] = match a.parent {
+            Some(p) => {
+                let w = &xw[p];
+                Transform::new(x.rot.right_mul(&w.rot), w.rot * t + w.trans)
+            }
+            None => Transform::new(x.rot.matrix(), t),
         };
-        let col = &mut js[6 * b.coord..6 * b.coord + 6];
-        match b.kind {
+    }
+    // the URDF body frame of the tip from its aligned frame, then the frame's placement
+    let xt = &xw[tip];
+    let pose =
+        Transform::new(xt.rot * aligned[tip].frame_from_body, xt.trans).compose(&f.placement);
+    let mut body = Some(tip);
+    while let Some(i) = body {
+        let a = &aligned[i];
+        let x = &xw[i];
+        // the joint axis in world axes: one column of the frame's rotation when axis-aligned
+        let axis = match a.axis_kind {
+            AxisKind::X => x.rot.column(0) * (a.axis.x * a.multiplier),
+            AxisKind::Y => x.rot.column(1) * (a.axis.y * a.multiplier),
+            AxisKind::Z => x.rot.column(2) * (a.axis.z * a.multiplier),
+            AxisKind::General => x.rot * a.axis * a.multiplier,
+        };
+        let col = &mut js[6 * a.coord..6 * a.coord + 6];
+        match a.kind {
             JointKind::Revolute => {
                 let lin = axis.cross(&(pose.trans - x.trans));
                 for r in 0..3 {
@@ -77,9 +104,8 @@ pub fn frame_jacobian(
                 }
             }
         }
-        body = b.parent;
+        body = a.parent;
     }
-    debug_assert_eq!(js.len(), 6 * n);
     pose
 }
 

@@ -192,6 +192,8 @@ pub struct Workspace {
     /// Per body: pose of its aligned frame in its parent's (the mass matrix's frames, see
     /// `model/aligned.rs`).
     pub(crate) xa: Vec<AlignedPose>,
+    /// Per body: pose of its aligned frame in the world (the frame Jacobian's).
+    pub(crate) xwa: Vec<Transform>,
     pub(crate) v: Vec<Motion>,
     pub(crate) a: Vec<Motion>,
     pub(crate) f: Vec<Force>,
@@ -230,6 +232,7 @@ impl Workspace {
             xp: vec![Transform::IDENTITY; nb],
             xw: vec![Transform::IDENTITY; nb],
             xa: vec![AlignedPose::IDENTITY; nb],
+            xwa: vec![Transform::IDENTITY; nb],
             v: vec![Motion::ZERO; nb],
             a: vec![Motion::ZERO; nb],
             f: vec![Force::ZERO; nb],

@@ -197,33 +197,52 @@ impl Adapter {
                     self.w.as_mut_slice(),
                 );
                 let row_change = self.row_change.as_mut_slice();
-                for r in 0..n {
-                    // φ = row r of Y_f; Pφ = Σ_j φ_j P_:j; k = Pφ/(σ² + φᵀPφ)
+                let load_row = |r: usize, phi: &mut [f64]| {
                     for (k, x) in phi.iter_mut().enumerate() {
                         *x = yfs[r + k * n];
                     }
-                    axpy_columns(p, phi, pphi);
+                };
+                // φ = row 0 of Y_f, Pφ; each later row's Pφ is formed in the pass that updates P
+                load_row(0, phi);
+                axpy_columns(p, phi, pphi);
+                for r in 0..n {
+                    // k = Pφ/(σ² + φᵀPφ)
                     let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
                     let inv = 1.0 / (self.rls_noise.max(self.resid_var[r]) + quad);
                     let gain = resid[r] * inv;
                     for (t, k) in self.theta.iter_mut().zip(pphi.iter()) {
                         *t += k * gain;
                     }
-                    // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
-                    // w_i·w_j, so P stays exactly symmetric
-                    let scale = inv.sqrt();
-                    for (wi, k) in w.iter_mut().zip(pphi.iter()) {
-                        *wi = k * scale;
-                    }
-                    for (col, wj) in p.chunks_exact_mut(np).zip(w.iter()) {
-                        for (c, wi) in col.iter_mut().zip(w.iter()) {
-                            *c -= wi * wj;
-                        }
-                    }
                     // the error of every row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
                     axpy_columns(yfs, pphi, row_change);
                     for (res, d) in resid.iter_mut().zip(row_change.iter()) {
                         *res -= d * gain;
+                    }
+                    // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
+                    // w_i·w_j, so P stays exactly symmetric. In the same pass over P, the next
+                    // row's Pφ from the updated columns (the sum `axpy_columns` forms, in its
+                    // order: the same numbers with half the passes over P)
+                    let scale = inv.sqrt();
+                    for (wi, k) in w.iter_mut().zip(pphi.iter()) {
+                        *wi = k * scale;
+                    }
+                    if r + 1 < n {
+                        load_row(r + 1, phi);
+                    } else {
+                        phi.fill(0.0);
+                    }
+                    pphi.fill(0.0);
+                    for ((col, wj), xj) in p.chunks_exact_mut(np).zip(w.iter()).zip(phi.iter()) {
+                        if *xj == 0.0 {
+                            for (c, wi) in col.iter_mut().zip(w.iter()) {
+                                *c -= wi * wj;
+                            }
+                        } else {
+                            for ((c, wi), o) in col.iter_mut().zip(w.iter()).zip(pphi.iter_mut()) {
+                                *c -= wi * wj;
+                                *o += *c * xj;
+                            }
+                        }
                     }
                 }
             }

@@ -3,7 +3,8 @@
 
 use crate::dynamics::{frame_jacobian, Workspace};
 use crate::model::Model;
-use nalgebra::{DMatrix, Matrix3, Matrix6, Vector6};
+use crate::spatial::symmetric_eigenvalues_3;
+use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3, Vector6};
 
 /// Point force or full wrench.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -76,10 +77,8 @@ impl ForceEstimator {
         self.out = [0.0; 6];
         if rows == 3 {
             let a3: Matrix3<f64> = a.fixed_view::<3, 3>(0, 0).into_owned();
-            let eig = a3.symmetric_eigen();
-            let (f, smin) = damped_solve(
-                eig.eigenvalues.as_slice(),
-                |i| eig.eigenvectors.column(i).into_owned(),
+            let (f, smin) = point_force(
+                &a3,
                 &b.fixed_rows::<3>(0).into_owned(),
                 n,
                 self.sigma_damping,
@@ -119,6 +118,37 @@ impl ForceEstimator {
     }
 }
 
+/// The point force from `A = J_v J_vᵀ` and `b = J_v τ`: [`damped_solve`]'s, and its `σ_min`. With
+/// three joints or more the rank is 3 by structure and the eigen-sum is `(A + λ²)⁻¹ b`: `σ_min`
+/// from the closed-form eigenvalues, then a Cholesky solve (a tenth of the instructions of the
+/// iterative eigen-decomposition, which stays for fewer joints and as the fallback).
+fn point_force(
+    a: &Matrix3<f64>,
+    b: &Vector3<f64>,
+    dof: usize,
+    sigma_d: f64,
+) -> (Vector3<f64>, f64) {
+    if dof >= 3 {
+        let smin = symmetric_eigenvalues_3(a)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0)
+            .sqrt();
+        let lam2 = damping(smin, sigma_d);
+        if let Some(ch) = (a + Matrix3::identity() * lam2).cholesky() {
+            return (ch.solve(b), smin);
+        }
+    }
+    let eig = a.symmetric_eigen();
+    damped_solve(
+        eig.eigenvalues.as_slice(),
+        |i| eig.eigenvectors.column(i).into_owned(),
+        b,
+        dof,
+        sigma_d,
+    )
+}
+
 /// The damped pseudo-inverse through the eigen-decomposition `J Jᵀ = V diag(s²) Vᵀ`:
 /// `f = Σ vᵢ (vᵢ·Jτ)/(sᵢ² + λ²)` over the `min(rows, dof)` largest `sᵢ` (the others are
 /// structurally zero: e.g. the out-of-plane direction of a planar arm), `λ² = (1 − (σ/σ_d)²)·σ_d²`
@@ -135,12 +165,7 @@ fn damped_solve<const R: usize>(
     order.sort_by(|&i, &j| eigenvalues[j].total_cmp(&eigenvalues[i]));
     let rank = R.min(dof);
     let smin = eigenvalues[order[rank - 1]].max(0.0).sqrt();
-    let lam2 = if smin >= sigma_d {
-        0.0
-    } else {
-        let r = smin / sigma_d;
-        (1.0 - r * r) * sigma_d * sigma_d
-    };
+    let lam2 = damping(smin, sigma_d);
     let mut f = nalgebra::SVector::<f64, R>::zeros();
     for &i in order.iter().take(rank) {
         let s2 = eigenvalues[i].max(0.0);
@@ -153,6 +178,17 @@ fn damped_solve<const R: usize>(
     (f, smin)
 }
 
+/// The damping `λ² = (1 − (σ/σ_d)²)·σ_d²` below `σ_d` (0 above): it rises smoothly from 0 as the
+/// smallest singular value `σ` falls under `σ_d`.
+fn damping(smin: f64, sigma_d: f64) -> f64 {
+    if smin >= sigma_d {
+        0.0
+    } else {
+        let r = smin / sigma_d;
+        (1.0 - r * r) * sigma_d * sigma_d
+    }
+}
+
 /// Smallest singular value of the translational rows of a Jacobian among the first `rank`
 /// (at most 3; a planar arm's out-of-plane direction, zero everywhere, is not a singularity of
 /// its motion, so the scenario passes the frame's structural rank). The one place this
@@ -161,7 +197,50 @@ fn damped_solve<const R: usize>(
 pub fn translational_sigma_min(j: &DMatrix<f64>, rank: usize) -> f64 {
     let n = j.ncols();
     let a = Matrix3::from_fn(|r, c| (0..n).map(|k| j[(r, k)] * j[(c, k)]).sum::<f64>());
-    let mut e = a.symmetric_eigenvalues();
-    e.as_mut_slice().sort_by(|x, y| y.total_cmp(x));
+    // the closed form the force estimate uses, so that both report the same figure
+    let mut e = symmetric_eigenvalues_3(&a);
+    e.sort_by(|x, y| y.total_cmp(x));
     e[rank.clamp(1, 3) - 1].max(0.0).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed-form point force equals the eigen-sum of the damped pseudo-inverse, above
+    /// and below the damping threshold, and falls back to it for fewer than three joints.
+    #[test]
+    fn point_force_matches_the_eigen_sum() {
+        let b = Vector3::new(0.7, -1.3, 2.1);
+        for (scale, dof) in [(1.0, 7), (0.01, 6), (1e-4, 3), (1.0, 2)] {
+            // J_v = rows of a fixed 3×7 pattern, its last row scaled (a near singularity)
+            let j = nalgebra::Matrix3xX::from_fn(dof, |r, c| {
+                let x = (0.37 * (r * 7 + c) as f64 + 0.2).sin();
+                if r == 2 {
+                    x * scale
+                } else {
+                    x
+                }
+            });
+            let a = &j * j.transpose();
+            let (f, smin) = point_force(&a, &b, dof, 0.02);
+            let eig = a.symmetric_eigen();
+            let (f_ref, smin_ref) = damped_solve(
+                eig.eigenvalues.as_slice(),
+                |i| eig.eigenvectors.column(i).into_owned(),
+                &b,
+                dof,
+                0.02,
+            );
+            assert!(
+                (smin - smin_ref).abs() < 1e-9 * (1.0 + smin_ref),
+                "{smin} vs {smin_ref}"
+            );
+            let tol = 1e-9 * f_ref.norm().max(1.0);
+            assert!(
+                (f - f_ref).amax() < tol,
+                "scale {scale}, dof {dof}: {f} vs {f_ref}"
+            );
+        }
+    }
 }

@@ -9,7 +9,8 @@ pub mod contact;
 pub mod obstacle;
 
 use crate::dynamics::{
-    forward_dynamics, frame_jacobian, frame_velocity, kinetic_energy, potential_energy, Workspace,
+    forward_dynamics, forward_kinematics, frame_jacobian, frame_velocity, kinetic_energy,
+    potential_energy, Workspace,
 };
 use crate::model::Model;
 use crate::spatial::Force;
@@ -248,6 +249,11 @@ impl Simulator {
             self.frame,
             &mut self.jac,
         );
+        if self.obstacles.is_some() || !self.profiles.is_empty() || self.env.is_some() {
+            // the body poses of this state, which the obstacles, the force profiles and the
+            // tool's wrench read (the frame Jacobian does not update them)
+            forward_kinematics(&self.model, &mut self.ws, q.as_slice());
+        }
         let mut contact = ContactReport::default();
         let mut tool_force = Vector3::zeros();
         if let Some((env, tool)) = &self.env {
@@ -266,7 +272,7 @@ impl Simulator {
             self.report.truth = None;
         }
         if let Some(obs) = self.obstacles.as_mut() {
-            // body poses of this state are in `ws` (the frame Jacobian above)
+            // body poses of this state are in `ws` (the forward kinematics above)
             obs.apply(
                 &self.model,
                 &mut self.ws,
@@ -285,7 +291,7 @@ impl Simulator {
             });
         }
         // profiles: each at its link's point (kinematics of this state are in `ws` from the
-        // frame Jacobian above)
+        // forward kinematics above)
         for ap in &self.profiles {
             let f = ap.profile.at(t);
             if f == Vector3::zeros() {
