@@ -232,8 +232,10 @@ mod tests {
                 dof,
                 0.02,
             );
+            // both eigen-solvers are accurate to ~1e-16 of the largest eigenvalue: compare σ²
+            let lam_max = eig.eigenvalues.amax();
             assert!(
-                (smin - smin_ref).abs() < 1e-9 * (1.0 + smin_ref),
+                (smin * smin - smin_ref * smin_ref).abs() < 1e-14 * lam_max,
                 "{smin} vs {smin_ref}"
             );
             let tol = 1e-9 * f_ref.norm().max(1.0);
