@@ -363,6 +363,25 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
         ti(&eh, "contact_fx"),
     );
     let mut failures = Vec::new();
+    // the scenario is physical: each push acts at a point of its link's collision surface and
+    // pushes into it (else no point of the surface explains the torques and no estimator could
+    // find the truth)
+    let model = sensorless::model::Model::from_urdf_file(
+        &repo("robots/panda/panda.urdf"),
+        &sensorless::model::BuildOptions {
+            locks: vec![("panda_finger_joint1".to_string(), 0.02)],
+            ..Default::default()
+        },
+    )
+    .expect("Panda loads");
+    let geo = sensorless::geometry::RobotGeometry::build(&model, &Default::default())
+        .expect("Panda collision geometry");
+    let q_cols: Vec<usize> = model
+        .coord_names()
+        .iter()
+        .map(|j| ti(&th, &format!("q.{j}")))
+        .collect();
+    let mut ws = sensorless::dynamics::Workspace::new(&model);
     for link in [
         "panda_link3",
         "panda_link4",
@@ -374,6 +393,31 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
             .filter(|&k| truth[k][t_link] == link)
             .collect();
         assert!(!on.is_empty(), "no push on {link} in the scenario's truth");
+        {
+            let k = on[on.len() / 2];
+            let q: Vec<f64> = q_cols.iter().map(|&c| num(&truth[k], c)).collect();
+            let frame = model.frame_id(link).expect("link");
+            let body = model.frames()[frame].body.expect("moving link");
+            let pose = sensorless::dynamics::frame_pose(&model, &mut ws, &q, frame);
+            let p = nalgebra::Vector3::new(
+                num(&truth[k], t_p),
+                num(&truth[k], t_p + 1),
+                num(&truth[k], t_p + 2),
+            );
+            let f = nalgebra::Vector3::new(
+                num(&truth[k], t_f),
+                num(&truth[k], t_f + 1),
+                num(&truth[k], t_f + 2),
+            );
+            let local = pose.rot.transpose() * (p - pose.trans);
+            let pr = geo.body(body).closest_point(&local).expect("geometry");
+            let inward = -(pose.rot * pr.surface.normal).dot(&f) / f.norm();
+            assert!(
+                pr.distance < 2e-3 && inward > 0.5,
+                "{link}: the scenario's point is {:.1} mm from the surface, force·(−n)/|f| = {inward:.2}",
+                pr.distance * 1e3
+            );
+        }
         let fnorm = |k: usize| {
             (0..3)
                 .map(|a| num(&truth[k], t_f + a).powi(2))
@@ -416,7 +460,19 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
             })
             .collect();
         perr.sort_by(f64::total_cmp);
-        let ferr = (right
+        // the force where the pipeline says the torques determine it (empty fields otherwise)
+        let with_force: Vec<usize> = right
+            .iter()
+            .copied()
+            .filter(|&k| !rows[k][e_f].is_empty())
+            .collect();
+        let mut candidates: Vec<f64> = right
+            .iter()
+            .map(|&k| num(&rows[k], ti(&eh, "contact_candidates")))
+            .collect();
+        candidates.sort_by(f64::total_cmp);
+        let median_candidates = candidates.get(candidates.len() / 2).copied().unwrap_or(0.0);
+        let ferr = (with_force
             .iter()
             .map(|&k| {
                 (0..3)
@@ -425,20 +481,44 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
                     / fnorm(k).powi(2)
             })
             .sum::<f64>()
-            / right.len().max(1) as f64)
+            / with_force.len().max(1) as f64)
             .sqrt();
         eprintln!(
-            "{link}: delay {:.1} ms, isolation {:.1} %, median point error {:.1} mm, force RMS {:.1} %",
+            "{link}: delay {:.1} ms, isolation {:.1} %, median point error {:.1} mm, force RMS {:.1} % on {:.0} % of the samples (undetermined on the rest), median candidates {median_candidates}",
             delay * 1e3,
             isolation * 100.0,
             perr.get(perr.len() / 2).copied().unwrap_or(f64::NAN) * 1e3,
-            ferr * 100.0
+            ferr * 100.0,
+            100.0 * with_force.len() as f64 / right.len().max(1) as f64
         );
+        // a force given is within the 10 % RMS target on links 4–7; on link 3 (3 joints
+        // upstream) the pipeline says on most samples that the torques do not determine it
+        let given = with_force.len() as f64 / right.len().max(1) as f64;
+        let said_undetermined = link == "panda_link3" && given <= 0.2;
+        if !with_force.is_empty() && ferr > 0.1 && !said_undetermined {
+            failures.push(format!(
+                "{link}: force RMS {ferr} on the {:.0} % of samples where given",
+                given * 100.0
+            ));
+        }
         if delay > 0.025 {
             failures.push(format!("{link}: delay {delay} s"));
         }
         if isolation < 0.95 {
             failures.push(format!("{link}: isolation {isolation}"));
+        }
+        // the survey's targets: 2 cm with ≥ 5 joints upstream (links 5–7), 5 cm on link 4
+        let median_error = perr.get(perr.len() / 2).copied().unwrap_or(f64::INFINITY);
+        // link 3 (3 joints upstream, 5 unknowns): met, or the ambiguity reported
+        let target = match link {
+            "panda_link3" if median_candidates > 1.0 => None,
+            "panda_link3" | "panda_link4" => Some(0.05),
+            _ => Some(0.02),
+        };
+        if let Some(target) = target.filter(|&m| median_error > m) {
+            failures.push(format!(
+                "{link}: median point error {median_error} m > {target} m"
+            ));
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));

@@ -1,7 +1,9 @@
 //! `estimate --contacts`: the collision-handling pipeline ([`crate::contact::ContactPipeline`])
 //! run beside the estimator, and its output columns:
 //! `collision, contact_link, contact.x, contact.y, contact.z, contact_fx, contact_fy, contact_fz,
-//! contact_residual, contact_candidates, contact_spread`.
+//! contact_residual, contact_candidates, contact_spread`. `contact_f*` are empty when equally
+//! good points ask for forces more than 10 % apart (too few joints upstream of the link: the
+//! torques do not determine the force, [`crate::contact::ContactEstimate::force_determined`]).
 //!
 //! `estimate` calls [`ContactRun::new`] once, [`ContactRun::header`] for the header and
 //! [`ContactRun::row`] per sample; everything else lives here.
@@ -84,7 +86,8 @@ impl ContactRun {
             }
             None => {
                 eprintln!(
-                    "estimate: --contacts without --thresholds: the thresholds are learnt from the log's first second of motion (no contact is reported before then); `sensorless calibrate` makes them from a contact-free log"
+                    "estimate: --contacts without --thresholds: the thresholds are learnt from the log's first second of motion (3 times its largest residual, at least {} N m; no contact is reported before then); `sensorless calibrate` makes them from a contact-free log",
+                    crate::contact::DEFAULT_MIN_LEVEL
                 );
                 None
             }
@@ -172,8 +175,16 @@ impl ContactRun {
             Some(b) if c.collision > 0 => {
                 let _ = write!(line, ",{}", self.links[b]);
                 if c.candidates > 0 {
-                    for v in c.point.iter().chain(c.force.iter()) {
-                        let _ = write!(line, ",{}", RoundTrip(*v));
+                    for v in c.point {
+                        let _ = write!(line, ",{}", RoundTrip(v));
+                    }
+                    // a force the torques do not determine is left empty, not guessed
+                    if c.force_determined() {
+                        for v in c.force {
+                            let _ = write!(line, ",{}", RoundTrip(v));
+                        }
+                    } else {
+                        line.push_str(",,,");
                     }
                     let _ = write!(
                         line,

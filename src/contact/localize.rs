@@ -24,10 +24,18 @@
 //!   Both start from an exhaustive evaluation of every sample of the candidate links when the
 //!   contact (or its link) is new.
 //!
-//! **Ambiguity.** Samples whose cost is within `max(6, 10 %·cost)` of the best (the 95 % level
-//! of a χ² with the two surface coordinates) explain the torques as well as the best; they are
+//! **Ambiguity.** Samples whose cost is within 6 of the best (the 95 % level of a χ² with the
+//! two surface coordinates), in units of the best fit's reduced χ² when above 1, explain the
+//! torques as well as the best; they are
 //! grouped into clusters 2 cm apart: their number and the largest distance from the best are
-//! reported, so that a caller can see when the torques cannot tell points apart.
+//! reported, so that a caller can see when the torques cannot tell points apart. The particles
+//! collapse onto one point, so the exhaustive pass of a new contact also keeps up to
+//! [`WITNESSES`] *witnesses*, the best sample of each such cluster, each then following its own
+//! minimum (re-evaluated and moved to a better neighbour every tick): while a witness stays
+//! within the margin it counts as a candidate, and the largest relative difference of its force
+//! from the estimate's is reported (`force_spread`): with three or four joints upstream of the
+//! link (5 unknowns: the two surface coordinates and the force) many points explain the
+//! torques with different forces, and the force is then reported undetermined rather than wrong.
 
 use super::surface::{LinkSurface, NEIGHBOURS};
 use crate::model::{JointKind, Model};
@@ -63,6 +71,8 @@ pub struct WrenchFit {
     /// better (a point on a child whose line of action meets the child's joint axis explains
     /// whatever a point on the parent does).
     pub penalty: f64,
+    /// World-from-body rotation of the body (compares forces found on different bodies).
+    pub rot: Matrix3<f64>,
 }
 
 /// The best force at one point and its cost.
@@ -90,6 +100,7 @@ impl WrenchFit {
             gm: g.fixed_rows::<3>(3).into_owned(),
             tt,
             penalty: 0.0,
+            rot: Matrix3::identity(),
         }
     }
 
@@ -199,12 +210,13 @@ fn tangents(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (t1, n.cross(&t1))
 }
 
-/// One particle: a sample of a candidate surface.
+/// One particle: a sample of a candidate surface, its cost and best force (body frame).
 #[derive(Clone, Copy, Debug, Default)]
 struct Particle {
     slot: u16,
     sample: u32,
     cost: f64,
+    force: Vector3<f64>,
 }
 
 /// What the localization concluded on one tick.
@@ -224,7 +236,18 @@ pub struct Located {
     pub candidates: u32,
     /// Largest distance from the estimate to such a sample (m).
     pub spread: f64,
+    /// Largest `‖f − f̂‖ / ‖f̂‖` (world axes) over the distinct points that explain the torques as
+    /// well: above [`FORCE_AMBIGUITY`] the torques do not determine the force.
+    pub force_spread: f64,
 }
+
+/// Relative force spread above which the force counts as undetermined (the 10 % RMS target of
+/// the force at the point).
+pub const FORCE_AMBIGUITY: f64 = 0.1;
+
+/// Most witnesses kept per contact (distinct points, 2 cm apart, that explained
+/// the torques as well as the best at the contact's onset).
+pub const WITNESSES: usize = 12;
 
 /// Settings of the localization.
 #[derive(Clone, Copy, Debug)]
@@ -253,6 +276,19 @@ impl Default for LocalizeConfig {
 /// Cluster radius of the ambiguity report (m).
 const CLUSTER_RADIUS: f64 = 0.02;
 
+/// Cost margin (χ² units) within which a point explains the torques as well as the best: 6,
+/// the 95 % level of a χ² with the two surface coordinates, in units of the best fit's reduced
+/// χ² `best/ν` when that exceeds 1 (`ν` the residual's degrees of freedom: the joints less
+/// the 5 unknowns). The residual of a real (or simulated) observer has a systematic part, its
+/// lag and model error, that the per-joint σ do not carry; scaling the noise by the fit's own
+/// reduced χ² (the usual rescaling of a least-squares covariance) makes "as well" mean "within
+/// the errors the best fit itself shows". On the Panda push scenario this keeps links 4–7
+/// unambiguous (1 cluster, forces within 5 %) and shows link 3's 4–6 clusters 5–11 cm apart.
+#[inline]
+fn ambiguity_margin(best: f64, dof: f64) -> f64 {
+    6.0 * (best / dof).max(1.0)
+}
+
 /// The localizer over a fixed set of link surfaces. Allocates only in [`Localizer::new`].
 #[derive(Debug)]
 pub struct Localizer {
@@ -262,6 +298,14 @@ pub struct Localizer {
     weights: Vec<f64>,
     active: Vec<u16>,
     clusters: Vec<Vector3<f64>>,
+    /// Every sample's fit of the last exhaustive pass (capacity: [`Localizer::reserve`]).
+    all: Vec<Particle>,
+    /// Distinct points that explained the torques as well as the best when the contact began,
+    /// each following its own local minimum: the particles collapse onto one point, these keep
+    /// the ambiguity (and the other minima) in view.
+    witnesses: Vec<Particle>,
+    /// Degrees of freedom of the fit's residual (joints less the 5 unknowns, at least 1).
+    residual_dof: f64,
     rng: u64,
 }
 
@@ -277,9 +321,24 @@ impl Localizer {
             next: Vec::with_capacity(evals),
             weights: Vec::with_capacity(evals),
             active: Vec::with_capacity(64),
-            clusters: Vec::with_capacity(k),
+            clusters: Vec::with_capacity(k + WITNESSES),
+            all: Vec::new(),
+            witnesses: Vec::with_capacity(WITNESSES),
+            residual_dof: 1.0,
             rng: 0x9E37_79B9_7F4A_7C15,
         }
+    }
+
+    /// Sets the number of joints of the model: the fit's residual has `joints − 5` degrees of
+    /// freedom (at least 1), which scales the ambiguity margin.
+    pub fn set_joints(&mut self, joints: usize) {
+        self.residual_dof = joints.saturating_sub(5).max(1) as f64;
+    }
+
+    /// Makes room for an exhaustive pass over `samples` surface samples (the total of the
+    /// surfaces that can be candidates together), so that no tick allocates.
+    pub fn reserve(&mut self, samples: usize) {
+        self.all.reserve(samples.saturating_sub(self.all.len()));
     }
 
     /// The settings.
@@ -291,6 +350,7 @@ impl Localizer {
     pub fn reset(&mut self) {
         self.particles.clear();
         self.active.clear();
+        self.witnesses.clear();
     }
 
     #[inline]
@@ -325,6 +385,7 @@ impl Localizer {
             slot,
             sample,
             cost: pf.cost + f.penalty,
+            force: pf.force,
         }
     }
 
@@ -361,19 +422,80 @@ impl Localizer {
             self.active.clear();
             self.active.extend_from_slice(slots);
             self.particles.clear();
+            self.all.clear();
             for &slot in slots {
                 for i in 0..surfaces[slot as usize].samples.len() {
                     let p = self.eval(surfaces, fits, slot, i as u32);
                     self.keep_best(p, k);
+                    self.all.push(p);
                 }
             }
+            self.choose_witnesses(surfaces);
         } else {
             match self.cfg.filter {
                 FilterKind::Particle => self.particle_step(surfaces, fits, slots, k),
                 FilterKind::Descent => self.descent_step(surfaces, fits, k),
             }
+            self.follow_witnesses(surfaces, fits, k);
         }
         Some(self.report(surfaces, fits))
+    }
+
+    /// The witnesses of a new contact: from the exhaustive pass, the best sample of each
+    /// cluster (2 cm) of samples within the ambiguity margin of the best.
+    fn choose_witnesses(&mut self, surfaces: &[LinkSurface]) {
+        self.witnesses.clear();
+        let Some(best) = self.particles.first().map(|p| p.cost) else {
+            return;
+        };
+        let limit = best + ambiguity_margin(best, self.residual_dof);
+        self.all.retain(|p| p.cost <= limit);
+        self.all.sort_unstable_by(|a, b| a.cost.total_cmp(&b.cost));
+        for i in 0..self.all.len() {
+            if self.witnesses.len() == WITNESSES {
+                break;
+            }
+            let p = self.all[i];
+            let q = surfaces[p.slot as usize].samples[p.sample as usize].point;
+            let near = self.witnesses.iter().any(|w| {
+                w.slot == p.slot
+                    && (surfaces[w.slot as usize].samples[w.sample as usize].point - q).norm()
+                        < CLUSTER_RADIUS
+            });
+            if !near {
+                self.witnesses.push(p);
+            }
+        }
+    }
+
+    /// Each witness re-evaluated at its sample and moved to a random neighbour when that is
+    /// better (a descent that keeps its own minimum); one that beats the particles' best by more
+    /// than the ambiguity margin joins them (the filter was held in a worse minimum).
+    fn follow_witnesses(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit], k: usize) {
+        for i in 0..self.witnesses.len() {
+            let w = self.witnesses[i];
+            let here = self.eval(surfaces, fits, w.slot, w.sample);
+            let nb = &surfaces[w.slot as usize].neighbours[w.sample as usize];
+            let s = nb[(self.rand_u64() as usize) % NEIGHBOURS];
+            let moved = self.eval(surfaces, fits, w.slot, s);
+            self.witnesses[i] = if moved.cost < here.cost { moved } else { here };
+        }
+        // clearly better only (beyond the ambiguity margin): among equally good points the
+        // filter's own estimate stands
+        let limit = self.particles.first().map_or(f64::INFINITY, |b| {
+            b.cost - ambiguity_margin(b.cost, self.residual_dof)
+        });
+        for i in 0..self.witnesses.len() {
+            let w = self.witnesses[i];
+            let better = w.cost < limit;
+            let known = self
+                .particles
+                .iter()
+                .any(|e| e.slot == w.slot && e.sample == w.sample);
+            if better && !known {
+                self.keep_best(w, k);
+            }
+        }
     }
 
     /// CPF step: re-evaluate, random walk, weight, resample.
@@ -481,7 +603,7 @@ impl Localizer {
         let surf = &surfaces[best.slot as usize];
         let s = &surf.samples[best.sample as usize];
         let pf = fits[best.slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
-        let delta = (0.1 * best.cost).max(6.0);
+        let delta = ambiguity_margin(best.cost, self.residual_dof);
         self.clusters.clear();
         let mut spread: f64 = 0.0;
         // clusters in the best body's frame; other bodies' points count as clusters of their own
@@ -511,6 +633,36 @@ impl Localizer {
                 self.clusters.push(q);
             }
         }
+        // the witnesses: other points that still explain the torques as well, and how far
+        // their forces are from the estimate's
+        let f_best = fits[best.slot as usize].rot * pf.force;
+        let mut force_spread: f64 = 0.0;
+        for w in &self.witnesses {
+            if w.cost > best.cost + delta {
+                continue;
+            }
+            let fw = fits[w.slot as usize].rot * w.force;
+            force_spread = force_spread.max((fw - f_best).norm() / f_best.norm().max(1e-12));
+            if w.slot != best.slot {
+                if !seen_slot.contains(&w.slot) {
+                    if let Some(e) = seen_slot.iter_mut().find(|e| **e == u16::MAX) {
+                        *e = w.slot;
+                    }
+                    other_bodies += 1;
+                }
+                continue;
+            }
+            let q = surf.samples[w.sample as usize].point;
+            spread = spread.max((q - s.point).norm());
+            if self.clusters.len() < self.clusters.capacity()
+                && !self
+                    .clusters
+                    .iter()
+                    .any(|c| (c - q).norm() < CLUSTER_RADIUS)
+            {
+                self.clusters.push(q);
+            }
+        }
         Located {
             slot: best.slot as usize,
             sample: best.sample as usize,
@@ -519,6 +671,7 @@ impl Localizer {
             cost: pf.cost,
             candidates: self.clusters.len().max(1) as u32 + other_bodies,
             spread,
+            force_spread,
         }
     }
 }

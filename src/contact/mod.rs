@@ -63,6 +63,12 @@ pub const RELATIVE_RESIDUAL_ERROR: f64 = 2e-4;
 /// from one second of motion, which rarely shows the fastest motion of the log).
 pub const DEFAULT_MARGIN: f64 = 3.0;
 
+/// Least contact level (N m) of the default thresholds: a log whose free-motion residual is a
+/// simulator's numerical noise (1e-8 N m) would otherwise get levels that its own later, faster
+/// motion crosses; 0.05 N m is what 5 N make at 1 cm from an axis, and a 5 N push on an arm
+/// loads its farthest joint upstream with ~1 N m or more.
+pub const DEFAULT_MIN_LEVEL: f64 = 0.05;
+
 /// What the pipeline says about one sample.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ContactEstimate {
@@ -81,6 +87,18 @@ pub struct ContactEstimate {
     pub candidates: u32,
     /// Largest distance from the estimate to a point that explains the torques as well (m).
     pub spread: f64,
+    /// Largest `‖f − f̂‖ / ‖f̂‖` over the points that explain the torques as well: above
+    /// [`localize::FORCE_AMBIGUITY`] the torques do not determine the force
+    /// ([`ContactEstimate::force_determined`]).
+    pub force_spread: f64,
+}
+
+impl ContactEstimate {
+    /// Whether the torques determine the force at the point (no equally good point with a
+    /// force more than [`localize::FORCE_AMBIGUITY`] away).
+    pub fn force_determined(&self) -> bool {
+        self.force_spread <= localize::FORCE_AMBIGUITY
+    }
 }
 
 /// Settings of the pipeline.
@@ -269,6 +287,9 @@ impl ContactPipeline {
             start: None,
         });
         let nsurf = surfaces.len();
+        let mut localizer = Localizer::new(cfg.localize);
+        localizer.reserve(surfaces.iter().map(|s| s.samples.len()).sum());
+        localizer.set_joints(n);
         let accel_hz = thresholds
             .as_ref()
             .map_or(CalibrateConfig::default().acceleration_filter_hz, |t| {
@@ -288,7 +309,7 @@ impl ContactPipeline {
             children,
             chi2,
             fits: vec![WrenchFit::default(); nsurf],
-            localizer: Localizer::new(cfg.localize),
+            localizer,
             candidates: Vec::with_capacity(nsurf),
             inv_var: vec![1.0; n],
             torque: vec![0.0; n],
@@ -428,6 +449,7 @@ impl ContactPipeline {
                 let x = *this.ws.world_from_body(b);
                 this.fits[s as usize] = this.rows.fit(b, &x.rot, &x.trans, tau_ext, &this.inv_var);
                 this.fits[s as usize].penalty = penalty;
+                this.fits[s as usize].rot = x.rot;
                 this.candidates.push(s);
             }
         };
@@ -460,6 +482,7 @@ impl ContactPipeline {
         self.out.residual = if den > 0.0 { (num / den).sqrt() } else { 0.0 };
         self.out.candidates = loc.candidates;
         self.out.spread = loc.spread;
+        self.out.force_spread = loc.force_spread;
     }
 
     /// Collects the first `default_window_s` of motion, then calibrates on it.
@@ -494,7 +517,12 @@ impl ContactPipeline {
                 },
                 None,
             ) {
-                Ok((th, report)) => {
+                Ok((mut th, report)) => {
+                    let ratio = CalibrateConfig::default().collision_ratio;
+                    for j in &mut th.joint {
+                        j.contact.constant = j.contact.constant.max(DEFAULT_MIN_LEVEL);
+                        j.collision.constant = j.collision.constant.max(ratio * DEFAULT_MIN_LEVEL);
+                    }
                     self.thresholds = Some(th);
                     self.auto_report = Some(report);
                     self.just_armed = true;
