@@ -203,3 +203,68 @@ fn identify_labels_an_ill_conditioned_fit() {
     assert!(!out.contains("ill-conditioned"), "{out}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `identify` prints its window rounded for people (six significant digits, where the log's
+/// `t = 399·0.0013` reads `0.5186999999999999` in full) while `--json` keeps the exact values; and
+/// neither `identify` nor `inspect` draws its progress spinner when stderr is not a terminal.
+#[test]
+fn identify_rounds_its_window_for_people_and_spinners_stay_off_pipes() {
+    let (d, log) = planar_log("identify-round");
+    // times k·0.0013 s: their shortest round-trip text can be long (399·0.0013 = 0.5186999999999999)
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    let mut shifted = format!("{}\n", lines.next().unwrap());
+    for (k, line) in lines.enumerate() {
+        let rest = line.split_once(',').unwrap().1;
+        shifted += &format!("{},{rest}\n", k as f64 * 0.0013);
+    }
+    std::fs::write(&log, shifted).unwrap();
+    let args = [
+        "identify", "--urdf", URDF, "--log", &log, "--params", "masses",
+    ];
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let inside = out
+        .split("over t = [")
+        .nth(1)
+        .and_then(|r| r.split("] s").next())
+        .unwrap_or_else(|| panic!("no window in: {out}"));
+    let shown: Vec<&str> = inside.split(", ").collect();
+    assert_eq!(shown.len(), 2, "{inside}");
+    let o = run(&[&args[..], &["--json"]].concat());
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let exact: Vec<f64> = v["window"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        exact.iter().any(|x| format!("{x}").len() > 10),
+        "the test needs a window whose full text is long: {exact:?}"
+    );
+    for (text, x) in shown.iter().zip(&exact) {
+        let digits = text.chars().filter(char::is_ascii_digit).count();
+        assert!(digits <= 7, "'{text}' is not rounded for people");
+        let y: f64 = text.parse().unwrap();
+        assert!((y - x).abs() <= 1e-5 * x.abs().max(1e-3), "{text} vs {x}");
+    }
+    for o in [
+        run(&args),
+        run(&["inspect", URDF]),
+        run(&["inspect", "--json", URDF]),
+    ] {
+        let e = stderr(&o);
+        assert!(
+            !e.contains('\u{1b}'),
+            "terminal control codes on a pipe: {e:?}"
+        );
+        assert!(
+            !e.contains("fitting over") && !e.contains("base parameters of"),
+            "{e}"
+        );
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

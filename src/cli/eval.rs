@@ -44,7 +44,7 @@ pub struct EvalArgs {
 }
 
 /// Six significant digits, for people (the JSON keeps full precision).
-fn sig(v: f64) -> String {
+pub(super) fn sig(v: f64) -> String {
     let a = v.abs();
     if a != 0.0 && !(1e-4..1e6).contains(&a) {
         format!("{v:.5e}")

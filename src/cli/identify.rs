@@ -165,7 +165,14 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
             "--friction and --no-friction contradict each other".into(),
         ));
     }
-    let fit = identify(&model, &samples, &opts).map_err(|e| {
+    let bar = super::inspect::spinner(format!(
+        "identify: fitting over {} rows of {} joints",
+        samples.len(),
+        model.dof()
+    ));
+    let fit = identify(&model, &samples, &opts);
+    bar.finish_and_clear();
+    let fit = fit.map_err(|e| {
         CliError::Input(format!(
             "{}: {e}",
             if a.log == "-" { "<stdin>" } else { &a.log }
@@ -226,8 +233,9 @@ fn summary(fit: &Fit) -> String {
         "fitted {} parameters ({}) over t = [{}, {}] s ({} rows)",
         fit.names.len(),
         maps.join(", "),
-        fit.window[0],
-        fit.window[1],
+        // rounded for people (`9.999000000000001` otherwise); the JSON keeps full precision
+        super::eval::sig(fit.window[0]),
+        super::eval::sig(fit.window[1]),
         fit.rows
     );
     let w = fit.names.iter().map(|n| n.len()).max().unwrap_or(4).max(9);

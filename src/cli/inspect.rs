@@ -111,11 +111,31 @@ impl<'a> CollisionListing<'a> {
     }
 }
 
+/// A spinner on stderr naming the long step `what` and its elapsed time, drawn only when stderr
+/// is a terminal (indicatif hides it otherwise, so logs and pipes get no control characters).
+/// Finish it with `finish_and_clear`.
+pub(super) fn spinner(what: String) -> indicatif::ProgressBar {
+    let bar =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg} ({elapsed})") {
+        bar.set_style(style);
+    }
+    bar.set_message(what);
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    bar
+}
+
 /// Runs `inspect`.
 pub fn run(a: &InspectArgs) -> CliResult {
     let model = a.model.load_any(&a.urdf)?;
-    // refused (with the reason printed) above the size guard: the rest of the summary stands
+    // refused (with the reason printed) above the size guard: the rest of the summary stands.
+    // TIAGo-dual (101 DOF, 1010 inertial parameters) takes 2.5 s of CPU here: say what runs
+    let bar = spinner(format!(
+        "inspect: base parameters of {} joints",
+        model.dof()
+    ));
     let base = BaseParameters::compute(&model, RANK_SEED);
+    bar.finish_and_clear();
     let frame_parent = |body: Option<usize>| body.map(|b| model.bodies[b].name.clone());
     let mut joints = Vec::new();
     for (bi, b) in model.bodies.iter().enumerate() {
