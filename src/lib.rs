@@ -8,16 +8,24 @@
 //!
 //! In five lines — a model from a URDF, an estimator, one control tick:
 //!
-//! ```
+//! ```rust
 //! use sensorless::model::{BuildOptions, Model};
 //! use sensorless::observer::{Estimator, EstimatorConfig};
-//! let model = Model::from_urdf_file("robots/ur5.urdf", &BuildOptions::default())?;
-//! let mut estimator = Estimator::new(&model, &EstimatorConfig::default())?;
-//! let e = estimator.step(0.0, &[0.1; 6], Some(&[0.0; 6]), &[0.0; 6])?;
-//! println!("tau_ext {} force {:?}", e.tau_ext, &e.wrench[..3]);
-//! # Ok::<(), Box<dyn std::error::Error>>(())
+//!
+//! fn main() -> Result<(), Box<dyn std::error::Error>> {
+//!     let model = Model::from_urdf_file("robots/ur5.urdf", &BuildOptions::default())?;
+//!     let mut estimator = Estimator::new(&model, &EstimatorConfig::default())?;
+//!     // one tick: t, q, q̇ (None: differentiated from q), the commanded joint torques
+//!     let e = estimator.step(0.0, &[0.1; 6], Some(&[0.0; 6]), &[0.0; 6])?;
+//!     println!("tau_ext {} force {:?}", e.tau_ext, &e.wrench[..3]);
+//!     Ok(())
+//! }
 //! ```
 //!
+//! (README's "From Rust" holds the same lines; `tests/docs_sync.rs` checks they stay the same.)
+//!
+//! [`observer::EstimatorConfig`] holds every setting of `sensorless estimate`;
+//! [`observer::Estimates`] carries one row of its output (README's "Formats" lists the columns).
 //! The same from Python (`pip install ./python`; `sensorless.Estimator(model).run(t, q, dq, tau)`
 //! takes a whole log) and from the command line (`sensorless estimate --urdf U --log L`): see
 //! README.

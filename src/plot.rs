@@ -14,7 +14,11 @@
 //!
 //! Text: the SVG holds `<text>` elements; the PNG is rasterised with DejaVu Sans, embedded in the
 //! binary (`assets/fonts/DejaVuSans.ttf`, its licence beside it), so that no system font or tool
-//! is needed.
+//! is needed, glyph by glyph by the backend in `src/plot/raster.rs` (plotters' own bitmap text raises a
+//! decimal point off the baseline and puts an accent beside its letter). A logarithmic axis is
+//! ticked 1-2-5 in every decade.
+
+mod raster;
 
 use std::path::{Path, PathBuf};
 
@@ -26,6 +30,11 @@ use thiserror::Error;
 /// Series longer than this are decimated to at most this many points (every k-th point, plus the
 /// last one), which keeps a panel of several series well below 1 MB.
 pub const MAX_POINTS: usize = 4000;
+
+/// A [`LineStyle::Wide`] band is decimated further, to about one point per 3 px of the chart: a
+/// 7 px stroke through sub-pixel segments is polygonised with a spike at every joint, and its
+/// edges come out hairy in the PNG. A truth drawn as a band is smooth at this spacing.
+const WIDE_MAX_POINTS: usize = 300;
 
 /// Width of the figure in pixels (chart and legend column).
 const WIDTH: u32 = 1200;
@@ -309,7 +318,10 @@ pub fn render_png(
     };
     let mut pixels = vec![0u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        let backend =
+            raster::PngBackend::new(BitMapBackend::with_buffer(&mut pixels, (w, h)), FONT)
+                .map_err(draw_err)?;
+        let root = backend.into_drawing_area();
         draw(root, title, x_label, x_range, opts.x_log, panels).map_err(draw_err)?;
     }
     let mut png = Vec::new();
@@ -348,7 +360,10 @@ fn draw<DB: DrawingBackend>(
     let body = root.titled(title, ("sans-serif", 24)).map_err(err)?;
     for (panel, area) in panels.iter().zip(body.split_evenly((panels.len(), 1))) {
         let (chart_area, legend_area) = area.split_horizontally(WIDTH - LEGEND_WIDTH);
-        let in_window = |x: f64| x >= x_range.0 && x <= x_range.1;
+        // a hair of slack: a log axis's ends come back through ln and exp, and the last
+        // point must still count for the y range (a cutoff sweep's 80 Hz was cut off)
+        let slack = 1e-9 * (x_range.1 - x_range.0).abs();
+        let in_window = |x: f64| x >= x_range.0 - slack && x <= x_range.1 + slack;
         let y_range = padded_range(
             panel
                 .series
@@ -358,15 +373,23 @@ fn draw<DB: DrawingBackend>(
             0.05,
         );
         if x_log {
+            // plotters' log axis labels only the powers of ten and their multiples above the
+            // first one (nothing below 10 on a 2-80 Hz axis): 1-2-5 ticks instead
+            let (bold, light) = log_ticks(x_range);
+            let x_axis = (x_range.0..x_range.1)
+                .log_scale()
+                .with_key_points(bold)
+                .with_light_points(light);
             let mut chart = chart_builder(&chart_area, &panel.title)
-                .build_cartesian_2d((x_range.0..x_range.1).log_scale(), y_range.0..y_range.1)
+                .build_cartesian_2d(x_axis, y_range.0..y_range.1)
                 .map_err(err)?;
-            mesh_and_series(&mut chart, panel, x_label, x_range).map_err(err)?;
+            mesh_and_series(&mut chart, panel, x_label, x_range, Some(&log_tick_label))
+                .map_err(err)?;
         } else {
             let mut chart = chart_builder(&chart_area, &panel.title)
                 .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
                 .map_err(err)?;
-            mesh_and_series(&mut chart, panel, x_label, x_range).map_err(err)?;
+            mesh_and_series(&mut chart, panel, x_label, x_range, None).map_err(err)?;
         }
         draw_legend(&legend_area, panel).map_err(err)?;
     }
@@ -393,25 +416,32 @@ fn mesh_and_series<DB: DrawingBackend, X>(
     panel: &Panel,
     x_label: &str,
     x_range: (f64, f64),
+    x_format: Option<&dyn Fn(&f64) -> String>,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
 where
     X: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
 {
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(x_label)
         .y_desc(panel.y_label.as_str())
         .label_style(("sans-serif", 13))
         // One light line between bold ones: the default ten crowd a 300 px panel.
-        .max_light_lines(1)
-        .draw()?;
+        .max_light_lines(1);
+    if let Some(f) = x_format {
+        mesh.x_label_formatter(f);
+    }
+    mesh.draw()?;
     let wide_first = panel
         .series
         .iter()
         .filter(|s| s.style == LineStyle::Wide)
         .chain(panel.series.iter().filter(|s| s.style != LineStyle::Wide));
     for s in wide_first {
-        let runs = finite_runs(s.x, s.y, x_range);
+        let cap = match s.style {
+            LineStyle::Wide => WIDE_MAX_POINTS,
+            _ => MAX_POINTS,
+        };
+        let runs = finite_runs(s.x, s.y, x_range, cap);
         for run in runs {
             match s.style {
                 LineStyle::Solid => chart.draw_series(LineSeries::new(run, stroke(s)))?,
@@ -427,6 +457,38 @@ where
         }
     }
     Ok(())
+}
+
+/// Ticks of a logarithmic axis over `range` (both ends > 0): the 1-2-5 values of each decade
+/// (labelled), and the other integer multiples (grid lines only).
+fn log_ticks(range: (f64, f64)) -> (Vec<f64>, Vec<f64>) {
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    if !(range.0 > 0.0 && range.1 > range.0 && range.1.is_finite()) {
+        return (bold, light);
+    }
+    let (lo, hi) = (
+        range.0.log10().floor() as i32,
+        range.1.log10().ceil() as i32,
+    );
+    for d in lo..=hi {
+        for m in 1..=9 {
+            // m·10^d, rounded to the decimal it is meant to be (no 0.30000000000000004)
+            let v: f64 = format!("{m}e{d}").parse().unwrap_or(f64::NAN);
+            if v < range.0 * (1.0 - 1e-12) || v > range.1 * (1.0 + 1e-12) {
+                continue;
+            }
+            match m {
+                1 | 2 | 5 => bold.push(v),
+                _ => light.push(v),
+            }
+        }
+    }
+    (bold, light)
+}
+
+/// A log-axis tick label: the value as written, without a trailing `.0` ("2", "50", "0.5").
+fn log_tick_label(v: &f64) -> String {
+    format!("{v}")
 }
 
 /// A series' pen: its palette colour, 2 px; a [`LineStyle::Wide`] band 7 px of the colour
@@ -468,10 +530,15 @@ fn draw_legend<DB: DrawingBackend>(
     Ok(())
 }
 
-/// The points kept for drawing: every k-th index (k chosen so at most about [`MAX_POINTS`]
+/// The points kept for drawing: every k-th index (k chosen so at most about `max_points`
 /// remain in the window) plus the last, inside `window` (one point beyond each end, so a line
 /// reaches the frame), split into runs of consecutive finite points.
-fn finite_runs(x: &[f64], y: &[f64], window: (f64, f64)) -> Vec<Vec<(f64, f64)>> {
+fn finite_runs(
+    x: &[f64],
+    y: &[f64],
+    window: (f64, f64),
+    max_points: usize,
+) -> Vec<Vec<(f64, f64)>> {
     let n = x.len().min(y.len());
     let first = x[..n].iter().position(|&v| v >= window.0).unwrap_or(n);
     let last_in = x[..n].iter().rposition(|&v| v <= window.1).unwrap_or(0);
@@ -483,7 +550,7 @@ fn finite_runs(x: &[f64], y: &[f64], window: (f64, f64)) -> Vec<Vec<(f64, f64)>>
     if n == 0 || lo > hi {
         return runs;
     }
-    let stride = (hi - lo + 1).div_ceil(MAX_POINTS).max(1);
+    let stride = (hi - lo + 1).div_ceil(max_points).max(1);
     let mut run = Vec::new();
     for i in (lo..=hi).filter(|i| (i - lo) % stride == 0 || *i == hi) {
         let (xi, yi) = (x[i], y[i]);
@@ -685,11 +752,27 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         std::fs::remove_file(png_path(&path)).unwrap();
         assert!(bytes < 1_000_000, "{bytes} bytes");
-        let runs = finite_runs(&t, &a, (f64::NEG_INFINITY, f64::INFINITY));
+        let runs = finite_runs(&t, &a, (f64::NEG_INFINITY, f64::INFINITY), MAX_POINTS);
         assert_eq!(runs.len(), 1);
         assert!(runs[0].len() <= MAX_POINTS + 1, "{}", runs[0].len());
         // The last sample survives decimation, so the line reaches the end of the x range.
         assert_eq!(runs[0].last().unwrap().0, t[n - 1]);
+    }
+
+    #[test]
+    fn log_axes_are_ticked_one_two_five_in_every_decade() {
+        let (bold, light) = log_ticks((2.0, 80.0));
+        assert_eq!(bold, [2.0, 5.0, 10.0, 20.0, 50.0]);
+        assert_eq!(
+            light,
+            [3.0, 4.0, 6.0, 7.0, 8.0, 9.0, 30.0, 40.0, 60.0, 70.0, 80.0]
+        );
+        let labels: Vec<String> = bold.iter().map(log_tick_label).collect();
+        assert_eq!(labels, ["2", "5", "10", "20", "50"]);
+        let (bold, _) = log_ticks((0.03, 0.3));
+        assert_eq!(bold, [0.05, 0.1, 0.2]);
+        assert_eq!(log_tick_label(&bold[0]), "0.05");
+        assert_eq!(log_ticks((0.0, 1.0)), (vec![], vec![]));
     }
 
     #[test]

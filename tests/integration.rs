@@ -28,6 +28,7 @@ mod cli_simulate_any;
 mod cli_simulate_files;
 mod contact_pipeline;
 mod data_safety;
+mod docs_sync;
 mod dynamics;
 mod estimation;
 mod estimator_faults;

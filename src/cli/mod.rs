@@ -22,6 +22,7 @@ mod estimate;
 mod eval;
 mod excite;
 mod fit_checks;
+mod help;
 mod identify;
 mod inspect;
 mod log_checks;
@@ -86,6 +87,7 @@ enum Command {
     /// Evaluate the dynamics at one state: τ, M, g, c, friction, frame pose, Jacobian, regressor.
     Eval(eval::EvalArgs),
     /// Estimate external torques and forces from a joint log (CSV) or a ROS 2 bag, causally.
+    #[command(after_long_help = help::ESTIMATE)]
     Estimate(Box<estimate::EstimateArgs>),
     /// Contact and collision thresholds per joint from a contact-free log (TOML).
     Calibrate(calibrate::CalibrateArgs),
@@ -94,6 +96,7 @@ enum Command {
     /// Design an exciting trajectory for identification (Fourier series, 1 kHz CSV).
     Excite(excite::ExciteArgs),
     /// Run a scenario (the paper's Figs. 6-9 by default) and write logs, summary and plots.
+    #[command(after_long_help = help::SIMULATE)]
     Simulate(simulate::SimulateArgs),
     /// Time the hot paths (median ns per call).
     Bench(bench::BenchArgs),
