@@ -34,6 +34,7 @@ mod estimation;
 mod estimator_faults;
 mod identify_friction;
 mod identify_realdata;
+mod identify_scale;
 mod identify_uncertainty;
 mod large_models;
 mod proptest_models;

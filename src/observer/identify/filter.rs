@@ -14,17 +14,17 @@ pub fn zero_phase_lowpass(x: &mut [f64], cutoff_hz: f64, dt: f64) {
     c.run(x.iter_mut().rev());
 }
 
-/// [`zero_phase_lowpass`] of every row of `x` (each row one signal over the columns, in
-/// time order), all rows at once: the recursion runs across a column's contiguous entries, so
-/// the rows' independent filters vectorise instead of waiting on one another.
-pub fn zero_phase_lowpass_columns(x: &mut nalgebra::DMatrix<f64>, cutoff_hz: f64, dt: f64) {
-    let (w, len) = x.shape();
-    if len < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
+/// [`zero_phase_lowpass`] of every row of the column-major `w`-row matrix `data` (each row one
+/// signal over the columns, in time order), all rows at once: the recursion runs across a
+/// column's contiguous entries, so the rows' independent filters vectorise instead of waiting on
+/// one another.
+pub fn zero_phase_lowpass_columns(data: &mut [f64], w: usize, cutoff_hz: f64, dt: f64) {
+    let len = data.len() / w.max(1);
+    if w == 0 || len < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
         return;
     }
     let c = Biquad::butterworth(cutoff_hz, dt);
     let (mut z1, mut z2) = (vec![0.0; w], vec![0.0; w]);
-    let data = x.as_mut_slice();
     let mut pass = |cols: &mut dyn Iterator<Item = &mut [f64]>| {
         let mut first = true;
         for col in cols {
@@ -125,7 +125,7 @@ mod tests {
             ((r + 1) as f64 * 0.013 * k as f64).sin() + r as f64
         });
         let mut all = x.clone();
-        zero_phase_lowpass_columns(&mut all, 7.0, 1e-3);
+        zero_phase_lowpass_columns(all.as_mut_slice(), w, 7.0, 1e-3);
         for r in 0..w {
             let mut one: Vec<f64> = x.row(r).iter().cloned().collect();
             zero_phase_lowpass(&mut one, 7.0, 1e-3);

@@ -10,7 +10,9 @@
 //!
 //! Only the entries of a joint's row that can be non-zero are stored and multiplied: joint j's
 //! momentum depends only on the bodies it supports (and on its own friction), which for a tree
-//! is a small part of θ. The pattern is found from the regressors at random states.
+//! is a small part of θ. The pattern is found from the regressors at random states, and the
+//! sums are kept over it (`np_j × np_j` per joint, not `np × np`: on a 30-joint tree with every
+//! inertial parameter, about 1 MB instead of 31 MB per set of sums), the chunk's buffers reused.
 //!
 //! A channel delay only moves the torque: the right-hand side is formed for every candidate delay
 //! at once while the regressor columns (the expensive part) are formed once.
@@ -23,13 +25,17 @@ use crate::model::{Model, Slot};
 use nalgebra::{DMatrix, DVector};
 
 /// The normal equations of one segment of the window (the fit part, or the held-out part).
+/// Joint j's sums are over its pattern only (the θ columns its rows can touch,
+/// [`Segment::pattern`]): `np_j × np_j`, not `np × np`.
 #[derive(Clone, Debug)]
 pub(super) struct Segment {
     /// Equation rows (intervals) folded in.
     pub m: usize,
-    /// Per joint: `Σ a aᵀ` (`np × np`, in scaled parameters).
+    /// Per joint: the θ columns (in scaled parameters) its sums are over.
+    pub pattern: Vec<Vec<usize>>,
+    /// Per joint: `Σ a aᵀ` over its pattern.
     pub nj: Vec<DMatrix<f64>>,
-    /// Per delay, per joint: `Σ a y`.
+    /// Per delay, per joint: `Σ a y` over its pattern.
     pub rj: Vec<Vec<DVector<f64>>>,
     /// Per delay, per joint: `Σ y²` (`y` = right-hand side minus the fixed part).
     pub ej: Vec<Vec<f64>>,
@@ -42,22 +48,29 @@ pub(super) struct Segment {
     pub rw: Vec<Vec<DVector<f64>>>,
     /// Per delay, per joint: `Σ w y²`.
     pub ew: Vec<Vec<f64>>,
-    /// Per joint: `Σ w` and `Σ w²`.
+    /// Per joint: `Σ w`.
     pub w1: Vec<f64>,
     /// Per joint: `Σ w²`.
     pub w2: Vec<f64>,
 }
 
 impl Segment {
-    fn new(n: usize, np: usize, nd: usize) -> Self {
+    fn new(pattern: &[Vec<usize>], nd: usize) -> Self {
+        let n = pattern.len();
+        let mats: Vec<DMatrix<f64>> = pattern
+            .iter()
+            .map(|p| DMatrix::zeros(p.len(), p.len()))
+            .collect();
+        let vecs: Vec<DVector<f64>> = pattern.iter().map(|p| DVector::zeros(p.len())).collect();
         Self {
             m: 0,
-            nj: vec![DMatrix::zeros(np, np); n],
-            rj: vec![vec![DVector::zeros(np); n]; nd],
+            pattern: pattern.to_vec(),
+            nj: mats.clone(),
+            rj: vec![vecs.clone(); nd],
             ej: vec![vec![0.0; n]; nd],
             tj: vec![vec![0.0; n]; nd],
-            nw: vec![DMatrix::zeros(np, np); n],
-            rw: vec![vec![DVector::zeros(np); n]; nd],
+            nw: mats,
+            rw: vec![vecs; nd],
             ew: vec![vec![0.0; n]; nd],
             w1: vec![0.0; n],
             w2: vec![0.0; n],
@@ -86,6 +99,36 @@ impl Segment {
         s
     }
 
+    /// `z` on joint `j`'s pattern.
+    fn gather(&self, j: usize, z: &DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(self.pattern[j].len(), self.pattern[j].iter().map(|&c| z[c]))
+    }
+
+    /// `Σ_j w_j²·N_j`, scattered into the full `np × np`.
+    pub fn weighted_normal(&self, np: usize, weights: &[f64]) -> DMatrix<f64> {
+        let mut nm = DMatrix::zeros(np, np);
+        for (j, w) in weights.iter().enumerate() {
+            let (pat, nj, w2) = (&self.pattern[j], &self.nj[j], w * w);
+            for (b, &cb) in pat.iter().enumerate() {
+                for (a, &ca) in pat.iter().enumerate() {
+                    nm[(ca, cb)] += w2 * nj[(a, b)];
+                }
+            }
+        }
+        nm
+    }
+
+    /// `Σ_j w_j²·r_j` at delay `d`, scattered into the full `np`.
+    pub fn weighted_rhs(&self, np: usize, d: usize, weights: &[f64]) -> DVector<f64> {
+        let mut g = DVector::zeros(np);
+        for (j, w) in weights.iter().enumerate() {
+            for (a, &c) in self.pattern[j].iter().enumerate() {
+                g[c] += w * w * self.rj[d][j][a];
+            }
+        }
+        g
+    }
+
     /// The residual's variance of joint `j` as a function of its speed, `c0 + c1·q̇_j²`
     /// (N² m², N² m² s²), fitted by least squares to the squared residuals at `z`, delay `d`
     /// (`Σ r²` and `Σ q̇² r²` follow from the accumulated sums without the rows); `c1 ≥ 0`,
@@ -93,7 +136,9 @@ impl Segment {
     pub fn residual_variance_model(&self, d: usize, j: usize, z: &DVector<f64>) -> [f64; 2] {
         let m = self.m.max(1) as f64;
         let s0 = self.rss(d, j, z);
-        let sw = (self.ew[d][j] - 2.0 * self.rw[d][j].dot(z) + z.dot(&(&self.nw[j] * z))).max(0.0);
+        let zj = self.gather(j, z);
+        let sw =
+            (self.ew[d][j] - 2.0 * self.rw[d][j].dot(&zj) + zj.dot(&(&self.nw[j] * &zj))).max(0.0);
         let (w1, w2) = (self.w1[j], self.w2[j]);
         let det = m * w2 - w1 * w1;
         let mean = s0 / m;
@@ -116,7 +161,8 @@ impl Segment {
 
     /// Residual sum of squares of joint `j` at scaled parameters `z`, delay `d`.
     pub fn rss(&self, d: usize, j: usize, z: &DVector<f64>) -> f64 {
-        (self.ej[d][j] - 2.0 * self.rj[d][j].dot(z) + z.dot(&(&self.nj[j] * z))).max(0.0)
+        let zj = self.gather(j, z);
+        (self.ej[d][j] - 2.0 * self.rj[d][j].dot(&zj) + zj.dot(&(&self.nj[j] * &zj))).max(0.0)
     }
 }
 
@@ -230,15 +276,7 @@ pub(super) fn accumulate(
     } else {
         (4 * overlap).max(2048)
     };
-    let mut segs = [Segment::new(n, np, nd), Segment::new(n, np, nd)];
-    // per joint: the dense normal matrix over its pattern, scattered into N_j at the end
-    let mut nsub: [Vec<DMatrix<f64>>; 2] = std::array::from_fn(|_| {
-        pattern
-            .iter()
-            .map(|p| DMatrix::zeros(p.len(), p.len()))
-            .collect()
-    });
-    let mut nwsub = nsub.clone();
+    let mut segs = [Segment::new(&pattern, nd), Segment::new(&pattern, nd)];
 
     let velocity = |k: usize, out: &mut [f64]| {
         let s = &samples[k];
@@ -263,6 +301,18 @@ pub(super) fn accumulate(
     let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
     let (mut ypb, mut ybb) = (vec![0.0; n], vec![0.0; n]);
     let mut qd = vec![0.0; n];
+    // per joint, one column per equation row: the pattern's θ entries, the fixed part, then
+    // h·τ per delay (a row's channels contiguous: the filter runs across them at once); sized
+    // for the longest chunk and reused, each chunk using its first `len` columns
+    let max_len = (core + 2 * overlap).min(m);
+    let mut chans: Vec<DMatrix<f64>> = pattern
+        .iter()
+        .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, max_len))
+        .collect();
+    // per joint, the speed weight q̇_j² of each equation row
+    let mut speed2 = DMatrix::zeros(n, max_len);
+    let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
+    let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
     // chunk boundaries (core rows), never straddling the split
     let mut c0 = 0;
     while c0 < m {
@@ -273,16 +323,6 @@ pub(super) fn accumulate(
         let seg = usize::from(c0 >= setup.split);
         let (e0, e1) = (c0.saturating_sub(overlap), (c1 + overlap).min(m));
         let len = e1 - e0;
-        // per joint, one column per equation row: the pattern's θ entries, the fixed part, then
-        // h·τ per delay (a row's channels contiguous: the filter runs across them at once)
-        let mut chans: Vec<DMatrix<f64>> = pattern
-            .iter()
-            .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, len))
-            .collect();
-        // per joint, the speed weight q̇_j² of each equation row
-        let mut speed2 = DMatrix::zeros(n, len);
-        let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
-        let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
         for r in e0..=e1 {
             let s = &win[r];
             velocity(i0 + r, &mut qd);
@@ -334,56 +374,50 @@ pub(super) fn accumulate(
         let sg = &mut segs[seg];
         sg.m += kl;
         for j in 0..n {
-            let pat = &pattern[j];
-            let np_j = pat.len();
+            let np_j = pattern[j].len();
+            let rows = np_j + 1 + nd;
             let ch = &mut chans[j];
-            zero_phase_lowpass_columns(ch, setup.filter_hz, h_med);
-            let row_scale: Vec<f64> = pat
-                .iter()
-                .map(|&c| setup.scale[c] / h_med)
-                .chain(std::iter::repeat_n(1.0 / h_med, 1 + nd))
-                .collect();
-            for mut col in ch.column_iter_mut() {
-                col.component_mul_assign(&DVector::from_column_slice(&row_scale));
+            zero_phase_lowpass_columns(
+                &mut ch.as_mut_slice()[..rows * len],
+                rows,
+                setup.filter_hz,
+                h_med,
+            );
+            // the equations in scaled parameters, divided by h̄: a row's θ entry c scaled by
+            // scale_c/h̄, its right-hand side by 1/h̄
+            for col in ch.as_mut_slice()[..rows * len].chunks_exact_mut(rows) {
+                for (v, &c) in col.iter_mut().zip(&pattern[j]) {
+                    *v *= setup.scale[c] / h_med;
+                }
+                for v in &mut col[np_j..] {
+                    *v *= 1.0 / h_med;
+                }
             }
-            let core = ch.view((0, k0), (np_j + 1 + nd, kl));
+            let core = ch.view((0, k0), (rows, kl));
             let a = core.rows(0, np_j);
-            nsub[seg][j].gemm(1.0, &a, &a.transpose(), 1.0);
+            // aᵀ formed once for both products (a transpose is a copy in nalgebra)
+            let at = a.transpose();
+            sg.nj[j].gemm(1.0, &a, &at, 1.0);
             let w = speed2.view((j, k0), (1, kl)).transpose();
             let mut aw = a.clone_owned();
             for (mut col, &wk) in aw.column_iter_mut().zip(w.iter()) {
                 col *= wk;
             }
-            nwsub[seg][j].gemm(1.0, &aw, &a.transpose(), 1.0);
+            sg.nw[j].gemm(1.0, &aw, &at, 1.0);
             sg.w1[j] += w.sum();
             sg.w2[j] += w.norm_squared();
             let off = core.row(np_j);
             for d in 0..nd {
                 let rhs = core.row(np_j + 1 + d);
                 let y = (rhs - off).transpose();
-                let ay = a * &y;
-                let awy = &aw * &y;
-                for (i, &c) in pat.iter().enumerate() {
-                    sg.rj[d][j][c] += ay[i];
-                    sg.rw[d][j][c] += awy[i];
-                }
+                sg.rj[d][j] += a * &y;
+                sg.rw[d][j] += &aw * &y;
                 sg.ej[d][j] += y.norm_squared();
                 sg.ew[d][j] += y.component_mul(&y).dot(&w);
                 sg.tj[d][j] += rhs.norm_squared();
             }
         }
         c0 = c1;
-    }
-    for ((seg, sub), subw) in segs.iter_mut().zip(nsub.iter()).zip(nwsub.iter()) {
-        for j in 0..n {
-            let pat = &pattern[j];
-            for (a, &ca) in pat.iter().enumerate() {
-                for (b, &cb) in pat.iter().enumerate() {
-                    seg.nj[j][(ca, cb)] = sub[j][(a, b)];
-                    seg.nw[j][(ca, cb)] = subw[j][(a, b)];
-                }
-            }
-        }
     }
     (segs, h_med)
 }

@@ -19,12 +19,7 @@ pub(super) struct LeastSquares<'a> {
 impl LeastSquares<'_> {
     /// `Σ_j w_j² N_j`.
     pub fn weighted_unregularized(&self, seg: &Segment, weights: &[f64]) -> DMatrix<f64> {
-        let np = self.z_nom.len();
-        let mut nm = DMatrix::zeros(np, np);
-        for (j, w) in weights.iter().enumerate() {
-            nm += &seg.nj[j] * (w * w);
-        }
-        nm
+        seg.weighted_normal(self.z_nom.len(), weights)
     }
 
     /// The regularised normal matrix `H = Σ w² N_j + λ·1`, `g = Σ w² r_j + λ·z_nom` and `λ`,
@@ -37,10 +32,7 @@ impl LeastSquares<'_> {
     ) -> (DMatrix<f64>, DVector<f64>, f64) {
         let np = self.z_nom.len();
         let mut h = self.weighted_unregularized(seg, weights);
-        let mut g = DVector::zeros(np);
-        for (j, w) in weights.iter().enumerate() {
-            g += &seg.rj[d][j] * (w * w);
-        }
+        let mut g = seg.weighted_rhs(np, d, weights);
         let lam = self.regularization * h.trace().max(1e-300) / np as f64;
         for c in 0..np {
             h[(c, c)] += lam;
