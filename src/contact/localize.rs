@@ -442,14 +442,17 @@ impl Localizer {
     }
 
     /// The witnesses of a new contact: from the exhaustive pass, the best sample of each
-    /// cluster (2 cm) of samples within the ambiguity margin of the best.
+    /// cluster (2 cm) of the isolated body's samples within the ambiguity margin of the best.
     fn choose_witnesses(&mut self, surfaces: &[LinkSurface]) {
         self.witnesses.clear();
         let Some(best) = self.particles.first().map(|p| p.cost) else {
             return;
         };
         let limit = best + ambiguity_margin(best, self.residual_dof);
-        self.all.retain(|p| p.cost <= limit);
+        // on the isolated body only (the first candidate): which child, if any, is touched
+        // stays the particles' call, against the child's prior penalty
+        let home = self.active.first().copied().unwrap_or(u16::MAX);
+        self.all.retain(|p| p.cost <= limit && p.slot == home);
         self.all.sort_unstable_by(|a, b| a.cost.total_cmp(&b.cost));
         for i in 0..self.all.len() {
             if self.witnesses.len() == WITNESSES {
