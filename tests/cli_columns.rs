@@ -13,16 +13,23 @@ const FRANKA_COLUMNS: &str = "t=time,q=q{i},dq=dq{i},tau=tau_J{i}";
 /// One row: tick in ms, q, dq, tau.
 type Row = (u64, Vec<f64>, Vec<f64>, Vec<f64>);
 
-struct Log {
+/// A synthetic joint log (also used by `cli_identify`).
+pub(crate) struct Log {
     joints: Vec<String>,
     rows: Vec<Row>,
 }
 
 fn ur5_log() -> Log {
+    ur5_log_with(1500, 1.0..f64::INFINITY)
+}
+
+/// `ticks` rows at 1 kHz of the UR5 on a smooth motion, its exact inverse dynamics, and a 4 N m
+/// push on joint 2 while `t` is in `push`.
+pub(crate) fn ur5_log_with(ticks: u64, push: std::ops::Range<f64>) -> Log {
     let model = crate::common::load(&repo("robots/ur5.urdf"), true);
     let mut ws = Workspace::new(&model);
     let n = model.dof();
-    let rows = (0..1500u64)
+    let rows = (0..ticks)
         .map(|k| {
             let t = k as f64 / 1000.0;
             let q: Vec<f64> = (0..n).map(|j| 0.3 * (t + j as f64).sin()).collect();
@@ -30,7 +37,7 @@ fn ur5_log() -> Log {
             let ddq: Vec<f64> = (0..n).map(|j| -0.3 * (t + j as f64).sin()).collect();
             let mut tau = vec![0.0; n];
             inverse_dynamics(&model, &mut ws, &q, &dq, &ddq, None, &mut tau);
-            if t >= 1.0 {
+            if push.contains(&t) {
                 tau[1] -= 4.0;
             }
             (k, q, dq, tau)
@@ -43,7 +50,7 @@ fn ur5_log() -> Log {
 }
 
 /// The log as CSV: `header(i, joint, kind)` names the columns, `time(tick)` writes t.
-fn csv(
+pub(crate) fn csv(
     log: &Log,
     t_name: &str,
     name: impl Fn(usize, &str, &str) -> String,
@@ -147,7 +154,7 @@ fn a_bad_columns_option_is_bad_usage_naming_the_entry() {
 }
 
 /// Runs `sensorless ARGS…` in `dir`, expecting success; returns stdout.
-fn run_ok(dir: &std::path::Path, args: &[&str]) -> Vec<u8> {
+pub(crate) fn run_ok(dir: &std::path::Path, args: &[&str]) -> Vec<u8> {
     let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
         .current_dir(dir)
         .args(args)

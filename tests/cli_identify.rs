@@ -287,3 +287,65 @@ fn delay_auto_finds_a_planted_lag_and_estimate_delay_removes_it() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+/// A push inside the identification window biases the fit: `identify` says where its residual
+/// stands far above its level and how to leave the push out; the same motion without the push
+/// gives no such warning (the exact model's rounding noise is never reported).
+#[test]
+fn a_push_inside_the_window_is_reported_with_its_time() {
+    use crate::cli_columns::{csv, ur5_log_with};
+    let dir = std::env::temp_dir().join(format!("sensorless-id-contact-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let header = |_: usize, j: &str, kind: &str| format!("{kind}.{j}");
+    let seconds = |k: u64| format!("{:?}", k as f64 / 1000.0);
+    let pushed = csv(&ur5_log_with(12_000, 7.0..8.0), "t", header, seconds, None);
+    let free = csv(
+        &ur5_log_with(12_000, 100.0..101.0),
+        "t",
+        header,
+        seconds,
+        None,
+    );
+    std::fs::write(dir.join("pushed.csv"), pushed).unwrap();
+    std::fs::write(dir.join("free.csv"), free).unwrap();
+    let urdf = ur5_urdf();
+    let stderr_of = |log: &str| {
+        let args = [
+            "identify", "--urdf", &urdf, "--log", log, "--params", "masses",
+        ];
+        let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+            .current_dir(&dir)
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        stderr(&out)
+    };
+    let e = stderr_of("pushed.csv");
+    let line = e
+        .lines()
+        .find(|l| l.contains("a contact or collision in the window"))
+        .unwrap_or_else(|| panic!("no contact warning: {e}"));
+    // the reported stretch overlaps the push, names the pushed joint and says what to do
+    let times: Vec<f64> = line
+        .split("t = ")
+        .skip(1)
+        .filter_map(|s| {
+            let (a, rest) = s.split_once("..")?;
+            let b = rest.split_whitespace().next()?;
+            Some([a.parse::<f64>().ok()?, b.parse::<f64>().ok()?])
+        })
+        .flatten()
+        .collect();
+    assert!(
+        times.chunks(2).any(|w| w[0] <= 8.0 && w[1] >= 7.0),
+        "{line}"
+    );
+    assert!(
+        line.contains("shoulder_lift") && line.contains("--until"),
+        "{line}"
+    );
+    let e = stderr_of("free.csv");
+    assert!(!e.contains("contact"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

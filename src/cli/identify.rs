@@ -182,6 +182,9 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
     if let Some(w) = super::fit_checks::conditioning_advice(&fit) {
         note!("warning: {log_name}: {w}");
     }
+    if let Some(w) = super::fit_checks::contact_warning(&fit, &model.coord_names()) {
+        note!("warning: {log_name}: {w}");
+    }
     if let Some(out) = &a.out {
         let text = std::fs::read_to_string(&a.urdf)
             .map_err(|e| CliError::Input(format!("{}: cannot read: {e}", a.urdf)))?;

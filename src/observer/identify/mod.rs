@@ -224,6 +224,9 @@ pub struct Fit {
     pub covariance: DMatrix<f64>,
     /// With [`IdentifyOptions::payload`]: the load fitted, in the form `estimate --payload` reads.
     pub payload: Option<PayloadEstimate>,
+    /// Stretches of the window whose residual stands far above its level (a contact in the
+    /// window?), in time order.
+    pub contact_suspects: Vec<ContactSuspect>,
 }
 
 /// One fitted parameter in the JSON of `identify --json`.
@@ -541,7 +544,7 @@ fn identify_model(
         split,
         chunk: opts.chunk_rows,
     };
-    let (segs, h_med) = normal::accumulate(model, samples, i0, i1, &setup);
+    let (segs, h_med, chunks) = normal::accumulate(model, samples, i0, i1, &setup);
     let z_nom = DVector::from_fn(np, |c, _| map.nominal[c] / scale[c]);
     let lower: Vec<Option<f64>> = (0..np)
         .map(|c| lower_bound(map.kind[c], map.nominal[c], scale[c]).map(|l| l / scale[c]))
@@ -644,6 +647,12 @@ fn identify_model(
     let tot = |z: &DVector<f64>| {
         ((0..n).map(|j| all.rss(d_best, j, z)).sum::<f64>() / (n * all.m) as f64).sqrt()
     };
+    let residual_variance: Vec<[f64; 2]> = (0..n)
+        .map(|j| all.residual_variance_model(d_best, j, &zf))
+        .collect();
+    let rms_torque_nm = (all.tj[d_best].iter().sum::<f64>() / (n * all.m) as f64).sqrt();
+    let contact_suspects =
+        contact_suspects(&chunks, d_best, &zf, &residual_variance, rms_torque_nm);
     let win = &samples[i0..=i1];
     Ok(Fit {
         names: map.names.clone(),
@@ -657,7 +666,7 @@ fn identify_model(
         rms_residual_nm: tot(&zf),
         rms_residual_joint,
         rms_nominal_nm: tot(&z_nom),
-        rms_torque_nm: (all.tj[d_best].iter().sum::<f64>() / (n * all.m) as f64).sqrt(),
+        rms_torque_nm,
         window: [win[0].t, win[rows - 1].t],
         rows,
         constrained,
@@ -670,12 +679,89 @@ fn identify_model(
         friction: model.friction_model(),
         stribeck_velocity: None,
         stribeck_scores: Vec::new(),
-        residual_variance: (0..n)
-            .map(|j| all.residual_variance_model(d_best, j, &zf))
-            .collect(),
+        residual_variance,
         covariance,
         payload: None,
+        contact_suspects,
     })
+}
+
+/// A stretch of the window where the fit's residual is far above its own level: most likely a
+/// contact (or a collision, or a payload change) inside the identification window, which biases
+/// every parameter. Found by [`contact_suspects`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContactSuspect {
+    /// `[t0, t1]` of the stretch (s).
+    pub window: [f64; 2],
+    /// The joint (index) whose residual stands out most.
+    pub joint: usize,
+    /// Its residual RMS there (N m).
+    pub rms_nm: f64,
+    /// That RMS over what the window's typical stretch gives at the same speeds.
+    pub ratio: f64,
+}
+
+/// Residual RMS ratio above which a chunk of the window is reported (the residual's heavy tail:
+/// model error alone keeps each chunk within a factor of about 2 of its level).
+const CONTACT_RATIO: f64 = 3.0;
+
+/// Chunks of the window whose residual (at the fitted `z`, delay `d`) is more than
+/// [`CONTACT_RATIO`] times its level on some joint. The level is the residual variance model
+/// `c0 + c1·q̇²` of the fit, summed over the chunk's rows, times the median over chunks of the
+/// observed / modelled ratio (so a contact that inflates the whole fit's variance still stands
+/// out against the median chunk); residuals below 0.5 % of the torque RMS are never reported
+/// (an exact model leaves rounding noise whose ratios mean nothing). Needs at least 4 chunks.
+fn contact_suspects(
+    chunks: &[normal::ChunkSums],
+    d: usize,
+    z: &DVector<f64>,
+    variance: &[[f64; 2]],
+    rms_torque_nm: f64,
+) -> Vec<ContactSuspect> {
+    if chunks.len() < 4 {
+        return Vec::new();
+    }
+    let n = variance.len();
+    // ratio[c][j]: observed over modelled residual sum of squares
+    let ratio: Vec<Vec<f64>> = chunks
+        .iter()
+        .map(|c| {
+            (0..n)
+                .map(|j| {
+                    let [c0, c1] = variance[j];
+                    let modelled = c0 * c.sums.m as f64 + c1 * c.sums.w1[j];
+                    c.sums.rss(d, j, z) / modelled.max(1e-300)
+                })
+                .collect()
+        })
+        .collect();
+    let median: Vec<f64> = (0..n)
+        .map(|j| {
+            let mut r: Vec<f64> = ratio.iter().map(|rc| rc[j]).collect();
+            r.sort_by(f64::total_cmp);
+            r[r.len() / 2]
+        })
+        .collect();
+    let floor = 5e-3 * rms_torque_nm;
+    let mut out = Vec::new();
+    for (c, rc) in chunks.iter().zip(&ratio) {
+        let worst = (0..n)
+            .map(|j| {
+                let rms = (c.sums.rss(d, j, z) / c.sums.m.max(1) as f64).sqrt();
+                (j, (rc[j] / median[j].max(1e-300)).sqrt(), rms)
+            })
+            .filter(|&(_, r, rms)| r > CONTACT_RATIO && rms > floor)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((joint, ratio, rms_nm)) = worst {
+            out.push(ContactSuspect {
+                window: c.window,
+                joint,
+                rms_nm,
+                ratio,
+            });
+        }
+    }
+    out
 }
 
 /// Projects every fully fitted inertial block of π onto the physical set, and θ with it.

@@ -80,23 +80,55 @@ impl Segment {
     /// The sum of two segments (the whole window).
     pub fn plus(&self, other: &Segment) -> Segment {
         let mut s = self.clone();
-        s.m += other.m;
-        for j in 0..s.nj.len() {
-            s.nj[j] += &other.nj[j];
-            s.nw[j] += &other.nw[j];
-            s.w1[j] += other.w1[j];
-            s.w2[j] += other.w2[j];
+        s.add(other);
+        s
+    }
+
+    /// Adds `other`'s sums to these.
+    fn add(&mut self, other: &Segment) {
+        self.m += other.m;
+        for j in 0..self.nj.len() {
+            self.nj[j] += &other.nj[j];
+            self.nw[j] += &other.nw[j];
+            self.w1[j] += other.w1[j];
+            self.w2[j] += other.w2[j];
         }
-        for d in 0..s.rj.len() {
-            for j in 0..s.nj.len() {
-                s.rj[d][j] += &other.rj[d][j];
-                s.ej[d][j] += other.ej[d][j];
-                s.tj[d][j] += other.tj[d][j];
-                s.rw[d][j] += &other.rw[d][j];
-                s.ew[d][j] += other.ew[d][j];
+        for d in 0..self.rj.len() {
+            for j in 0..self.nj.len() {
+                self.rj[d][j] += &other.rj[d][j];
+                self.ej[d][j] += other.ej[d][j];
+                self.tj[d][j] += other.tj[d][j];
+                self.rw[d][j] += &other.rw[d][j];
+                self.ew[d][j] += other.ew[d][j];
             }
         }
-        s
+    }
+
+    /// Sets every sum to zero (the buffers kept).
+    fn clear(&mut self) {
+        self.m = 0;
+        for j in 0..self.nj.len() {
+            self.nj[j].fill(0.0);
+            self.nw[j].fill(0.0);
+            self.w1[j] = 0.0;
+            self.w2[j] = 0.0;
+        }
+        for d in 0..self.rj.len() {
+            for j in 0..self.nj.len() {
+                self.rj[d][j].fill(0.0);
+                self.rw[d][j].fill(0.0);
+                self.ej[d][j] = 0.0;
+                self.tj[d][j] = 0.0;
+                self.ew[d][j] = 0.0;
+            }
+        }
+    }
+
+    /// Bytes held by the sums (for [`CHUNK_SUMS_BUDGET`]).
+    fn bytes(&self) -> usize {
+        let mats: usize = self.nj.iter().map(|m| 2 * m.len()).sum();
+        let vecs: usize = self.rj.iter().flatten().map(|v| 2 * v.len()).sum();
+        8 * (mats + vecs + 5 * self.rj.len() * self.nj.len())
     }
 
     /// `z` on joint `j`'s pattern.
@@ -183,6 +215,19 @@ pub(super) struct Setup<'a> {
     pub chunk: usize,
 }
 
+/// The most memory [`accumulate`] spends on keeping each chunk's own sums (for the contact check
+/// of [`super::contact_suspects`]); past it, chunks are only folded into the segments.
+pub(super) const CHUNK_SUMS_BUDGET: usize = 128 << 20;
+
+/// One chunk's own normal equations, with the times of its first and last equation rows.
+#[derive(Clone, Debug)]
+pub(super) struct ChunkSums {
+    /// `[t_first, t_last]` (s).
+    pub window: [f64; 2],
+    /// The chunk's sums.
+    pub sums: Segment,
+}
+
 /// Rows of overlap that make the zero-phase filter's edge transient negligible (< 1e-9).
 pub(super) fn overlap_rows(filter_hz: f64, h: f64) -> usize {
     // 2nd-order Butterworth: envelope exp(−ω_c t / √2); ln(1e9) ≈ 20.7
@@ -254,7 +299,8 @@ fn tau_at(samples: &[Sample], t: f64, j: usize) -> f64 {
 }
 
 /// Folds the interval equations of the window `samples[i0..=i1]` into normal equations: returns
-/// the two segments (rows before `setup.split`, rows from it on) and the median step `h̄` (s).
+/// the two segments (rows before `setup.split`, rows from it on), the median step `h̄` (s), and
+/// each chunk's own sums in time order (empty when they would pass [`CHUNK_SUMS_BUDGET`]).
 /// Velocities: measured, or the central difference of q over the whole log.
 pub(super) fn accumulate(
     model: &Model,
@@ -262,7 +308,7 @@ pub(super) fn accumulate(
     i0: usize,
     i1: usize,
     setup: &Setup,
-) -> ([Segment; 2], f64) {
+) -> ([Segment; 2], f64, Vec<ChunkSums>) {
     let (n, np, nd) = (model.dof(), setup.map.len(), setup.delays.len());
     let win = &samples[i0..=i1];
     let m = win.len() - 1;
@@ -277,6 +323,11 @@ pub(super) fn accumulate(
         (4 * overlap).max(2048)
     };
     let mut segs = [Segment::new(&pattern, nd), Segment::new(&pattern, nd)];
+    // each chunk is folded into its own sums first, kept (while the budget lasts) for the
+    // contact check, then added to its segment
+    let mut chunk = Segment::new(&pattern, nd);
+    let keep_chunks = chunk.bytes() * m.div_ceil(core) <= CHUNK_SUMS_BUDGET;
+    let mut chunks = Vec::new();
 
     let velocity = |k: usize, out: &mut [f64]| {
         let s = &samples[k];
@@ -371,7 +422,8 @@ pub(super) fn accumulate(
             std::mem::swap(&mut prev_bb, &mut ybb);
         }
         let (k0, kl) = (c0 - e0, c1 - c0);
-        let sg = &mut segs[seg];
+        let sg = &mut chunk;
+        sg.clear();
         sg.m += kl;
         for j in 0..n {
             let np_j = pattern[j].len();
@@ -417,7 +469,14 @@ pub(super) fn accumulate(
                 sg.tj[d][j] += rhs.norm_squared();
             }
         }
+        segs[seg].add(&chunk);
+        if keep_chunks {
+            chunks.push(ChunkSums {
+                window: [win[c0].t, win[c1 - 1].t],
+                sums: chunk.clone(),
+            });
+        }
         c0 = c1;
     }
-    (segs, h_med)
+    (segs, h_med, chunks)
 }
