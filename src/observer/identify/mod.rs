@@ -688,7 +688,7 @@ fn identify_model(
 
 /// A stretch of the window where the fit's residual is far above its own level: most likely a
 /// contact (or a collision, or a payload change) inside the identification window, which biases
-/// every parameter. Found by [`contact_suspects`].
+/// every parameter. Found after the fit from each chunk's own normal equations.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ContactSuspect {
     /// `[t0, t1]` of the stretch (s).
