@@ -247,3 +247,38 @@ fn a_failed_estimate_leaves_the_previous_output_whole_and_no_temporary_file() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A scenario that fails before it has anything to write leaves no output folder behind.
+#[test]
+fn a_failed_simulate_creates_no_output_folder() {
+    let d = scratch("sim-fail");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/paper_mass.toml"
+    ))
+    .unwrap();
+    let text: String = text
+        .lines()
+        .map(|l| match l.split_whitespace().next() {
+            Some("name") => "name = \"lost\"".to_string(),
+            Some("urdf") => "urdf = \"missing.urdf\"".to_string(),
+            _ => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(text.contains("name = \"lost\"") && text.contains("missing.urdf"));
+    let scenario = d.join("lost.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let o = bin()
+        .current_dir(&d)
+        .args(["simulate", s(&scenario)])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("missing.urdf"), "{}", stderr(&o));
+    assert!(
+        !d.join("out").join("lost").exists(),
+        "out/lost/ was created"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -117,8 +117,6 @@ fn run_one(
     sweep: bool,
     scenario_text: Option<&str>,
 ) -> Result<String, CliError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(1000),
         indicatif::ProgressDrawTarget::stderr(),
@@ -147,6 +145,9 @@ fn run_one(
     for w in &tr.warnings {
         eprintln!("warning: {w}");
     }
+    // the output folder only once there is something to put in it: a run that fails leaves none
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let removed = clear_previous_outputs(dir)?;
     let mut written: Vec<String> = Vec::new();
     let contact_window = contact_window(&tr);
