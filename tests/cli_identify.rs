@@ -7,23 +7,10 @@ use sensorless::io::joint_log::Sample;
 use sensorless::observer::identify::{identify, Delay, IdentifyOptions};
 use sensorless::spatial::{SpatialInertia, PARAMS_PER_BODY};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .output()
-        .expect("run sensorless")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+use crate::common::{path_str as s, run_bin as run, stderr_text as stderr};
 
 fn ur5_urdf() -> String {
     repo("robots/ur5.urdf")

@@ -3,24 +3,10 @@
 //! motion, and carried by `--json` into `estimate --fit`.
 
 use crate::common_sim::*;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .output()
-        .expect("run sensorless")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+use crate::common::{path_str as s, run_bin as run, stderr_text as stderr};
 
 fn panda_urdf() -> String {
     repo("robots/panda/panda.urdf")

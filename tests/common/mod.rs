@@ -326,3 +326,21 @@ pub fn rpy_matrix(r: f64, p: f64, y: f64) -> Matrix3<f64> {
 pub fn dvec(v: &[f64]) -> DVector<f64> {
     DVector::from_column_slice(v)
 }
+
+/// Runs the `sensorless` binary with `args` (from the test's working directory).
+pub fn run_bin(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_sensorless"))
+        .args(args)
+        .output()
+        .expect("run sensorless")
+}
+
+/// A run's stderr as text.
+pub fn stderr_text(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A path as `&str` for an argument list.
+pub fn path_str(p: &std::path::Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
