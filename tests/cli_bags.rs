@@ -6,10 +6,10 @@
 //! a gripper joint the URDF does not have, stamped with the CSV's t while their receive times lag
 //! 0.2-0.3 ms behind (and one bag without stamps, whose receive times are the CSV's t).
 
-use crate::common::repo;
+use crate::common::{repo, run_bin as run};
 use sensorless::io::bag::{decode, JointState, Time, WrenchStamped};
 use std::collections::HashMap;
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn bags(rel: &str) -> String {
     repo(&format!("tests/fixtures/bags/{rel}"))
@@ -17,13 +17,6 @@ fn bags(rel: &str) -> String {
 
 fn ur5() -> String {
     repo("robots/ur5.urdf")
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .output()
-        .expect("run sensorless")
 }
 
 fn ok(args: &[&str]) -> Output {

@@ -2,25 +2,15 @@
 //! with the engine's own forward dynamics (tests/common_sim): the must-shows of issues 4 and 6
 //! that a log can show.
 
+use crate::common::{run_bin as run, stderr_text as stderr};
 use crate::common_sim::*;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_sensorless")
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(bin())
-        .args(args)
-        .output()
-        .expect("run sensorless")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Runs `estimate` and parses its CSV from stdout.

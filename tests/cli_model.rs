@@ -4,26 +4,14 @@
 //! its culprit without a panic, the non-physical inertia warns (and fails with `--strict`), a
 //! missing file, a wrong vector length, an unknown frame, an unknown lock, a NaN all exit 2.
 
-use crate::common::*;
+use crate::common::{run_bin as run, stderr_text as stderr, *};
 use nalgebra::DMatrix;
 use sensorless::dynamics::Workspace;
 use serde_json::Value;
-use std::process::{Command, Output};
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
+use std::process::Output;
 
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Runs a command that must succeed and print one JSON object.
