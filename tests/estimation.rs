@@ -47,7 +47,7 @@ fn run_toml(text: &str, sets: &[String]) -> Trace {
 
 /// The true external torque passed through the observer's own filter (ZOH, exact).
 fn filtered_truth(tr: &Trace, hz: f64, order: FilterOrder) -> Vec<f64> {
-    let n = tr.joints.len();
+    let n = tr.info.joints.len();
     let mut lp = LowPass::new(n, hz, order).unwrap();
     lp.reset_to(&tr.tau_ext_true[0..n]);
     let mut out = tr.tau_ext_true[0..n].to_vec();
@@ -59,7 +59,7 @@ fn filtered_truth(tr: &Trace, hz: f64, order: FilterOrder) -> Vec<f64> {
 }
 
 fn step_check(tr: &Trace, hz: f64, order: FilterOrder) -> f64 {
-    let n = tr.joints.len();
+    let n = tr.info.joints.len();
     let expect = filtered_truth(tr, hz, order);
     let step: f64 = (0..n)
         .map(|j| tr.tau_ext_true[(tr.t.len() - 1) * n + j].abs())
@@ -114,7 +114,7 @@ fn exact_model_dob_and_momentum_agree_with_the_truth_within_the_lag() {
             "estimator.cutoff_hz=40.0".to_string(),
         ];
         let tr = run_toml(&text, &sets);
-        let m = sensorless::scenario::output::force_metrics(&tr, [6.0, 12.0]);
+        let m = sensorless::scenario::metrics::force_metrics(&tr, [6.0, 12.0]);
         let rel = m.tau_ext_rmse_nm / m.tau_ext_rms_nm;
         assert!(rel < 0.01, "{obs}: τ̂_ext relative RMS error {rel}");
         assert!(
@@ -149,8 +149,8 @@ fn inertial_adaptation_on_a_6dof_arm_stays_bounded_and_physical() {
     }
     sets.push(format!("estimator.initial={{{}}}", init.join(",")));
     let tr = run_toml(&text, &sets);
-    let n = tr.joints.len();
-    let np = tr.param_names.len();
+    let n = tr.info.joints.len();
+    let np = tr.info.param_names.len();
     assert_eq!(np, 60);
     let rms = |t0: f64, t1: f64| {
         let (mut s, mut c) = (0.0, 0);
@@ -198,7 +198,7 @@ fn default_bandwidth_serves_clean_and_noisy_logs() {
         let mut sets = base.to_vec();
         sets.extend(extra.iter().map(|s| s.to_string()));
         let tr = run_toml(&text, &sets);
-        let m = sensorless::scenario::output::force_metrics(&tr, [6.0, 12.0]);
+        let m = sensorless::scenario::metrics::force_metrics(&tr, [6.0, 12.0]);
         m.tau_ext_rmse_nm / m.tau_ext_rms_nm
     };
     let clean = rel(&["sensor.velocity_noise=0.0"]);

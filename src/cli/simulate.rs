@@ -2,10 +2,9 @@
 //! outputs.
 
 use super::{emit, CliError, CliResult};
-use crate::scenario::output::{
-    summary, write_estimator_toml, write_log, write_plots, write_timeseries,
-};
-use crate::scenario::{run::run as run_scenario, Scenario, ScenarioError, BUILTINS};
+use crate::scenario::metrics::RunStats;
+use crate::scenario::output::{summary, write_estimator_toml, write_plots, Outputs};
+use crate::scenario::{run::record, Scenario, ScenarioError, BUILTINS};
 use clap::Args;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -127,36 +126,52 @@ fn run_one(
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_message(format!("simulate {}", sc.name));
+    // the rows stream into temporary files in the output folder as the run goes; a run that
+    // fails removes them, and the folders it made
+    let made = missing_ancestors(dir);
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
+    let discard = |e: CliError| {
+        for d in &made {
+            let _ = std::fs::remove_dir(d); // only if empty: nothing of the user's goes
+        }
+        e
+    };
+    let sweep_model = if sweep {
+        Some(sc.load_model().map_err(|e| discard(CliError::input(e)))?)
+    } else {
+        None
+    };
+    let steps = sc.hybrid.as_ref().map(|h| h.force_steps.as_slice());
+    let mut outputs = Outputs::create(dir, sc.sim.duration, RunStats::new(steps, sweep_model))
+        .map_err(|e| discard(CliError::failure(e)))?;
     let started = std::time::Instant::now();
-    let tr = run_scenario(sc, |f| {
+    let result = record(sc, &mut outputs, |f| {
         if started.elapsed().as_secs_f64() > 1.0 {
             bar.set_position((f * 1000.0) as u64);
         }
-    })
-    .map_err(|e| {
-        bar.finish_and_clear();
-        match e {
-            // a plant or controller fault, not bad input
-            ScenarioError::Diverged { .. } => CliError::failure(e),
-            e => CliError::input(e),
-        }
-    })?;
+    });
     bar.finish_and_clear();
-    for w in &tr.warnings {
+    let info = match result {
+        Ok(info) => info,
+        Err(e) => {
+            drop(outputs); // removes the temporary files
+            return Err(discard(match e {
+                // a plant or controller fault, or an output that cannot be written: not bad input
+                ScenarioError::Diverged { .. } | ScenarioError::Write { .. } => {
+                    CliError::failure(e)
+                }
+                e => CliError::input(e),
+            }));
+        }
+    };
+    for w in &info.warnings {
         eprintln!("warning: {w}");
     }
-    // the output folder only once there is something to put in it: a run that fails leaves none
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let removed = clear_previous_outputs(dir)?;
-    let mut written: Vec<String> = Vec::new();
-    let contact_window = contact_window(&tr);
-    let steps = sc.hybrid.as_ref().map(|h| h.force_steps.as_slice());
-    let sum = summary(&tr, sc.sim.duration, steps, contact_window);
-    write_log(&tr, &dir.join("log.csv")).map_err(CliError::failure)?;
-    written.push("log.csv".into());
-    write_timeseries(&tr, &dir.join("timeseries.csv")).map_err(CliError::failure)?;
-    written.push("timeseries.csv".into());
+    let stats = outputs.commit().map_err(CliError::failure)?;
+    let mut written: Vec<String> = vec!["log.csv".into(), "timeseries.csv".into()];
+    let sum = summary(&info, &stats, sc.sim.duration);
     // the URDF estimate needs: a built-in's embedded file beside the outputs, else the file's
     // normalised absolute path
     let urdf_ref = match sc.embedded_urdf_text() {
@@ -171,8 +186,13 @@ fn run_one(
             std::fs::canonicalize(&p).unwrap_or(p).display().to_string()
         }
     };
-    write_estimator_toml(&tr, &urdf_ref, &sc.robot.lock, &dir.join("estimator.toml"))
-        .map_err(CliError::failure)?;
+    write_estimator_toml(
+        &info,
+        &urdf_ref,
+        &sc.robot.lock,
+        &dir.join("estimator.toml"),
+    )
+    .map_err(CliError::failure)?;
     written.push("estimator.toml".into());
     if let Some(text) = scenario_text {
         crate::scenario::output::write(&dir.join("scenario.toml"), text)
@@ -180,7 +200,7 @@ fn run_one(
         written.push("scenario.toml".into());
     }
     // file names inside `dir` (summary.json travels with its folder)
-    let plots: Vec<String> = write_plots(&tr, dir)
+    let plots: Vec<String> = write_plots(&info, &stats, dir)
         .map_err(CliError::failure)?
         .iter()
         .map(|p| {
@@ -193,14 +213,7 @@ fn run_one(
     written.extend(plots.iter().cloned());
     let mut sum = sum;
     sum["plots"] = serde_json::json!(plots);
-    if sweep {
-        let model = sc.load_model().map_err(CliError::input)?;
-        let window = tr
-            .force_window
-            .or(contact_window)
-            .unwrap_or([0.0, sc.sim.duration]);
-        let points =
-            crate::scenario::sweep::cutoff_sweep(&tr, &model, window).map_err(CliError::input)?;
+    if let Some(points) = stats.sweep_points() {
         crate::scenario::sweep::write_sweep(&points, &sc.name, dir).map_err(CliError::failure)?;
         for f in ["cutoff_sweep.csv", "cutoff_sweep.svg", "cutoff_sweep.png"] {
             if dir.join(f).is_file() {
@@ -223,7 +236,7 @@ fn run_one(
         "{}: {:.2} s simulated in {:.3} s -> {}\n  wrote {}",
         sc.name,
         sc.sim.duration,
-        tr.wall_time_s,
+        info.wall_time_s,
         dir.display(),
         written.join(", ")
     );
@@ -277,14 +290,12 @@ fn run_one(
     Ok(line)
 }
 
-/// Where contact acted (for scenarios whose force comes from the environment).
-fn contact_window(tr: &crate::scenario::run::Trace) -> Option<[f64; 2]> {
-    let first = tr.f_true.iter().position(|f| f.iter().any(|v| *v != 0.0))?;
-    let last = tr
-        .f_true
-        .iter()
-        .rposition(|f| f.iter().any(|v| *v != 0.0))?;
-    Some([tr.t[first], tr.t[last]])
+/// The folders `create_dir_all(dir)` would make, deepest first.
+fn missing_ancestors(dir: &Path) -> Vec<PathBuf> {
+    dir.ancestors()
+        .take_while(|d| !d.as_os_str().is_empty() && !d.exists())
+        .map(Path::to_path_buf)
+        .collect()
 }
 
 /// `--lock JOINT=VALUE` flags as a table.

@@ -5,7 +5,7 @@
 //! The pipeline and the reaction see the measured joints and the estimator's `τ̂_ext` only; the
 //! truth (the plant's contact) enters only the summary's metrics, after the run.
 
-use super::run::Trace;
+use super::run::{RunInfo, Tick};
 use super::{Scenario, ScenarioError};
 use crate::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
 use crate::contact::thresholds::Thresholds;
@@ -153,61 +153,106 @@ impl CollisionHandling {
     }
 }
 
-/// The `collision` block of `summary.json` (see README): `None` without obstacles.
-pub fn summary(tr: &Trace) -> Option<Value> {
-    if tr.collision.is_empty() || !tr.has_obstacles {
-        return None;
-    }
-    let force = |k: usize| {
-        tr.contact_true
-            .get(k)
-            .copied()
-            .flatten()
-            .map_or(0.0, |c| Vector3::from(c.force).norm())
-    };
-    let n = tr.t.len();
-    let onset = (0..n).find(|&k| force(k) >= 5.0);
-    let detection = onset.and_then(|k0| (k0..n).find(|&k| tr.collision[k] >= 1));
-    let (peak_k, peak) =
-        (0..n)
-            .map(|k| (k, force(k)))
-            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-    let true_link = onset
-        .or((peak > 0.0).then_some(peak_k))
-        .and_then(|k| tr.contact_true[k])
-        .map(|c| tr.frame_names[c.frame].clone());
-    // the isolated link: the most frequent over the flagged samples from detection on
-    let mut counts = vec![0usize; tr.body_names.len()];
-    if let Some(k0) = detection {
-        for k in k0..n {
-            if let (true, Some(b)) = (tr.collision[k] >= 1, tr.contact_body[k]) {
-                counts[b] += 1;
-            }
+/// The `collision` block of `summary.json` (see README), accumulated tick by tick.
+#[derive(Debug, Clone)]
+pub struct CollisionStats {
+    /// Ticks seen.
+    n: usize,
+    /// Control period (s).
+    dt: f64,
+    /// First tick where the true contact force reaches 5 N, its time and frame.
+    onset: Option<(usize, f64, usize)>,
+    /// First tick from the onset on that the pipeline flags, and its time.
+    detection: Option<(usize, f64)>,
+    /// First tick of the largest true contact force: its force, time and frame.
+    peak: (f64, f64, Option<usize>),
+    /// First time the pipeline flags.
+    first_flag: Option<f64>,
+    /// Flagged ticks per isolated body, from the detection on.
+    counts: Vec<usize>,
+    /// ∫ ‖f‖ dt after the detection.
+    impulse: f64,
+}
+
+impl CollisionStats {
+    /// Stats for a run with the collision pipeline and obstacles.
+    pub fn new(info: &RunInfo) -> Self {
+        Self {
+            n: 0,
+            dt: info.dt,
+            onset: None,
+            detection: None,
+            peak: (0.0, 0.0, None),
+            first_flag: None,
+            counts: vec![0; info.body_names.len()],
+            impulse: std::iter::empty::<f64>().sum(),
         }
     }
-    let isolated = counts
-        .iter()
-        .enumerate()
-        .max_by_key(|(_, c)| **c)
-        .filter(|(_, c)| **c > 0)
-        .map(|(b, _)| tr.body_names[b].clone());
-    let impulse = detection.map(|k0| (k0 + 1..n).map(|k| force(k) * tr.dt).sum::<f64>());
-    let t_at = |k: Option<usize>| k.map_or(Value::Null, |k| json!(tr.t[k]));
-    Some(json!({
-        "true_link": true_link,
-        "contact_time_s": t_at(onset),
-        "detection_time_s": t_at(detection),
-        "detection_delay_s": match (onset, detection) {
-            (Some(a), Some(b)) => json!(tr.t[b] - tr.t[a]),
-            _ => Value::Null,
-        },
-        "first_flag_s": t_at((0..n).find(|&k| tr.collision[k] >= 1)),
-        "isolated_link": isolated,
-        "peak_force_n": peak,
-        "peak_force_time_s": if peak > 0.0 { json!(tr.t[peak_k]) } else { Value::Null },
-        "reaction": tr.reaction_kind,
-        "reaction_start_s": tr.reaction_start_s,
-        "impulse_after_detection_ns": impulse,
-        "final_distance_m": tr.final_obstacle_distance,
-    }))
+
+    /// Adds one tick.
+    pub fn add(&mut self, k: &Tick) {
+        self.n += 1;
+        let force = k
+            .contact_true
+            .map_or(0.0, |c| Vector3::from(c.force).norm());
+        let frame = k.contact_true.map(|c| c.frame);
+        let (level, body) = k.collision.unwrap_or_default();
+        if self.detection.is_some() {
+            self.impulse += force * self.dt;
+        }
+        if self.onset.is_none() && force >= 5.0 {
+            self.onset = frame.map(|f| (k.k, k.t, f));
+        }
+        if self.onset.is_some() && self.detection.is_none() && level >= 1 {
+            self.detection = Some((k.k, k.t));
+        }
+        if force > self.peak.0 {
+            self.peak = (force, k.t, frame);
+        }
+        if self.first_flag.is_none() && level >= 1 {
+            self.first_flag = Some(k.t);
+        }
+        if let (true, true, Some(b)) = (self.detection.is_some(), level >= 1, body) {
+            self.counts[b] += 1;
+        }
+    }
+
+    /// The block; `None` before any tick.
+    pub fn summary(&self, info: &RunInfo) -> Option<Value> {
+        if self.n == 0 {
+            return None;
+        }
+        let (peak, peak_t, peak_frame) = self.peak;
+        let true_link = match self.onset {
+            Some((_, _, f)) => Some(f),
+            None => peak_frame.filter(|_| peak > 0.0),
+        }
+        .map(|f| info.frame_names[f].clone());
+        // the isolated link: the most frequent over the flagged samples from detection on
+        let isolated = self
+            .counts
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, c)| **c)
+            .filter(|(_, c)| **c > 0)
+            .map(|(b, _)| info.body_names[b].clone());
+        let t_at = |t: Option<f64>| t.map_or(Value::Null, |t| json!(t));
+        Some(json!({
+            "true_link": true_link,
+            "contact_time_s": t_at(self.onset.map(|o| o.1)),
+            "detection_time_s": t_at(self.detection.map(|d| d.1)),
+            "detection_delay_s": match (self.onset, self.detection) {
+                (Some(a), Some(b)) => json!(b.1 - a.1),
+                _ => Value::Null,
+            },
+            "first_flag_s": t_at(self.first_flag),
+            "isolated_link": isolated,
+            "peak_force_n": peak,
+            "peak_force_time_s": if peak > 0.0 { json!(peak_t) } else { Value::Null },
+            "reaction": info.reaction_kind,
+            "reaction_start_s": info.reaction_start_s,
+            "impulse_after_detection_ns": self.detection.map(|_| self.impulse),
+            "final_distance_m": info.final_obstacle_distance,
+        }))
+    }
 }

@@ -10,6 +10,7 @@
 
 pub mod any_urdf;
 pub mod collision;
+pub mod metrics;
 pub mod output;
 pub mod run;
 pub mod sweep;

@@ -1,5 +1,6 @@
 //! Runs a scenario: plant, sensor, controller and estimator wired tick by tick (the only place
-//! where truth and estimates meet), recording a [`Trace`].
+//! where truth and estimates meet), handing each tick to a [`Recorder`] as it is made (memory
+//! does not grow with the run's duration).
 
 use super::collision::CollisionHandling;
 use super::{ControllerKind, Scenario, ScenarioError};
@@ -17,10 +18,10 @@ use crate::sim::obstacle::Obstacles;
 use crate::sim::{Sensor, Simulator};
 use nalgebra::{DMatrix, Vector3};
 
-/// Everything a run recorded, one entry per control tick (joint quantities flattened, `n` per
-/// tick).
+/// What a run is, whatever its length: names, truths and settings, and, once it ended, its wall
+/// time and the reaction's start. The per-tick records go to a [`Recorder`] as the run goes.
 #[derive(Debug, Default, Clone)]
-pub struct Trace {
+pub struct RunInfo {
     /// Scenario name.
     pub name: String,
     /// Coordinate names.
@@ -33,44 +34,8 @@ pub struct Trace {
     pub param_initial: Vec<f64>,
     /// Control period (s).
     pub dt: f64,
-    /// Time of each tick.
-    pub t: Vec<f64>,
-    /// True joint positions.
-    pub q: Vec<f64>,
-    /// Measured positions and velocities (the log).
-    pub q_meas: Vec<f64>,
-    /// Measured velocities.
-    pub dq_meas: Vec<f64>,
-    /// Joint reference.
-    pub q_ref: Vec<f64>,
-    /// Commanded torque.
-    pub tau: Vec<f64>,
-    /// DOB output τ̂_d (estimator's).
-    pub tau_d_hat: Vec<f64>,
-    /// Observer-estimator output τ̂_d,model.
-    pub tau_d_model: Vec<f64>,
-    /// True external torque.
-    pub tau_ext_true: Vec<f64>,
-    /// Estimated external torque.
-    pub tau_ext_hat: Vec<f64>,
-    /// True force at the frame (world).
-    pub f_true: Vec<[f64; 3]>,
-    /// Estimated force at the frame.
-    pub f_hat: Vec<[f64; 3]>,
-    /// Force reference (hybrid task), along the normal times the normal.
-    pub f_ref: Option<Vec<[f64; 3]>>,
-    /// Adapted parameters per tick.
-    pub theta: Vec<f64>,
-    /// Smallest singular value of the frame's translational Jacobian (true configuration).
-    pub sigma_min: Vec<f64>,
-    /// Contact detector output.
-    pub contact: Vec<bool>,
-    /// Whether the estimator learnt on the tick.
-    pub learning: Vec<bool>,
-    /// Tool position (true) and the position reference of the hybrid task.
-    pub tool_pos: Vec<[f64; 3]>,
-    /// Path reference (hybrid task), before the force displacement.
-    pub path_ref: Vec<[f64; 3]>,
+    /// Number of control ticks the run records (`t = k·dt`, `k = 0..ticks`).
+    pub ticks: usize,
     /// Force-controlled direction (hybrid task).
     pub normal: Option<[f64; 3]>,
     /// Force window `[start, end)` where a force acts by profile.
@@ -79,14 +44,10 @@ pub struct Trace {
     pub estimator_config: EstimatorConfig,
     /// Frame (URDF link) names, for the contact truth's frame indices.
     pub frame_names: Vec<String>,
-    /// The plant's contact truth per tick: where the external force acts (`None`: no force).
-    pub contact_true: Vec<Option<ContactTruthRow>>,
-    /// The collision pipeline's level per tick (with obstacles or a `[reaction]`; else empty).
-    pub collision: Vec<u8>,
-    /// The pipeline's isolated body per tick (index into [`Trace::body_names`]).
-    pub contact_body: Vec<Option<usize>>,
     /// Moving body names.
     pub body_names: Vec<String>,
+    /// Whether the collision pipeline runs in the loop (obstacles or a `[reaction]`).
+    pub has_pipeline: bool,
     /// Whether the scenario has obstacles.
     pub has_obstacles: bool,
     /// The reaction's kind (`none` without one).
@@ -95,19 +56,144 @@ pub struct Trace {
     pub reaction_start_s: Option<f64>,
     /// Distance between the links and the obstacles at the end (m; negative: overlapping).
     pub final_obstacle_distance: Option<f64>,
-    /// Energy at each tick (J).
-    pub energy: Vec<f64>,
     /// Wall-clock time of the run (s).
     pub wall_time_s: f64,
     /// The URDF's warnings (non-physical inertias, missing limits), for the caller to show.
     pub warnings: Vec<String>,
 }
 
+impl RunInfo {
+    /// The time of tick `k`, as the run computes it.
+    pub fn tick_time(&self, k: usize) -> f64 {
+        k as f64 * self.dt
+    }
+}
+
+/// One control tick, borrowed from the run's buffers (nothing is copied or allocated): joint
+/// quantities have one value per joint, `theta` one per adapted parameter.
+#[derive(Debug, Clone, Copy)]
+pub struct Tick<'a> {
+    /// Tick index.
+    pub k: usize,
+    /// Time (s).
+    pub t: f64,
+    /// True joint positions.
+    pub q: &'a [f64],
+    /// Measured positions (the log).
+    pub q_meas: &'a [f64],
+    /// Measured velocities (the log).
+    pub dq_meas: &'a [f64],
+    /// Joint reference.
+    pub q_ref: &'a [f64],
+    /// Commanded torque.
+    pub tau: &'a [f64],
+    /// DOB output τ̂_d (estimator's).
+    pub tau_d_hat: &'a [f64],
+    /// Observer-estimator output τ̂_d,model.
+    pub tau_d_model: &'a [f64],
+    /// True external torque.
+    pub tau_ext_true: &'a [f64],
+    /// Estimated external torque.
+    pub tau_ext_hat: &'a [f64],
+    /// True force at the frame (world).
+    pub f_true: [f64; 3],
+    /// Estimated force at the frame.
+    pub f_hat: [f64; 3],
+    /// Force reference (hybrid task), along the normal times the normal.
+    pub f_ref: Option<[f64; 3]>,
+    /// Adapted parameters.
+    pub theta: &'a [f64],
+    /// Smallest singular value of the frame's translational Jacobian (true configuration).
+    pub sigma_min: f64,
+    /// Contact detector output.
+    pub contact: bool,
+    /// Whether the estimator learnt on the tick.
+    pub learning: bool,
+    /// The plant's contact truth: where the external force acts (`None`: no force).
+    pub contact_true: Option<ContactTruthRow>,
+    /// The collision pipeline's level and isolated body (index into [`RunInfo::body_names`]),
+    /// when it runs.
+    pub collision: Option<(u8, Option<usize>)>,
+    /// Tool position (true).
+    pub tool_pos: [f64; 3],
+    /// Path reference (hybrid task), before the force displacement.
+    pub path_ref: [f64; 3],
+    /// Energy (J), every 10th tick.
+    pub energy: Option<f64>,
+}
+
+/// Where a run's ticks go as they are made: the output files and running metrics of
+/// `simulate` (`output::Outputs`), or an in-memory [`Trace`].
+pub trait Recorder {
+    /// Called once before the first tick.
+    ///
+    /// # Errors
+    /// Whatever the recorder cannot do (an output that cannot be written); the run stops.
+    fn start(&mut self, info: &RunInfo) -> Result<(), ScenarioError>;
+    /// Called once per tick, in order; allocates nothing in steady state.
+    ///
+    /// # Errors
+    /// As [`Recorder::start`].
+    fn record(&mut self, tick: &Tick) -> Result<(), ScenarioError>;
+}
+
+/// Everything a run recorded, kept in memory, one entry per control tick (joint quantities
+/// flattened, `n` per tick): for tests and library use on short runs (`simulate` streams its
+/// ticks to disk instead).
+#[derive(Debug, Default, Clone)]
+pub struct Trace {
+    /// What the run was.
+    pub info: RunInfo,
+    /// Time of each tick.
+    pub t: Vec<f64>,
+    /// True joint positions.
+    pub q: Vec<f64>,
+    /// Measured positions (the log).
+    pub q_meas: Vec<f64>,
+    /// Measured velocities.
+    pub dq_meas: Vec<f64>,
+    /// Commanded torque.
+    pub tau: Vec<f64>,
+    /// True external torque.
+    pub tau_ext_true: Vec<f64>,
+    /// Estimated external torque.
+    pub tau_ext_hat: Vec<f64>,
+    /// True force at the frame (world).
+    pub f_true: Vec<[f64; 3]>,
+    /// Estimated force at the frame.
+    pub f_hat: Vec<[f64; 3]>,
+    /// Adapted parameters per tick.
+    pub theta: Vec<f64>,
+    /// Smallest singular value of the frame's translational Jacobian per tick.
+    pub sigma_min: Vec<f64>,
+}
+
+impl Recorder for Trace {
+    fn start(&mut self, info: &RunInfo) -> Result<(), ScenarioError> {
+        self.info = info.clone();
+        Ok(())
+    }
+    fn record(&mut self, k: &Tick) -> Result<(), ScenarioError> {
+        self.t.push(k.t);
+        self.q.extend_from_slice(k.q);
+        self.q_meas.extend_from_slice(k.q_meas);
+        self.dq_meas.extend_from_slice(k.dq_meas);
+        self.tau.extend_from_slice(k.tau);
+        self.tau_ext_true.extend_from_slice(k.tau_ext_true);
+        self.tau_ext_hat.extend_from_slice(k.tau_ext_hat);
+        self.f_true.push(k.f_true);
+        self.f_hat.push(k.f_hat);
+        self.theta.extend_from_slice(k.theta);
+        self.sigma_min.push(k.sigma_min);
+        Ok(())
+    }
+}
+
 /// One tick of the plant's contact truth: the link frame touched, the world point, the force
 /// on the robot (world).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactTruthRow {
-    /// Frame index (into [`Trace::frame_names`]).
+    /// Frame index (into [`RunInfo::frame_names`]).
     pub frame: usize,
     /// Point of application, world (m).
     pub point: [f64; 3],
@@ -165,11 +251,28 @@ fn plant_model(sc: &Scenario, nominal: &Model) -> Result<Model, ScenarioError> {
     Ok(m.with_params(&pi))
 }
 
-/// Runs the scenario; `progress` is called with the fraction done.
+/// Runs the scenario keeping every tick in memory (a [`Trace`]); `progress` is called with the
+/// fraction done.
 ///
 /// # Errors
-/// A URDF or setting that does not work, naming it.
-pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, ScenarioError> {
+/// As [`record`].
+pub fn run(sc: &Scenario, progress: impl FnMut(f64)) -> Result<Trace, ScenarioError> {
+    let mut tr = Trace::default();
+    tr.info = record(sc, &mut tr, progress)?;
+    Ok(tr)
+}
+
+/// Runs the scenario, handing each tick to `rec` as it is made; returns what the run was.
+/// `progress` is called with the fraction done.
+///
+/// # Errors
+/// A URDF or setting that does not work, naming it; a diverging plant
+/// ([`ScenarioError::Diverged`]); what `rec` refuses.
+pub fn record(
+    sc: &Scenario,
+    rec: &mut impl Recorder,
+    mut progress: impl FnMut(f64),
+) -> Result<RunInfo, ScenarioError> {
     let start_wall = std::time::Instant::now();
     let nominal = sc.load_model()?;
     if nominal.dof() == 0 {
@@ -372,14 +475,14 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     let names = estimator.param_names().to_vec();
     let (param_true, param_initial) = true_params(&nominal, &truth, &est_cfg, &names)?;
 
-    let mut tr = Trace {
+    let mut info = RunInfo {
         name: sc.name.clone(),
         joints: nominal.coord_names(),
         param_names: names.clone(),
         param_true,
         param_initial,
         dt,
-        f_ref: hybrid.map(|_| Vec::with_capacity(steps + 1)),
+        ticks: steps + 1,
         normal: hybrid.map(|h| {
             let v = Vector3::from(h.normal).normalize();
             [v.x, v.y, v.z]
@@ -399,6 +502,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             .reduce(|a, b| [a[0].min(b[0]), a[1].max(b[1])]),
         frame_names: nominal.frames.iter().map(|f| f.name.clone()).collect(),
         body_names: nominal.bodies().iter().map(|b| b.name.clone()).collect(),
+        has_pipeline: handling.is_some(),
         has_obstacles: !sc.obstacles.is_empty(),
         reaction_kind: sc
             .reaction
@@ -409,6 +513,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         warnings,
         ..Default::default()
     };
+    rec.start(&info)?;
     let mut q_m = vec![0.0; n];
     let mut u = vec![0.0; n];
     let mut qd_m = vec![0.0; n];
@@ -469,37 +574,10 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
         let e = estimator
             .step(t, &q_m, Some(&qd_m), &u)
             .map_err(|e| invalid(sc, "estimator", e.to_string()))?;
-        if let Some(h) = handling.as_mut() {
-            let (level, body) = h.step(&nominal, t, &q_m, &qd_m, e.tau_ext.as_slice());
-            tr.collision.push(level);
-            tr.contact_body.push(body);
-        }
+        let collision = handling
+            .as_mut()
+            .map(|h| h.step(&nominal, t, &q_m, &qd_m, e.tau_ext.as_slice()));
         f_hat_prev = Vector3::new(e.wrench[0], e.wrench[1], e.wrench[2]);
-        // record
-        let rep = sim.report();
-        tr.t.push(t);
-        tr.q.extend_from_slice(sim.q.as_slice());
-        tr.q_meas.extend_from_slice(&q_m);
-        tr.dq_meas.extend_from_slice(&qd_m);
-        tr.q_ref.extend_from_slice(&q_ref);
-        tr.tau.extend_from_slice(&u);
-        tr.tau_d_hat.extend_from_slice(e.tau_d_hat.as_slice());
-        tr.tau_d_model.extend_from_slice(e.tau_d_model.as_slice());
-        tr.tau_ext_true.extend_from_slice(rep.tau_ext.as_slice());
-        tr.tau_ext_hat.extend_from_slice(e.tau_ext.as_slice());
-        tr.f_true.push([rep.force.x, rep.force.y, rep.force.z]);
-        tr.contact_true.push(rep.truth.map(|c| ContactTruthRow {
-            frame: c.frame,
-            point: [c.point.x, c.point.y, c.point.z],
-            force: [c.force.x, c.force.y, c.force.z],
-        }));
-        tr.f_hat.push([e.wrench[0], e.wrench[1], e.wrench[2]]);
-        tr.theta.extend_from_slice(e.theta.as_slice());
-        tr.contact.push(e.contact);
-        tr.learning.push(e.learning);
-        if let (Some(v), Some(f)) = (tr.f_ref.as_mut(), f_ref_vec) {
-            v.push(f);
-        }
         let pose = frame_jacobian(
             &truth,
             &mut truth_ws,
@@ -507,15 +585,37 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
             frame,
             &mut jac_true,
         );
-        tr.sigma_min
-            .push(crate::observer::force::translational_sigma_min(
-                &jac_true, rank,
-            ));
-        tr.tool_pos.push([pose.trans.x, pose.trans.y, pose.trans.z]);
-        tr.path_ref.push([path_pt.x, path_pt.y, path_pt.z]);
-        if k % 10 == 0 {
-            tr.energy.push(sim.energy());
-        }
+        let energy = (k % 10 == 0).then(|| sim.energy());
+        let rep = sim.report();
+        rec.record(&Tick {
+            k,
+            t,
+            q: sim.q.as_slice(),
+            q_meas: &q_m,
+            dq_meas: &qd_m,
+            q_ref: &q_ref,
+            tau: &u,
+            tau_d_hat: e.tau_d_hat.as_slice(),
+            tau_d_model: e.tau_d_model.as_slice(),
+            tau_ext_true: rep.tau_ext.as_slice(),
+            tau_ext_hat: e.tau_ext.as_slice(),
+            f_true: [rep.force.x, rep.force.y, rep.force.z],
+            f_hat: [e.wrench[0], e.wrench[1], e.wrench[2]],
+            f_ref: f_ref_vec,
+            theta: e.theta.as_slice(),
+            sigma_min: crate::observer::force::translational_sigma_min(&jac_true, rank),
+            contact: e.contact,
+            learning: e.learning,
+            contact_true: rep.truth.map(|c| ContactTruthRow {
+                frame: c.frame,
+                point: [c.point.x, c.point.y, c.point.z],
+                force: [c.force.x, c.force.y, c.force.z],
+            }),
+            collision,
+            tool_pos: [pose.trans.x, pose.trans.y, pose.trans.z],
+            path_ref: [path_pt.x, path_pt.y, path_pt.z],
+            energy,
+        })?;
         if k < steps {
             sim.advance(&u, dt);
         }
@@ -525,11 +625,11 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<Trace, Scenar
     }
     progress(1.0);
     if let Some(h) = handling.as_mut() {
-        tr.reaction_start_s = h.reaction().started();
+        info.reaction_start_s = h.reaction().started();
     }
-    tr.final_obstacle_distance = sim.obstacle_distance();
-    tr.wall_time_s = start_wall.elapsed().as_secs_f64();
-    Ok(tr)
+    info.final_obstacle_distance = sim.obstacle_distance();
+    info.wall_time_s = start_wall.elapsed().as_secs_f64();
+    Ok(info)
 }
 
 /// The joint trajectory against the model: one value per joint, and the reference within each
@@ -647,8 +747,10 @@ fn trajectory_file(
 /// Most RK4 steps a run may take (a 7-joint arm takes about a minute of CPU per 1e7).
 pub const MAX_RK4_STEPS: f64 = 5e7;
 
-/// Most control ticks a run may record (its trace is kept in memory).
-pub const MAX_TICKS: f64 = 2e6;
+/// Most control ticks a run may record: each is one row of `log.csv` and `timeseries.csv`
+/// (streamed to disk, about 0.3 kB per joint per tick between them), so 1e7 ticks of a 7-joint
+/// arm is some 20 GB of files and hours of CPU; memory does not grow with the run.
+pub const MAX_TICKS: f64 = 1e7;
 
 /// The RK4 step: `sim.sim_dt`, or finer where the plant's friction or contact is too stiff for it
 /// (with a warning saying so); refuses a run whose step count exceeds [`MAX_RK4_STEPS`].

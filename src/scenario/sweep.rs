@@ -2,7 +2,8 @@
 //! cutoffs and both filter orders, and measures τ̂_ext against the truth (issue #6: the
 //! observers' filter is the noise/bandwidth knob).
 
-use super::run::Trace;
+use super::metrics::Windowed;
+use super::run::{RunInfo, Tick};
 use super::ScenarioError;
 use crate::model::Model;
 use crate::observer::Estimator;
@@ -26,57 +27,103 @@ pub struct SweepPoint {
     pub relative_error: f64,
 }
 
-/// Replays the trace's log at every cutoff of [`CUTOFFS_HZ`] and both orders.
-///
-/// # Errors
-/// An estimator setting that does not work.
-pub fn cutoff_sweep(
-    tr: &Trace,
-    model: &Model,
-    window: [f64; 2],
-) -> Result<Vec<SweepPoint>, ScenarioError> {
-    let n = tr.joints.len();
-    let mut out = Vec::new();
-    for order in [1u32, 2] {
-        for &hz in &CUTOFFS_HZ {
-            let mut cfg = tr.estimator_config.clone();
-            cfg.cutoff_hz = Some(hz);
-            cfg.filter_order = Some(order);
-            let mut est = Estimator::new(model, &cfg).map_err(|e| ScenarioError::Invalid {
-                path: tr.name.clone(),
-                field: "estimator".into(),
-                reason: e.to_string(),
-            })?;
-            let (mut se, mut st) = (0.0, 0.0);
-            for k in 0..tr.t.len() {
-                let r = k * n..(k + 1) * n;
-                let e = est
-                    .step(
-                        tr.t[k],
-                        &tr.q_meas[r.clone()],
-                        Some(&tr.dq_meas[r.clone()]),
-                        &tr.tau[r.clone()],
-                    )
-                    .map_err(|e| ScenarioError::Invalid {
-                        path: tr.name.clone(),
-                        field: "log".into(),
-                        reason: e.to_string(),
-                    })?;
-                if tr.t[k] >= window[0] && tr.t[k] <= window[1] {
-                    for j in 0..n {
-                        se += (e.tau_ext[j] - tr.tau_ext_true[k * n + j]).powi(2);
-                        st += tr.tau_ext_true[k * n + j].powi(2);
-                    }
+/// The sweep, run alongside the scenario: one estimator per cutoff and order replays the
+/// measured log tick by tick, and the squared errors of τ̂_ext against the truth are summed over
+/// the force profiles' window, else the span where the true force acts, else the whole run.
+#[derive(Debug)]
+pub struct SweepRun {
+    runs: Vec<(f64, u32, Estimator)>,
+    name: String,
+    /// Each run's τ̂_ext at the current tick (`n` per run).
+    tau_ext: Vec<f64>,
+    /// `(Σ (τ̂_ext − τ_ext)², Σ τ_ext²)` per run, over the window.
+    sums: Windowed<Vec<(f64, f64)>>,
+    /// The same over `[0, duration]`, when the window is the force's span (which may not come).
+    whole: Option<Windowed<Vec<(f64, f64)>>>,
+}
+
+impl SweepRun {
+    /// The estimators of [`CUTOFFS_HZ`] × both orders, from the run's estimator settings on
+    /// `model` (the nominal one).
+    ///
+    /// # Errors
+    /// An estimator setting that does not work.
+    pub fn new(info: &RunInfo, model: &Model, duration: f64) -> Result<Self, ScenarioError> {
+        let mut runs = Vec::new();
+        for order in [1u32, 2] {
+            for &hz in &CUTOFFS_HZ {
+                let mut cfg = info.estimator_config.clone();
+                cfg.cutoff_hz = Some(hz);
+                cfg.filter_order = Some(order);
+                let est = Estimator::new(model, &cfg).map_err(|e| ScenarioError::Invalid {
+                    path: info.name.clone(),
+                    field: "estimator".into(),
+                    reason: e.to_string(),
+                })?;
+                runs.push((hz, order, est));
+            }
+        }
+        let zero = vec![(0.0, 0.0); runs.len()];
+        Ok(Self {
+            name: info.name.clone(),
+            tau_ext: vec![0.0; runs.len() * info.joints.len()],
+            sums: Windowed::new(info.force_window, zero.clone()),
+            whole: info
+                .force_window
+                .is_none()
+                .then(|| Windowed::new(Some([0.0, duration]), zero)),
+            runs,
+        })
+    }
+
+    /// Replays one tick; `on`: the true force acts at it.
+    ///
+    /// # Errors
+    /// The estimator refusing the tick.
+    pub fn add(&mut self, k: &Tick, on: bool) -> Result<(), ScenarioError> {
+        let n = k.tau_ext_true.len();
+        for (i, (_, _, est)) in self.runs.iter_mut().enumerate() {
+            let e = est
+                .step(k.t, k.q_meas, Some(k.dq_meas), k.tau)
+                .map_err(|e| ScenarioError::Invalid {
+                    path: self.name.clone(),
+                    field: "log".into(),
+                    reason: e.to_string(),
+                })?;
+            self.tau_ext[i * n..(i + 1) * n].copy_from_slice(e.tau_ext.as_slice());
+        }
+        let tau_ext = &self.tau_ext;
+        let add = |s: &mut Vec<(f64, f64)>| {
+            for (i, sum) in s.iter_mut().enumerate() {
+                for (hat, tru) in tau_ext[i * n..(i + 1) * n].iter().zip(k.tau_ext_true) {
+                    sum.0 += (hat - tru).powi(2);
+                    sum.1 += tru.powi(2);
                 }
             }
-            out.push(SweepPoint {
-                cutoff_hz: hz,
-                order,
-                relative_error: (se / st.max(1e-300)).sqrt(),
-            });
+        };
+        self.sums.push(k.t, on, add);
+        if let Some(w) = self.whole.as_mut() {
+            w.push(k.t, on, add);
         }
+        Ok(())
     }
-    Ok(out)
+
+    /// The points, at the end of the run.
+    pub fn points(&self) -> Vec<SweepPoint> {
+        let sums = match (&self.whole, self.sums.started()) {
+            (Some(w), false) => w.value(),
+            _ => self.sums.value(),
+        };
+        self.runs
+            .iter()
+            .zip(sums)
+            .map(|((hz, order, _), (se, st))| SweepPoint {
+                cutoff_hz: *hz,
+                order: *order,
+                relative_error: (se / st.max(1e-300)).sqrt(),
+            })
+            .collect()
+    }
 }
 
 /// Writes `cutoff_sweep.csv` and `cutoff_sweep.svg` into `dir`.
