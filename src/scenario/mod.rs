@@ -583,7 +583,7 @@ impl Scenario {
             return bad(
                 "sim.duration",
                 &format!(
-                    "{} s at control_dt {} s is {ticks:.2e} ticks, above the limit of {:.0e} (the run keeps its trace in memory): shorten it or split it",
+                    "{} s at control_dt {} s is {ticks:.2e} ticks, above the limit of {:.0e} ticks per run (each tick is a row of log.csv and timeseries.csv, streamed to disk: about 0.5 kB for a 2-joint arm, 1.5 kB for 7 joints, so the limit is 5-15 GB of files and hours of CPU): shorten it or split it",
                     s.duration, s.control_dt, run::MAX_TICKS
                 ),
             );

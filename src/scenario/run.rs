@@ -747,9 +747,10 @@ fn trajectory_file(
 /// Most RK4 steps a run may take (a 7-joint arm takes about a minute of CPU per 1e7).
 pub const MAX_RK4_STEPS: f64 = 5e7;
 
-/// Most control ticks a run may record: each is one row of `log.csv` and `timeseries.csv`
-/// (streamed to disk, about 0.3 kB per joint per tick between them), so 1e7 ticks of a 7-joint
-/// arm is some 20 GB of files and hours of CPU; memory does not grow with the run.
+/// Most control ticks a run may record: each is one row of `log.csv` and `timeseries.csv`,
+/// streamed to disk (measured: 507 B per tick for the paper's 2-joint arm, 1508 B for the
+/// 7-joint Panda), so 1e7 ticks is 5–15 GB of files and hours of CPU; memory does not grow
+/// with the run.
 pub const MAX_TICKS: f64 = 1e7;
 
 /// The RK4 step: `sim.sim_dt`, or finer where the plant's friction or contact is too stiff for it
