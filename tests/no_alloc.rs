@@ -9,7 +9,8 @@
 //! map with the gradient law, no adaptation, the momentum observer, the base parameters with RLS
 //! and with the gradient law, RLS with forgetting and a payload, friction, the wrench); the
 //! contact pipeline of `estimate --contacts` (both filters); `Simulator::advance` with a force
-//! profile, with a wall and with an obstacle on the Panda's link 6.
+//! profile, with a wall and with an obstacle on the Panda's link 6; `simulate`'s per-tick recording
+//! (both CSV rows, the running metrics, the cutoff sweep).
 
 use nalgebra::DMatrix;
 use sensorless::dynamics::{
@@ -483,4 +484,92 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
             );
         }
     }
+}
+
+/// `simulate`'s per-tick recording (`scenario::output::Outputs`): both CSV rows into their
+/// files, the running metrics (force window, settle time, hybrid steps, collision), the
+/// figures' copy and the cutoff sweep's 24 estimators, once the row buffer has grown.
+#[test]
+fn simulate_outputs_record_allocates_nothing() {
+    use sensorless::scenario::metrics::RunStats;
+    use sensorless::scenario::output::Outputs;
+    use sensorless::scenario::run::{ContactTruthRow, Recorder, RunInfo, Tick};
+    let model = ur5();
+    let n = model.dof();
+    let dir = std::env::temp_dir().join(format!(
+        "sensorless_no_alloc_outputs_{}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let info = RunInfo {
+        name: "no-alloc".into(),
+        joints: model.coord_names(),
+        param_names: vec!["a.mass".into(), "b.mass".into()],
+        param_true: vec![1.0, 2.0],
+        param_initial: vec![0.5, 1.0],
+        dt: 1e-3,
+        ticks: 200,
+        normal: Some([0.0, 0.0, 1.0]),
+        frame_names: model.frames().iter().map(|f| f.name.clone()).collect(),
+        body_names: model.bodies().iter().map(|b| b.name.clone()).collect(),
+        has_pipeline: true,
+        has_obstacles: true,
+        ..Default::default()
+    };
+    let bodies = info.body_names.len();
+    let steps = [[0.01, 2.0], [0.1, 5.0]];
+    let stats = RunStats::new(Some(&steps), Some(model.clone()));
+    let mut out = Outputs::create(&dir, 0.2, stats).unwrap();
+    out.start(&info).unwrap();
+    let (q, qd, tau) = state(n, 0.1);
+    let tau_ext: Vec<f64> = tau.iter().map(|t| 0.1 * t).collect();
+    let theta = [1.0, 2.1];
+    let tick = |k: usize| {
+        let push = k % 3 == 0;
+        let f = [0.0, 0.0, k as f64];
+        Tick {
+            k,
+            t: k as f64 * 1e-3,
+            q: &q,
+            q_meas: &q,
+            dq_meas: &qd,
+            q_ref: &q,
+            tau: &tau,
+            tau_d_hat: &tau_ext,
+            tau_d_model: &tau_ext,
+            tau_ext_true: &tau_ext,
+            tau_ext_hat: &tau,
+            f_true: if push { f } else { [0.0; 3] },
+            f_hat: [0.1, 0.2, 0.3 * k as f64],
+            f_ref: Some([0.0, 0.0, 2.0]),
+            theta: &theta,
+            sigma_min: 0.2,
+            contact: push,
+            learning: !push,
+            contact_true: push.then_some(ContactTruthRow {
+                frame: 1,
+                point: [0.1, 0.2, 0.3],
+                force: f,
+            }),
+            collision: Some(((k % 3) as u8, Some(k % bodies))),
+            tool_pos: [0.4, 0.1, 0.3],
+            path_ref: [0.4, 0.1, 0.29],
+            energy: (k % 10 == 0).then_some(1.5),
+        }
+    };
+    for k in 0..60 {
+        out.record(&tick(k)).unwrap();
+    }
+    for k in 60..200 {
+        assert_no_alloc(&format!("Outputs::record (tick {k})"), || {
+            out.record(&tick(k)).unwrap();
+        });
+    }
+    drop(out); // a run that is not committed leaves nothing
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "temporary files left"
+    );
+    std::fs::remove_dir(&dir).unwrap();
 }
