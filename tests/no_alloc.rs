@@ -525,7 +525,7 @@ fn simulate_outputs_record_allocates_nothing() {
     let tau_ext: Vec<f64> = tau.iter().map(|t| 0.1 * t).collect();
     let theta = [1.0, 2.1];
     let tick = |k: usize| {
-        let push = k % 3 == 0;
+        let push = k.is_multiple_of(3);
         let f = [0.0, 0.0, k as f64];
         Tick {
             k,
@@ -554,7 +554,7 @@ fn simulate_outputs_record_allocates_nothing() {
             collision: Some(((k % 3) as u8, Some(k % bodies))),
             tool_pos: [0.4, 0.1, 0.3],
             path_ref: [0.4, 0.1, 0.29],
-            energy: (k % 10 == 0).then_some(1.5),
+            energy: k.is_multiple_of(10).then_some(1.5),
         }
     };
     for k in 0..60 {
