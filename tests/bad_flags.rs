@@ -116,6 +116,7 @@ fn eval_refuses_overflowing_results_naming_the_input() {
 #[test]
 fn a_full_stdout_is_exit_1_and_a_full_stderr_no_panic() {
     let (d, log) = planar_log("full");
+    let sim_out = d.join("sim").display().to_string();
     let full = || {
         std::fs::OpenOptions::new()
             .write(true)
@@ -130,6 +131,18 @@ fn a_full_stdout_is_exit_1_and_a_full_stderr_no_panic() {
         ],
         vec!["bench", URDF, "--batches", "1", "--batch-ms", "0.05"],
         vec!["estimate", "--urdf", URDF, "--log", &log],
+        vec!["check", URDF],
+        vec![
+            "simulate",
+            "paper-mass",
+            "--set",
+            "sim.duration=0.05",
+            "--out",
+            &sim_out,
+        ],
+        vec!["--help"],
+        vec!["inspect", "--help"],
+        vec!["--version"],
     ];
     for args in &cases {
         let o = bin()

@@ -7,29 +7,14 @@
 //! `sensorless estimate --urdf robots/planar_2link.urdf --log FILE`. The 20 one-defect files of
 //! `tests/fixtures/invalid/` are run here too.
 
+use crate::common::{repo, run_bin, stderr_text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn repo(rel: &str) -> String {
-    format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use std::process::Output;
 
 /// Checks one bad-input run: exit code 2, every culprit on stderr (case-insensitive), no panic,
 /// nothing but a clean error on stdout. Returns what is wrong, if anything.
 fn check_bad(what: &str, o: &Output, culprits: &[&str]) -> Option<String> {
-    let err = text(&o.stderr);
+    let err = stderr_text(o);
     let low = err.to_lowercase();
     let mut wrong = Vec::new();
     if o.status.code() != Some(2) {
@@ -379,7 +364,7 @@ fn bad_urdfs_exit_2_naming_the_culprit() {
         let path = write(&dir, c.name, &c.text);
         let mut args = vec!["inspect", path.as_str()];
         args.extend_from_slice(c.flags);
-        let o = run(&args);
+        let o = run_bin(&args);
         let mut culprits = c.culprits.to_vec();
         culprits.push(c.name); // the file is named too
         if let Some(f) = check_bad(c.name, &o, &culprits) {
@@ -419,7 +404,7 @@ fn every_command_refuses_a_bad_urdf() {
     ];
     let failures: Vec<String> = runs
         .iter()
-        .filter_map(|(what, args)| check_bad(what, &run(args), &["joint2", "floating"]))
+        .filter_map(|(what, args)| check_bad(what, &run_bin(args), &["joint2", "floating"]))
         .collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
@@ -436,7 +421,7 @@ fn the_invalid_fixtures_exit_2_without_panic() {
         if p.extension().is_some_and(|x| x == "urdf") {
             n += 1;
             let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            let o = run(&["inspect", &p.display().to_string()]);
+            let o = run_bin(&["inspect", &p.display().to_string()]);
             if let Some(f) = check_bad(&name, &o, &[&name]) {
                 failures.push(f);
             }
@@ -481,7 +466,7 @@ fn bad_logs_exit_2_naming_row_and_column() {
             "{file} in the README"
         );
         let path = format!("tests/fixtures/bad_logs/{file}");
-        let o = run(&[
+        let o = run_bin(&[
             "estimate",
             "--urdf",
             "robots/planar_2link.urdf",
@@ -493,7 +478,12 @@ fn bad_logs_exit_2_naming_row_and_column() {
         if let Some(f) = check_bad(file, &o, &c) {
             failures.push(f);
         }
-        if !o.stdout.is_empty() && text(&o.stdout).to_lowercase().contains("error") {
+        if !o.stdout.is_empty()
+            && String::from_utf8_lossy(&o.stdout)
+                .into_owned()
+                .to_lowercase()
+                .contains("error")
+        {
             failures.push(format!("{file}: an error on stdout"));
         }
     }
@@ -517,7 +507,7 @@ fn identify_refuses_the_same_logs() {
     let mut failures = Vec::new();
     for (file, culprits) in LOG_CASES.iter().take(6) {
         let path = format!("tests/fixtures/bad_logs/{file}");
-        let o = run(&[
+        let o = run_bin(&[
             "identify",
             "--urdf",
             "robots/planar_2link.urdf",
@@ -535,7 +525,7 @@ fn identify_refuses_the_same_logs() {
 
 #[test]
 fn a_missing_log_or_urdf_is_named() {
-    let o = run(&[
+    let o = run_bin(&[
         "estimate",
         "--urdf",
         "robots/planar_2link.urdf",
@@ -545,9 +535,9 @@ fn a_missing_log_or_urdf_is_named() {
     assert!(
         check_bad("missing log", &o, &["no/such/log.csv"]).is_none(),
         "{}",
-        text(&o.stderr)
+        stderr_text(&o)
     );
-    let o = run(&[
+    let o = run_bin(&[
         "estimate",
         "--urdf",
         "no/such/robot.urdf",
@@ -557,7 +547,7 @@ fn a_missing_log_or_urdf_is_named() {
     assert!(
         check_bad("missing urdf", &o, &["no/such/robot.urdf"]).is_none(),
         "{}",
-        text(&o.stderr)
+        stderr_text(&o)
     );
 }
 
@@ -574,7 +564,7 @@ fn a_log_that_overflows_the_estimate_is_refused() {
         ));
     }
     let path = write(&dir, "huge.csv", body.as_bytes());
-    let o = run(&[
+    let o = run_bin(&[
         "estimate",
         "--urdf",
         "robots/planar_2link.urdf",
@@ -583,7 +573,7 @@ fn a_log_that_overflows_the_estimate_is_refused() {
         "--cutoff-hz",
         "5",
     ]);
-    let out = text(&o.stdout);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(
         o.status.code() == Some(2) && !out.contains("NaN") && !out.contains("inf"),
         "exit {:?}, stdout: {out}",
@@ -607,8 +597,8 @@ fn deeply_nested_xml_does_not_overflow() {
     )]);
     let path = write(&dir, "deep.urdf", body.as_bytes());
     let t = std::time::Instant::now();
-    let o = run(&["inspect", &path]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = run_bin(&["inspect", &path]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     assert!(t.elapsed().as_secs_f64() < 20.0, "{:?}", t.elapsed());
 }
 
@@ -632,8 +622,8 @@ fn real_robot_urdfs_load() {
     files.sort();
     assert!(files.len() >= 11, "{files:?}");
     for f in &files {
-        let o = run(&["inspect", "--json", f]);
-        let err = text(&o.stderr);
+        let o = run_bin(&["inspect", "--json", f]);
+        let err = stderr_text(&o);
         assert_eq!(o.status.code(), Some(0), "{f}: {err}");
         assert!(!err.contains("panicked"), "{f}: {err}");
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON on stdout");
@@ -649,8 +639,8 @@ fn real_robot_urdfs_load() {
             assert!(err.contains(w), "{f}: warning '{w}' printed on stderr");
         }
         let q = vec!["0.3"; dof].join(",");
-        let o = run(&["eval", f, "--q", &q, "--dq", &vec!["-0.2"; dof].join(",")]);
-        assert_eq!(o.status.code(), Some(0), "{f}: {}", text(&o.stderr));
+        let o = run_bin(&["eval", f, "--q", &q, "--dq", &vec!["-0.2"; dof].join(",")]);
+        assert_eq!(o.status.code(), Some(0), "{f}: {}", stderr_text(&o));
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         for key in ["tau", "gravity", "coriolis"] {
             for x in v[key].as_array().unwrap() {
@@ -664,14 +654,14 @@ fn real_robot_urdfs_load() {
 fn nonphysical_public_style_robot_warns_and_strict_refuses() {
     let f = "tests/fixtures/robots/ros_style_gripper_arm.urdf";
     for args in [vec!["inspect", f], vec!["eval", f, "--q", "0,0,0,0,0"]] {
-        let o = run(&args);
-        let err = text(&o.stderr);
+        let o = run_bin(&args);
+        let err = stderr_text(&o);
         assert_eq!(o.status.code(), Some(0), "{err}");
         assert!(
             err.contains("warning:") && err.contains("wrist_link"),
             "{args:?}: a warning naming wrist_link: {err}"
         );
-        let out = text(&o.stdout);
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
         if args[0] == "inspect" {
             // inspect lists them in its summary too
             assert!(
@@ -683,16 +673,16 @@ fn nonphysical_public_style_robot_warns_and_strict_refuses() {
             serde_json::from_str::<serde_json::Value>(&out).expect("pure JSON");
         }
     }
-    let o = run(&["inspect", "--json", f]);
+    let o = run_bin(&["inspect", "--json", f]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let w = v["warnings"].as_array().unwrap();
     assert_eq!(w.len(), 1, "{w:?}");
     assert!(w[0].as_str().unwrap().contains("wrist_link"));
-    let o = run(&["inspect", "--strict", f]);
+    let o = run_bin(&["inspect", "--strict", f]);
     assert!(
         check_bad("--strict", &o, &["wrist_link"]).is_none(),
         "{}",
-        text(&o.stderr)
+        stderr_text(&o)
     );
 }
 

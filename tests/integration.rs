@@ -9,6 +9,7 @@ mod common_sim;
 
 mod bad_flags;
 mod bad_input;
+mod bad_runs;
 mod bad_values;
 mod cli_bags;
 mod cli_check;

@@ -2,8 +2,8 @@
 //! is refused with a message naming the size and the limit, and nothing aborts with "memory
 //! allocation failed".
 
+use crate::common::{run_bin, stderr_text};
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
 /// A serial chain of `n` revolute joints (axes z, y, x in turn) with the same link everywhere.
 fn chain_urdf(n: usize) -> PathBuf {
@@ -28,27 +28,15 @@ fn chain_urdf(n: usize) -> PathBuf {
     path
 }
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
 /// 600 joints: 7 200 regressor columns, over the base-parameter guard. `inspect` prints the model
 /// and says why the base parameters are not there, in the summary and in the JSON.
 #[test]
 fn inspect_of_a_600_joint_chain_refuses_only_the_base_parameters() {
     let path = chain_urdf(600);
     let p = path.to_str().unwrap();
-    let o = run(&["inspect", p]);
-    let out = text(&o.stdout);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = run_bin(&["inspect", p]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     assert!(out.contains("600 coordinates"), "{out}");
     assert!(
         out.contains("base parameters not computed")
@@ -56,8 +44,8 @@ fn inspect_of_a_600_joint_chain_refuses_only_the_base_parameters() {
             && out.contains("limit of 1500"),
         "{out}"
     );
-    let o = run(&["inspect", "--json", p]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = run_bin(&["inspect", "--json", p]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["dof"], 600);
     assert!(v["base_parameters"]["inertial"].is_null());
@@ -69,8 +57,8 @@ fn inspect_of_a_600_joint_chain_refuses_only_the_base_parameters() {
 #[test]
 fn inspect_of_a_40_joint_chain_counts_its_base_parameters() {
     let path = chain_urdf(40);
-    let o = run(&["inspect", "--json", path.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let o = run_bin(&["inspect", "--json", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let (r, rf) = (
         v["base_parameters"]["inertial"].as_u64().unwrap(),
@@ -89,15 +77,17 @@ fn a_10000_joint_chain_is_refused_by_eval_and_described_by_inspect() {
     let path = chain_urdf(10_000);
     let p = path.to_str().unwrap();
     let q = vec!["0"; 10_000].join(",");
-    let o = run(&["eval", p, "--q", &q]);
-    let err = text(&o.stderr);
+    let o = run_bin(&["eval", p, "--q", &q]);
+    let err = stderr_text(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("10000-joint") && err.contains("over the limit"),
         "{err}"
     );
     assert!(!err.contains("memory allocation"), "{err}");
-    let o = run(&["inspect", p]);
-    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
-    assert!(text(&o.stdout).contains("base parameters not computed"));
+    let o = run_bin(&["inspect", p]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
+    assert!(String::from_utf8_lossy(&o.stdout)
+        .into_owned()
+        .contains("base parameters not computed"));
 }

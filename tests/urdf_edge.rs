@@ -2,28 +2,17 @@
 //! joint, a joint that moves no mass, ignored elements with any content, URDF versions, deep
 //! nesting, and a massless root welded to the world.
 
-use crate::common::repo;
+use crate::common::{repo, run_bin, stderr_text};
 use serde_json::Value;
 use std::process::{Command, Output};
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .output()
-        .expect("run the binary")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 fn ok_json(o: &Output) -> Value {
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(o));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(o));
     serde_json::from_slice(&o.stdout).expect("JSON on stdout")
 }
 
 fn refused(o: &Output, words: &[&str]) {
-    let e = stderr(o);
+    let e = stderr_text(o);
     assert_eq!(o.status.code(), Some(2), "{e}");
     for w in words {
         assert!(e.contains(w), "'{w}' not in: {e}");
@@ -83,21 +72,21 @@ fn joint_log(dir: &std::path::Path, joints: &[&str]) -> String {
 #[test]
 fn a_robot_with_no_moving_joint_loads_in_inspect_only() {
     let f = repo("tests/fixtures/edge/no_moving_joint.urdf");
-    let v = ok_json(&run(&["inspect", &f, "--json"]));
+    let v = ok_json(&run_bin(&["inspect", &f, "--json"]));
     assert_eq!(v["dof"], 0);
     assert_eq!(v["frames"], serde_json::json!(["base", "link1", "link2"]));
     assert_eq!(v["total_mass"], 2.0);
-    let o = run(&["inspect", &f]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = run_bin(&["inspect", &f]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("0 coordinates"));
     refused(
-        &run(&["eval", &f, "--q", ""]),
+        &run_bin(&["eval", &f, "--q", ""]),
         &["no_moving_joint.urdf", "no moving joint", "inspect"],
     );
     let dir = scratch("nodof");
     let log = write(&dir, "log.csv", "t,x\n0,1\n");
     refused(
-        &run(&[
+        &run_bin(&[
             "estimate",
             "--urdf",
             &f,
@@ -109,7 +98,7 @@ fn a_robot_with_no_moving_joint_loads_in_inspect_only() {
         &["no moving joint"],
     );
     refused(
-        &run(&[
+        &run_bin(&[
             "identify", "--urdf", &f, "--log", &log, "--params", "masses",
         ]),
         &["no moving joint"],
@@ -120,21 +109,21 @@ fn a_robot_with_no_moving_joint_loads_in_inspect_only() {
 #[test]
 fn a_joint_that_moves_no_mass_loads_with_a_warning_and_only_forward_dynamics_refuses() {
     let f = repo("tests/fixtures/edge/massless_subtree.urdf");
-    let o = run(&["inspect", &f, "--json"]);
+    let o = run_bin(&["inspect", &f, "--json"]);
     let v = ok_json(&o);
     assert_eq!(v["dof"], 2);
-    let e = stderr(&o);
+    let e = stderr_text(&o);
     assert!(
         e.contains("warning:") && e.contains("joint 'joint2'") && e.contains("no mass"),
         "{e}"
     );
-    let v = ok_json(&run(&[
+    let v = ok_json(&run_bin(&[
         "eval", &f, "--q", "0.3,-0.2", "--dq", "0.1,0.2", "--ddq", "0.5,1",
     ]));
     assert!(v["tau"][0].as_f64().unwrap().is_finite());
     assert!(v["jacobian"].is_array());
     refused(
-        &run(&[
+        &run_bin(&[
             "eval", &f, "--q", "0.3,-0.2", "--dq", "0.1,0.2", "--tau", "1,0",
         ]),
         &["joint 'joint2'", "forward dynamics", "--tau"],
@@ -142,13 +131,13 @@ fn a_joint_that_moves_no_mass_loads_with_a_warning_and_only_forward_dynamics_ref
     let dir = scratch("massless");
     let log = joint_log(&dir, &["joint1", "joint2"]);
     let out = dir.join("est.csv").display().to_string();
-    let o = run(&["estimate", "--urdf", &f, "--log", &log, "--out", &out]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = run_bin(&["estimate", "--urdf", &f, "--log", &log, "--out", &out]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     assert!(std::fs::read_to_string(&out).unwrap().lines().count() > 100);
-    let o = run(&[
+    let o = run_bin(&[
         "identify", "--urdf", &f, "--log", &log, "--params", "masses",
     ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
     // simulate: a scenario on this robot is refused naming the joint
     let paper = std::fs::read_to_string(repo("examples/paper_mass.toml")).unwrap();
     let sc = write(
@@ -168,10 +157,10 @@ fn a_joint_that_moves_no_mass_loads_with_a_warning_and_only_forward_dynamics_ref
 #[test]
 fn ignored_elements_are_ignored_whatever_they_hold() {
     let f = repo("tests/fixtures/edge/ignored_content.urdf");
-    let o = run(&["inspect", &f, "--json"]);
+    let o = run_bin(&["inspect", &f, "--json"]);
     let v = ok_json(&o);
     assert_eq!(v["dof"], 1);
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    assert!(!stderr_text(&o).contains("warning"), "{}", stderr_text(&o));
     // and an error inside them still names the element and its line
     let text = std::fs::read_to_string(&f).unwrap().replace(
         r#"<color rgba="0 0 0 1" />"#,
@@ -180,7 +169,7 @@ fn ignored_elements_are_ignored_whatever_they_hold() {
     let dir = scratch("ignored");
     let bad = write(&dir, "bad.urdf", &text);
     refused(
-        &run(&["inspect", &bad]),
+        &run_bin(&["inspect", &bad]),
         &[
             "link 'base'",
             "<visual><material><color>",
@@ -203,26 +192,26 @@ fn urdf_versions_are_read_or_refused() {
     };
     for version in ["1.1", "1.1.0", "1.2"] {
         let f = write(&dir, "v.urdf", &robot(version));
-        let o = run(&["eval", &f, "--q", "0", "--gravity", "0,0,-9.81", "--json"]);
+        let o = run_bin(&["eval", &f, "--q", "0", "--gravity", "0,0,-9.81", "--json"]);
         let o = if o.status.code() == Some(2) {
-            run(&["eval", &f, "--q", "0"])
+            run_bin(&["eval", &f, "--q", "0"])
         } else {
             o
         };
         let v = ok_json(&o);
         assert!(
-            !stderr(&o).contains("quat_xyzw"),
+            !stderr_text(&o).contains("quat_xyzw"),
             "{version}: {}",
-            stderr(&o)
+            stderr_text(&o)
         );
-        let inspect = ok_json(&run(&["inspect", &f, "--json"]));
+        let inspect = ok_json(&run_bin(&["inspect", &f, "--json"]));
         assert_eq!(inspect["joints"][0]["axis"][0], 1.0, "{version}");
         assert!(v["tau"].is_array(), "{version}");
     }
     for version in ["one", "2.0", "1.3", "1", "1.1.0.0", ""] {
         let f = write(&dir, "v.urdf", &robot(version));
         refused(
-            &run(&["inspect", &f]),
+            &run_bin(&["inspect", &f]),
             &[&format!("version=\"{version}\""), "line 1", "1.0"],
         );
     }
@@ -242,7 +231,7 @@ fn version_1_1_0_reads_its_quaternions() {
     };
     // axis x turned a quarter about y is −z: the Jacobian's angular rows say so
     let f = write(&dir, "q.urdf", &text("1.1.0"));
-    let v = ok_json(&run(&["eval", &f, "--q", "0", "--frame", "arm"]));
+    let v = ok_json(&run_bin(&["eval", &f, "--q", "0", "--frame", "arm"]));
     let wz = v["jacobian"][5][0].as_f64().unwrap();
     assert!((wz + 1.0).abs() < 1e-12, "{v}");
     let _ = std::fs::remove_dir_all(dir);
@@ -262,7 +251,7 @@ fn deep_nesting_in_a_link_is_refused_in_linear_time() {
     );
     let f = write(&dir, "deep.urdf", &text);
     let t = std::time::Instant::now();
-    let o = run(&["inspect", &f]);
+    let o = run_bin(&["inspect", &f]);
     let took = t.elapsed().as_secs_f64();
     refused(&o, &["link 'arm'", "line 1", "nested more than 64"]);
     assert!(took < 5.0, "{took} s");
@@ -281,19 +270,19 @@ fn no_warning_for_a_massless_root_welded_to_the_world() {
       <link name="arm"><inertial><mass value="1"/><origin xyz="0.3 0 0"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
       <joint name="j" type="continuous"><parent link="base_link"/><child link="arm"/><axis xyz="0 0 1"/></joint></robot>"#;
     let f = write(&dir, "w.urdf", text);
-    let o = run(&["inspect", &f, "--json"]);
+    let o = run_bin(&["inspect", &f, "--json"]);
     let v = ok_json(&o);
-    assert_eq!(v["warnings"], serde_json::json!([]), "{}", stderr(&o));
-    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+    assert_eq!(v["warnings"], serde_json::json!([]), "{}", stderr_text(&o));
+    assert!(stderr_text(&o).is_empty(), "{}", stderr_text(&o));
     // the same link moving is still reported
     let moving = text.replace(r#"type="fixed""#, r#"type="continuous""#);
     let f = write(&dir, "w2.urdf", &moving);
-    let o = run(&["inspect", &f, "--json"]);
+    let o = run_bin(&["inspect", &f, "--json"]);
     let _ = ok_json(&o);
     assert!(
-        stderr(&o).contains("link 'base_link'") && stderr(&o).contains("not physical"),
+        stderr_text(&o).contains("link 'base_link'") && stderr_text(&o).contains("not physical"),
         "{}",
-        stderr(&o)
+        stderr_text(&o)
     );
     let _ = std::fs::remove_dir_all(dir);
 }
