@@ -91,3 +91,39 @@ fn a_10000_joint_chain_is_refused_by_eval_and_described_by_inspect() {
         .into_owned()
         .contains("base parameters not computed"));
 }
+
+/// 2 000 joints, between the two above: `inspect` describes the model without its base
+/// parameters (24 000 columns), `eval` refuses with the sizes and its limit.
+#[test]
+fn a_2000_joint_chain_is_described_by_inspect_and_refused_by_eval() {
+    let path = chain_urdf(2_000);
+    let p = path.to_str().unwrap();
+    let o = run_bin(&["inspect", p]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
+    assert!(
+        out.contains("2000 coordinates") && out.contains("base parameters not computed"),
+        "{out}"
+    );
+    let q = vec!["0"; 2_000].join(",");
+    let o = run_bin(&["eval", p, "--q", &q]);
+    let e = stderr_text(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("2000-joint") && e.contains("over the limit"),
+        "{e}"
+    );
+    assert!(!e.contains("memory allocation"), "{e}");
+}
+
+/// `bench` on a 100-joint chain with `--batches 1` ends within a minute (it took over 60 s).
+/// Measured (release, 2 loaded cores): 13.4 s wall, 5.1 s CPU.
+#[test]
+#[ignore = "about 5 s of CPU"]
+fn bench_of_a_100_joint_chain_with_one_batch_ends_within_a_minute() {
+    let path = chain_urdf(100);
+    let t = std::time::Instant::now();
+    let o = run_bin(&["bench", path.to_str().unwrap(), "--batches", "1"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
+    assert!(t.elapsed().as_secs_f64() < 60.0, "{:?}", t.elapsed());
+}
