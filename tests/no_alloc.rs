@@ -7,7 +7,8 @@
 //! regressor and its momentum form (full, and times a parameter map), frame Jacobian, velocity
 //! and `J̇q̇`; one `Estimator::step` tick after warm-up (masses map with RLS, the full inertial
 //! map with the gradient law, no adaptation, the momentum observer, the base parameters with RLS
-//! and with the gradient law, RLS with forgetting and a payload, friction, the wrench); the
+//! and with the gradient law, RLS with forgetting and a payload, friction, armature, one link's
+//! mass by name, learning until `auto`, the wrench); the
 //! contact pipeline of `estimate --contacts` (both filters); `Simulator::advance` with a force
 //! profile, with a wall and with an obstacle on the Panda's link 6; `simulate`'s per-tick recording
 //! (both CSV rows, the running metrics, the cutoff sweep).
@@ -242,7 +243,10 @@ fn estimator_allocates_nothing(what: &str, model: &Model, cfg: &EstimatorConfig)
     });
 }
 
-fn configs(n: usize) -> Vec<(&'static str, EstimatorConfig)> {
+fn configs(model: &Model) -> Vec<(&'static str, EstimatorConfig)> {
+    let n = model.dof();
+    // one link's mass by its own name (a selection map, not a whole map)
+    let one_mass = ParamMap::masses(model).names[1].clone();
     let cfg = |adapt: &[&str], method, observer| EstimatorConfig {
         adapt: adapt.iter().map(|s| s.to_string()).collect(),
         method,
@@ -296,6 +300,21 @@ fn configs(n: usize) -> Vec<(&'static str, EstimatorConfig)> {
             cfg(&["base"], Method::Gradient, ObserverKind::Dob),
         ),
         (
+            "armature, rls, detector armed after 0.1 s, learning until auto",
+            EstimatorConfig {
+                contact_arm_s: Some(0.1),
+                learn_until: Some(sensorless::observer::LearnUntil::Keyword("auto".into())),
+                ..cfg(&["armature"], Method::Rls, ObserverKind::Dob)
+            },
+        ),
+        (
+            "one link's mass and friction, gradient",
+            EstimatorConfig {
+                adapt: vec![one_mass, "friction".into()],
+                ..cfg(&[], Method::Gradient, ObserverKind::Dob)
+            },
+        ),
+        (
             "fixed cutoff, masses, gradient, wrench",
             EstimatorConfig {
                 cutoff_hz: Some(20.0),
@@ -309,7 +328,7 @@ fn configs(n: usize) -> Vec<(&'static str, EstimatorConfig)> {
 #[test]
 fn estimator_tick_allocates_nothing_on_the_panda() {
     let model = panda(true);
-    for (what, cfg) in configs(model.dof()) {
+    for (what, cfg) in configs(&model) {
         estimator_allocates_nothing(&format!("panda, {what}"), &model, &cfg);
     }
 }
@@ -317,7 +336,7 @@ fn estimator_tick_allocates_nothing_on_the_panda() {
 #[test]
 fn estimator_tick_allocates_nothing_on_the_ur5() {
     let model = ur5();
-    for (what, cfg) in configs(model.dof()) {
+    for (what, cfg) in configs(&model) {
         estimator_allocates_nothing(&format!("ur5, {what}"), &model, &cfg);
     }
 }
