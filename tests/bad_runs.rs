@@ -216,3 +216,19 @@ fn a_run_longer_than_the_figures_keep_is_scored_on_every_tick() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `--out` naming an existing file: refused before the run (exit 2), the file untouched.
+#[test]
+fn an_out_that_is_a_file_is_refused_and_kept() {
+    let d = scratch("outfile");
+    std::fs::create_dir_all(&d).unwrap();
+    let f = d.join("notes.txt");
+    std::fs::write(&f, "keep me\n").unwrap();
+    let o = run_bin(&["simulate", "paper-mass", "--out", path_str(&f)]);
+    let e = stderr_text(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("--out") && e.contains("not a folder"), "{e}");
+    assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep me\n");
+    assert_eq!(names(&d), ["notes.txt"]);
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -129,6 +129,12 @@ fn run_one(
     // the rows stream into temporary files in the output folder as the run goes; a run that
     // fails removes them, and the folders it made
     let made = missing_ancestors(dir);
+    if dir.exists() && !dir.is_dir() {
+        return Err(CliError::Input(format!(
+            "--out {}: exists and is not a folder (simulate writes a folder of files)",
+            dir.display()
+        )));
+    }
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError::Failure(format!("{}: cannot create: {e}", dir.display())))?;
     let discard = |e: CliError| {
