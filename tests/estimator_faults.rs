@@ -358,3 +358,54 @@ fn a_five_newton_push_is_detected_during_learning() {
         );
     }
 }
+
+/// A contact force with fast content for the planar 2-DoF arm's tool (a leg on the ground: in
+/// contact from the first sample, tens of newtons at 1–3 Hz).
+fn fast_contact_force() -> ForceFn {
+    use std::f64::consts::TAU;
+    Box::new(|t| {
+        let x = 15.0 * (TAU * 1.3 * t).sin() + 8.0 * (TAU * 2.9 * t + 1.0).sin();
+        let z = 12.0 * (TAU * 1.7 * t + 0.5).sin() + 6.0 * (TAU * 3.1 * t).sin();
+        [x, 0.0, z]
+    })
+}
+
+/// Fault 3: with noisy drive velocities (3e-2 rad/s, where the noise-only rule puts 2.6 Hz) and
+/// a contact force with fast content, the data-chosen bandwidth must weigh the noise against
+/// the lag it costs on the signal: its error stays near the best of 10, 15 and 20 Hz and well
+/// below the noise-only rule's.
+#[test]
+fn the_bandwidth_weighs_noise_against_lag() {
+    let dir = temp_dir("fault3-lag");
+    let urdf = repo("robots/planar_2link.urdf");
+    let mut spec = SimSpec::new(load(&urdf), "tool", 3.0, paper_reference());
+    spec.force = fast_contact_force();
+    let mut log = simulate(&spec);
+    let sigma = 3e-2;
+    log.add_velocity_noise(sigma, 31);
+    let path = write(&log, &dir, "log.csv");
+    let rule_hz = default_cutoff(sigma, 1e-3).0;
+    assert!((rule_hz - 2.57).abs() < 0.05, "{rule_hz}");
+    let (out, err) = estimate(&urdf, &path, "tool", &[]);
+    let chosen_hz = reported_cutoff(&err);
+    let chosen = score(&out, &log, 0.5, 3.0).force_rel;
+    let forced = |hz: f64| {
+        let (o, _) = estimate(&urdf, &path, "tool", &["--cutoff-hz", &hz.to_string()]);
+        score(&o, &log, 0.5, 3.0).force_rel
+    };
+    let rule = forced(rule_hz);
+    let best = [10.0, 15.0, 20.0].map(forced);
+    eprintln!(
+        "fault 3: chosen {chosen_hz} Hz, force rel error {chosen:.4}; noise-only rule {rule_hz:.2} Hz {rule:.4}; 10/15/20 Hz {best:?}"
+    );
+    let best = best.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        (6.0..=40.0).contains(&chosen_hz),
+        "chosen {chosen_hz} Hz (rule {rule_hz})"
+    );
+    assert!(chosen <= 1.2 * best, "chosen {chosen} vs best {best}");
+    assert!(
+        rule >= 2.0 * best,
+        "the fault itself: rule {rule} vs {best}"
+    );
+}

@@ -9,13 +9,62 @@
 //! recorded warm-up ([`WarmupLog`]) at the final cutoff: from then on every output is bit for bit
 //! that of a run with `cutoff_hz` set to the reported value. The warm-up's own outputs were
 //! emitted before the choice and stay provisional (a causal estimator cannot know the future).
+//!
+//! # Noise against lag (issue 14, fault 3)
+//! The rule of [`default_cutoff`] weighs the velocity noise against the lag on a slow force (it
+//! was calibrated on the paper's 1 rad/s forces): on a force with fast content it cuts far too
+//! low (2.6 Hz where 10–20 Hz halves the error). So before the final replay the warm-up is run
+//! once more at the top cutoff [`PROBE_HZ`] (the *probe*), and the final cutoff minimises the
+//! predicted error, summed over the joints,
+//!
+//! ```text
+//! E(g) = (A + k²·ḋ²)/g²  +  Σ_bins |1 − Q_g(jω)|²·Ŝ_d(ω)·Δf  +  (dt/4)·σ_v²·‖M‖_F²·g³
+//!        (prior lag)   (lag on the signal seen)          (velocity noise through M·s·Q)
+//! ```
+//!
+//! - Noise: white velocity noise of density `σ_v²·dt` through `M·s·Q(s)` (second order:
+//!   `∫ ω²|Q|² dω/2π = g³/4`), `M = M(q₀)`, `σ_v` the largest measured (as the rule).
+//! - Slow signal: a cubic in time fitted to each joint's probe; where it explains more than
+//!   [`SIGNAL_TO_NOISE`] times the noise's power below `2/T` (`T` the probe's span), its
+//!   derivative's mean square `ḋ²` adds the lag `k²·ḋ²/g²` (order k) of a force slower than g.
+//! - Fast signal: the rest of the probe, Hann-windowed periodogram
+//!   (`Ŝ_y`), divided by the probe filter's `|Q_probe|²`; a bin is signal where it stands more
+//!   than [`SIGNAL_TO_NOISE`] times above the noise's own spectrum `2·dt·σ_v²·Σ_k M_jk²·ω²`
+//!   (a noise-only periodogram bin, exponentially distributed, passes with probability e⁻²⁰),
+//!   and its excess `Ŝ_y − Ŝ_n` is the signal's power there. Bins up to twice the probe cutoff.
+//! - Prior: the lag of a slow force (`1 − Q ≈ k·s/g` for order k: its power falls as `1/g²`),
+//!   with `A` the level for which the minimiser of prior + noise is exactly the calibrated rule
+//!   (`−2A/g³ + 3B·g² = 0` at the rule's `g`, `B` the noise coefficient):
+//!   `A = (3/8)·(2π·10 Hz)⁵·1e-9 rad²/s·‖M‖_F²`.
+//!
+//! With no signal bin the result is the rule itself; a force with fast content during the
+//! warm-up raises the cutoff as far as its lag outweighs the noise. The cutoff is searched on a
+//! logarithmic grid over `[MIN_CUTOFF_HZ, MAX_CUTOFF_HZ]`. Limits: only what the warm-up shows
+//! counts (a fast force arriving later is served by the prior), and the first
+//! ten probe time constants (its start-up) are left out of the spectrum.
 
 use super::filter::FilterOrder;
-use super::noise::{default_cutoff, NoiseEstimator, MAX_CUTOFF_HZ};
+use super::noise::{default_cutoff, NoiseEstimator, MAX_CUTOFF_HZ, MIN_CUTOFF_HZ};
+use nalgebra::DMatrix;
+
+/// Cutoff of the probe replay (Hz): the warm-up run at the top bandwidth, whose τ̂_ext shows
+/// the disturbance's own spectrum (module docs).
+pub const PROBE_HZ: f64 = MAX_CUTOFF_HZ;
+
+/// A probe bin counts as signal when its power stands this many times above the noise's.
+pub const SIGNAL_TO_NOISE: f64 = 20.0;
+
+/// `σ_v²·dt` (rad²/s) and cutoff (Hz) of [`default_cutoff`]'s calibration point.
+const RULE_SIGMA2_DT: f64 = 1e-9;
+const RULE_HZ: f64 = 10.0;
+
+/// Points of the logarithmic search grid over the cutoff range.
+const GRID: usize = 400;
 
 /// Chooses the cutoff (or keeps a given one). Allocates in `new` only.
 #[derive(Debug, Clone)]
 pub struct BandwidthChooser {
+    n: usize,
     auto: bool,
     warmup: usize,
     order: FilterOrder,
@@ -25,6 +74,13 @@ pub struct BandwidthChooser {
     first_t: f64,
     last_t: f64,
     ended: bool,
+    /// `M(q₀)` (set by the estimator at the first sample; n×n when choosing).
+    inertia: DMatrix<f64>,
+    /// The probe's times and τ̂_ext (sample-major), up to `warmup` samples.
+    probe_t: Vec<f64>,
+    probe: Vec<f64>,
+    /// Per periodogram bin, the signal power summed over joints (scratch of [`Self::choose`]).
+    signal: Vec<f64>,
 }
 
 impl BandwidthChooser {
@@ -32,7 +88,9 @@ impl BandwidthChooser {
     /// `warmup` samples (starting from [`MAX_CUTOFF_HZ`]).
     pub fn new(n: usize, cutoff_hz: Option<f64>, order: FilterOrder, warmup: usize) -> Self {
         let auto = cutoff_hz.is_none();
+        let (m, w) = if auto { (n, warmup) } else { (0, 0) };
         Self {
+            n,
             auto,
             warmup,
             order,
@@ -42,7 +100,144 @@ impl BandwidthChooser {
             first_t: 0.0,
             last_t: 0.0,
             ended: false,
+            inertia: DMatrix::zeros(m, m),
+            probe_t: Vec::with_capacity(w),
+            probe: Vec::with_capacity(w * m),
+            signal: vec![0.0; w / 2 + 1],
         }
+    }
+
+    /// `M(q₀)`, for the estimator to fill at the first sample (empty unless choosing).
+    pub fn inertia_mut(&mut self) -> &mut DMatrix<f64> {
+        &mut self.inertia
+    }
+
+    /// Records one probe sample: its time and τ̂_ext at [`PROBE_HZ`] (within the warm-up's
+    /// length: no allocation).
+    pub fn record_probe(&mut self, t: f64, tau_ext: &[f64]) {
+        if self.probe_t.len() < self.probe_t.capacity() && tau_ext.len() == self.n {
+            self.probe_t.push(t);
+            self.probe.extend_from_slice(tau_ext);
+        }
+    }
+
+    /// The final cutoff from the probe (module docs, "Noise against lag"): sets it, forgets the
+    /// probe and returns it. Allocates nothing.
+    pub fn choose(&mut self) -> f64 {
+        let dt = self.mean_step();
+        let sigma = self.noise.sigma_max();
+        let rule = default_cutoff(sigma, dt).0;
+        let hz = self.lag_aware_cutoff(dt, sigma).unwrap_or(rule);
+        self.probe_t.clear();
+        self.probe.clear();
+        self.cutoff_hz = hz;
+        hz
+    }
+
+    /// The minimiser of the predicted error, or `None` where the probe shows no signal (the
+    /// rule's answer) or is too short.
+    fn lag_aware_cutoff(&mut self, dt: f64, sigma: f64) -> Option<f64> {
+        use std::f64::consts::TAU;
+        let n = self.n;
+        if !(dt > 0.0 && dt.is_finite()) || self.inertia.nrows() != n {
+            return None;
+        }
+        let t0 = *self.probe_t.first()?;
+        let settle = 10.0 / (TAU * PROBE_HZ);
+        let skip = self.probe_t.iter().position(|t| t - t0 >= settle)?;
+        let len = self.probe_t.len() - skip;
+        if len < 32 {
+            return None;
+        }
+        let k = f64::from(self.order.number() as u8);
+        let mf2: f64 = self.inertia.iter().map(|m| m * m).sum();
+        let s2 = sigma * sigma;
+        let df = 1.0 / (len as f64 * dt);
+        let bins = ((2.0 * PROBE_HZ / df) as usize).min(len / 2);
+        let gp = TAU * PROBE_HZ;
+        let xs = |i: usize, j: usize| self.probe[(skip + i) * n + j];
+        // slow content: a cubic in time fitted to each joint's probe (least squares on
+        // x ∈ [−1, 1]); its derivative's mean square is the slow force's ḋ power
+        let mi = (len - 1) as f64 / 2.0;
+        let x = |i: usize| (i as f64 - mi) / mi;
+        let basis = |i: usize| {
+            let x = x(i);
+            nalgebra::Vector4::new(1.0, x, x * x, x * x * x)
+        };
+        let normal: nalgebra::Matrix4<f64> =
+            (0..len).map(|i| basis(i) * basis(i).transpose()).sum();
+        let inv = normal.try_inverse()?;
+        // Hann window and its power
+        let hann = |i: usize| 0.5 - 0.5 * (TAU * i as f64 / (len - 1) as f64).cos();
+        let wpow: f64 = (0..len).map(|i| hann(i).powi(2)).sum();
+        let mut any = false;
+        let mut slow = 0.0;
+        self.signal[..=bins].fill(0.0);
+        for j in 0..n {
+            let rhs: nalgebra::Vector4<f64> = (0..len).map(|i| basis(i) * xs(i, j)).sum();
+            let c = inv * rhs;
+            let fit = |i: usize| basis(i).dot(&c);
+            let explained = (0..len).map(|i| (fit(i) - c[0]).powi(2)).sum::<f64>() / len as f64;
+            let row2: f64 = (0..n).map(|c| self.inertia[(j, c)].powi(2)).sum();
+            // what the cubic takes of the noise: the noise's power below about 2/T (velocity
+            // noise through M·s: two-sided density dt·σ²·Σ M²·ω², integrated over |f| < 2/T)
+            let span = len as f64 * dt;
+            let slow_noise = dt * s2 * row2 * TAU * TAU * 2.0 / 3.0 * (2.0 / span).powi(3);
+            if explained > SIGNAL_TO_NOISE * slow_noise {
+                let ddot2 = (0..len)
+                    .map(|i| {
+                        let x = x(i);
+                        (c[1] + 2.0 * c[2] * x + 3.0 * c[3] * x * x) / (mi * dt)
+                    })
+                    .map(|v| v * v)
+                    .sum::<f64>()
+                    / len as f64;
+                slow += k * k * ddot2;
+                any = true;
+            }
+            for b in 1..=bins {
+                let (mut re, mut im) = (0.0, 0.0);
+                for i in 0..len {
+                    let v = (xs(i, j) - fit(i)) * hann(i);
+                    let (sn, cs) = (TAU * (b * i) as f64 / len as f64).sin_cos();
+                    re += v * cs;
+                    im -= v * sn;
+                }
+                let w = TAU * b as f64 * df;
+                let q2 = (gp * gp / (w * w + gp * gp)).powf(k);
+                let sy = 2.0 * dt * (re * re + im * im) / wpow / q2;
+                let sn = 2.0 * dt * s2 * row2 * w * w;
+                if sy > SIGNAL_TO_NOISE * sn {
+                    self.signal[b] += (sy - sn) * df;
+                    any = true;
+                }
+            }
+        }
+        if !any {
+            return None;
+        }
+        let prior = 3.0 / 8.0 * (TAU * RULE_HZ).powi(5) * RULE_SIGMA2_DT * mf2;
+        let noise = dt / 4.0 * s2 * mf2;
+        let cost = |g: f64| {
+            let lag: f64 = (1..=bins)
+                .map(|b| {
+                    let w = TAU * b as f64 * df;
+                    let one_minus_q2 = if k > 1.5 {
+                        (w.powi(4) + 4.0 * g * g * w * w) / (w * w + g * g).powi(2)
+                    } else {
+                        w * w / (w * w + g * g)
+                    };
+                    one_minus_q2 * self.signal[b]
+                })
+                .sum();
+            (prior + slow) / (g * g) + lag + noise * g.powi(3)
+        };
+        let (lo, hi) = ((TAU * MIN_CUTOFF_HZ).ln(), (TAU * MAX_CUTOFF_HZ).ln());
+        let best = (0..GRID)
+            .map(|i| (lo + (hi - lo) * i as f64 / (GRID - 1) as f64).exp())
+            .map(|g| (g, cost(g)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        Some(best.0 / TAU)
     }
 
     /// Whether the cutoff is chosen from the data.
@@ -215,6 +410,51 @@ mod tests {
         assert!((c.mean_step() - 1e-3).abs() < 1e-15);
         assert_eq!(c.cutoff_hz(), expect);
         assert!((c.cutoff_hz() - 10.0).abs() < 1.5, "{}", c.cutoff_hz());
+    }
+
+    /// The probe decides: τ̂_ext holding only the velocity noise seen through `s·Q` leaves the
+    /// rule's cutoff; a 40 N m force at 1.5 and 6 Hz on top raises it (its lag outweighs the
+    /// noise), the more the larger the force.
+    #[test]
+    fn the_probe_raises_the_cutoff_only_for_a_signal() {
+        let w = 200;
+        let sigma = 3e-2;
+        let run = |amp: f64| {
+            let mut rng = StdRng::seed_from_u64(9);
+            let noise = Normal::new(0.0, sigma).unwrap();
+            let mut c = BandwidthChooser::new(1, None, FilterOrder::Second, w);
+            c.inertia_mut()[(0, 0)] = 1.0;
+            let mut v = vec![0.0; w];
+            for (k, vk) in v.iter_mut().enumerate() {
+                *vk = noise.sample(&mut rng);
+                c.update(k as f64 * 1e-3, &[*vk]);
+            }
+            // the probe: M·d/dt of the velocity noise, low-passed at the probe cutoff, plus
+            // the force
+            let mut lp =
+                crate::observer::filter::LowPass::new(1, PROBE_HZ, FilterOrder::Second).unwrap();
+            for k in 0..w {
+                let t = k as f64 * 1e-3;
+                let dv = if k == 0 {
+                    0.0
+                } else {
+                    (v[k] - v[k - 1]) / 1e-3
+                };
+                lp.step_zoh(1e-3, &[dv]);
+                let y = lp.output()[0];
+                let f = amp
+                    * ((std::f64::consts::TAU * 1.5 * t).sin()
+                        + 0.5 * (std::f64::consts::TAU * 6.0 * t).sin());
+                c.record_probe(t, &[y + f]);
+            }
+            (c.choose(), default_cutoff(c.sigma_max(), 1e-3).0)
+        };
+        let (quiet, rule) = run(0.0);
+        assert_eq!(quiet, rule, "no signal: the rule");
+        let (loud, rule) = run(40.0);
+        assert!(loud > 3.0 * rule, "{loud} vs rule {rule}");
+        let (louder, _) = run(400.0);
+        assert!(louder > loud, "{louder} vs {loud}");
     }
 
     #[test]

@@ -586,6 +586,11 @@ impl Estimator {
             }
         }
         if self.bandwidth.choosing() {
+            if k == 0 {
+                // the inertia that turns velocity noise into torque noise (fault 3)
+                let m = self.bandwidth.inertia_mut();
+                crate::dynamics::mass_matrix(&self.model, &mut self.ws, q, m);
+            }
             self.warmup.push(t, q, &self.qd_buf, tau);
             if let Some(hz) = self.bandwidth.update(t, &self.qd_buf) {
                 self.apply_cutoff(hz);
@@ -593,7 +598,12 @@ impl Estimator {
         }
         self.tick(t, q, tau)?;
         if self.bandwidth.take_chosen() {
-            self.replay_warmup()?;
+            // noise against lag: the warm-up at the probe cutoff shows the signal's spectrum
+            self.apply_cutoff(super::bandwidth::PROBE_HZ);
+            self.replay(true)?;
+            let hz = self.bandwidth.choose();
+            self.apply_cutoff(hz);
+            self.replay(false)?;
         }
         Ok(&self.out)
     }
@@ -715,9 +725,11 @@ impl Estimator {
         self.momentum.reset(tau, &self.phat, &self.bhat);
     }
 
-    /// Runs the warm-up again from its first sample at the chosen cutoff (states back to those
-    /// of `new`): the estimator is then exactly the one built with that cutoff. Allocates nothing.
-    fn replay_warmup(&mut self) -> Result<(), EstimateError> {
+    /// Runs the warm-up again from its first sample at the cutoff in use (states back to those
+    /// of `new`): the estimator is then exactly the one built with that cutoff. With `probe`,
+    /// each τ̂_ext goes to the chooser and the warm-up is kept for the final replay. Allocates
+    /// nothing.
+    fn replay(&mut self, probe: bool) -> Result<(), EstimateError> {
         let log = std::mem::take(&mut self.warmup);
         self.adapter.reset(&self.theta0);
         self.gate.reset(&self.theta0, self.adapter.covariance());
@@ -732,9 +744,14 @@ impl Estimator {
             if result.is_err() {
                 break;
             }
+            if probe {
+                self.bandwidth.record_probe(t, self.out.tau_ext.as_slice());
+            }
         }
         self.warmup = log;
-        self.warmup.clear();
+        if !probe {
+            self.warmup.clear();
+        }
         result
     }
 
