@@ -38,8 +38,11 @@ pub struct PushScore {
     pub median_error_m: f64,
     /// RMS ‖f̂ − f‖ / ‖f‖ over those samples.
     pub force_rel_rms: f64,
-    /// The same from 100 ms after detection (the observer settled).
+    /// The same from 100 ms after detection (the observer settled), over the samples where the
+    /// pipeline says the torques determine the force (`ContactEstimate::force_determined`).
     pub force_rel_rms_settled: f64,
+    /// Fraction of the settled samples on the right link where the force is determined.
+    pub force_given: f64,
     /// Samples flagged before the push (false positives).
     pub false_positives: usize,
     /// Median candidate count.
@@ -92,7 +95,8 @@ pub fn push_at(
 }
 
 /// Simulates `duration` s of motion about `q0` with the push on over `[t_on, t_off)` (a 10 ms
-/// ramp in), noise `dq_noise` (rad/s) on the logged velocity.
+/// ramp in), fixed in the link's frame (as `push.force` is at `q0`), noise `dq_noise` (rad/s) on
+/// the logged velocity.
 pub fn simulate_push(
     model: &Model,
     q0: &[f64],
@@ -109,7 +113,13 @@ pub fn simulate_push(
         duration,
         sines_reference(q0.to_vec(), vec![0.15; n], vec![0.9, 1.7]),
     );
-    let f = push.force;
+    // the push turns with the link (a probe pressing on the moving surface): a force fixed in
+    // the world leaves the friction cone as the link turns (on the primitive arm's flange it
+    // ends tangential to the surface), and no point force pushing into the surface explains it
+    let frame = model.frame_id(&push.link).expect("link");
+    let rot = frame_pose(model, &mut Workspace::new(model), q0, frame).rot;
+    let f = rot.transpose() * push.force;
+    spec.force_in_frame = true;
     spec.force = Box::new(move |t| {
         if t < t_on || t >= t_off {
             return [0.0; 3];
@@ -149,7 +159,7 @@ pub fn score(
     let (mut right, mut counted) = (0usize, 0usize);
     let mut errs = Vec::new();
     let mut ferr2 = 0.0;
-    let (mut ferr2_settled, mut n_settled) = (0.0, 0usize);
+    let (mut ferr2_settled, mut n_given, mut n_settled) = (0.0, 0usize, 0usize);
     let mut cands = Vec::new();
     let mut step_ns = Vec::new();
     for (k, s) in log.samples.iter().enumerate() {
@@ -186,8 +196,11 @@ pub fn score(
                     let fe = (Vector3::from(c.force) - f).norm_squared() / (fmag * fmag);
                     ferr2 += fe;
                     if s.t >= td + 0.1 {
-                        ferr2_settled += fe;
                         n_settled += 1;
+                        if c.force_determined() {
+                            ferr2_settled += fe;
+                            n_given += 1;
+                        }
                     }
                     cands.push(c.candidates);
                 }
@@ -199,7 +212,8 @@ pub fn score(
     errs.sort_by(f64::total_cmp);
     sc.median_error_m = errs.get(errs.len() / 2).copied().unwrap_or(f64::NAN);
     sc.force_rel_rms = (ferr2 / right.max(1) as f64).sqrt();
-    sc.force_rel_rms_settled = (ferr2_settled / n_settled.max(1) as f64).sqrt();
+    sc.force_rel_rms_settled = (ferr2_settled / n_given.max(1) as f64).sqrt();
+    sc.force_given = n_given as f64 / n_settled.max(1) as f64;
     cands.sort();
     sc.candidates = cands.get(cands.len() / 2).copied().unwrap_or(0);
     sc.step_us = median(&mut step_ns) * 1e-3;
@@ -221,19 +235,34 @@ pub fn panda() -> (Model, RobotGeometry, Vec<LinkSurface>, Vec<f64>) {
     (m, g, s, vec![0.2, -0.4, 0.1, -2.0, 0.2, 1.8, 0.6])
 }
 
+/// What the torques can tell of a push's force, as the pipeline must report it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ForceSays {
+    /// Determined (the full wrench, or enough of it, is seen): given on ≥ 80 % of the settled
+    /// samples (right after the observer settles the fit's residual is still large, and so is
+    /// the force's range at the point), within 10 % RMS there.
+    Determined,
+    /// Not determined by the torques (Panda link 3: joints 1–3 meet at the shoulder; the
+    /// primitive arm's forearm: 3 joints, 5 unknowns): left undetermined on ≥ 95 % of them
+    /// (the error of the few given is printed).
+    Undetermined,
+    /// Either, by the point (4–5 joints upstream): within 10 % RMS wherever given.
+    WhereGiven,
+}
+
 /// Pushes of 20 N for 0.5 s on each link, one log each; asserts the figures: no false
 /// positive, detection within 25 ms of the force crossing 5 N (noise 1e-3 rad/s on q̇), the
 /// right link on 95 % of the samples from 20 ms after detection, the median point error, and
-/// (where `force_identifiable`) the force within 10 % RMS once the observer settled (100 ms).
+/// the force once the observer settled (100 ms) as `ForceSays` expects.
 fn check_pushes(
     model: &Model,
     geo: &RobotGeometry,
     surfaces: &[LinkSurface],
     q0: &[f64],
-    pushes: &[(&str, u64, f64, bool)],
+    pushes: &[(&str, u64, f64, ForceSays)],
 ) {
     let mut failures = Vec::new();
-    for &(link, pick, max_error, force_identifiable) in pushes {
+    for &(link, pick, max_error, says) in pushes {
         let push = push_at(model, geo, q0, link, pick, 20.0);
         let log = simulate_push(model, q0, &push, 1.5, 2.0, 2.05, 1e-3);
         let sc = score(model, surfaces, &log, &push, FilterKind::Particle);
@@ -247,10 +276,11 @@ fn check_pushes(
         bad(sc.delay_s.is_some_and(|d| d <= 0.025), "delay");
         bad(sc.isolation >= 0.95, "isolation");
         bad(sc.median_error_m <= max_error, "location");
-        // the force is checked where the torques determine it (5+ joints upstream on the
-        // Panda); elsewhere it is reported above, not asserted (see the README's figures)
-        if force_identifiable {
-            bad(sc.force_rel_rms_settled <= 0.1, "force");
+        let within = sc.force_given == 0.0 || sc.force_rel_rms_settled <= 0.1;
+        match says {
+            ForceSays::Determined => bad(sc.force_given >= 0.8 && within, "force"),
+            ForceSays::Undetermined => bad(sc.force_given <= 0.05, "force said"),
+            ForceSays::WhereGiven => bad(within, "force where given"),
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -265,11 +295,11 @@ fn panda_pushes_on_links_3_to_7_are_isolated_and_located() {
         &surfaces,
         &q0,
         &[
-            ("panda_link3", 3, 0.05, false),
-            ("panda_link4", 4, 0.05, false),
-            ("panda_link5", 5, 0.02, true),
-            ("panda_link6", 6, 0.02, true),
-            ("panda_link7", 7, 0.02, true),
+            ("panda_link3", 3, 0.05, ForceSays::Undetermined),
+            ("panda_link4", 4, 0.05, ForceSays::WhereGiven),
+            ("panda_link5", 5, 0.02, ForceSays::Determined),
+            ("panda_link6", 6, 0.02, ForceSays::Determined),
+            ("panda_link7", 7, 0.02, ForceSays::Determined),
         ],
     );
 }
@@ -284,9 +314,9 @@ fn primitive_arm_pushes_are_isolated_and_located() {
         &surfaces,
         &q0,
         &[
-            ("forearm", 1, 0.05, false),
-            ("wrist2", 2, 0.02, false),
-            ("flange", 3, 0.02, false),
+            ("forearm", 1, 0.05, ForceSays::Undetermined),
+            ("wrist2", 2, 0.02, ForceSays::WhereGiven),
+            ("flange", 3, 0.02, ForceSays::Determined),
         ],
     );
 }
@@ -354,4 +384,60 @@ fn summary(scores: &[PushScore]) -> String {
         col(&|s| s.candidates as f64),
         col(&|s| s.step_us),
     )
+}
+
+/// What the torques can tell on Panda link 3. A point force `f` at `p` on a body makes
+/// `τ = J_pᵀ f`; with joints 1–3 upstream only three torques carry it, and the axes of joints
+/// 1–3 meet at one point `O` (the shoulder, the origin of `panda_link2`): a force along `p − O`
+/// makes no torque at all, so at every point of the link `J_pᵀ` has rank 2 and the torques fix
+/// the force only up to that component. The fit's force range at the point says so (> 10 %:
+/// undetermined), while on link 6 (six joints upstream) the same construction is determined.
+#[test]
+fn panda_link_3_forces_through_the_shoulder_are_invisible() {
+    use sensorless::contact::localize::{JointRows, FORCE_AMBIGUITY};
+    use sensorless::contact::point_force_torques;
+    let (model, _geo, surfaces, q0) = panda();
+    let mut ws = Workspace::new(&model);
+    let mut rows = JointRows::new(&model);
+    let frame = |name: &str| model.frame_id(name).expect(name);
+    let shoulder = frame_pose(&model, &mut ws, &q0, frame("panda_link2")).trans;
+    let n = model.dof();
+    let mut tau = vec![0.0; n];
+    let inv_var = vec![1.0; n];
+    for (link, determined) in [("panda_link3", false), ("panda_link6", true)] {
+        let body = model.frames()[frame(link)].body.unwrap();
+        let surf = surfaces.iter().find(|s| s.body == body).expect("surface");
+        let pose = frame_pose(&model, &mut ws, &q0, frame(link));
+        let (mut worst_null, mut undetermined) = (0.0f64, 0usize);
+        for s in surf.samples.iter().step_by(7) {
+            let p = pose.rot * s.point + pose.trans;
+            // a force along the lever arm from the shoulder: invisible to joints 1–3 on link 3
+            let radial = (p - shoulder).normalize() * 10.0;
+            point_force_torques(&model, &mut ws, &mut rows, &q0, body, &p, &radial, &mut tau);
+            let t: f64 = tau.iter().map(|v| v * v).sum::<f64>().sqrt();
+            worst_null = worst_null.max(t);
+            // a push into the surface, tilted inside the cone: what does the fit make of it?
+            let nw = pose.rot * s.normal;
+            let tilt = nw.cross(&Vector3::new(0.3, 0.5, 0.8)).normalize();
+            let f = (-nw + tilt * 0.2) * 20.0;
+            point_force_torques(&model, &mut ws, &mut rows, &q0, body, &p, &f, &mut tau);
+            let fit = rows.fit(body, &pose.rot, &pose.trans, &tau, &inv_var);
+            let pf = fit.fit(&s.point, &s.normal, 0.5);
+            let range = fit.force_range(&s.point, &s.normal, 0.5, &pf, 6.0 * 1e-6);
+            if range > FORCE_AMBIGUITY {
+                undetermined += 1;
+            }
+        }
+        let total = surf.samples.iter().step_by(7).count();
+        eprintln!(
+            "{link}: |τ| of a 10 N force through the shoulder ≤ {worst_null:.2e} N m; force undetermined at {undetermined} of {total} points"
+        );
+        if determined {
+            assert!(worst_null > 0.1, "{link}: {worst_null}");
+            assert_eq!(undetermined, 0, "{link}");
+        } else {
+            assert!(worst_null < 1e-9, "{link}: {worst_null}");
+            assert_eq!(undetermined, total, "{link}");
+        }
+    }
 }

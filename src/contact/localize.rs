@@ -187,6 +187,82 @@ impl WrenchFit {
     }
 }
 
+impl WrenchFit {
+    /// How far the force at `p` (outward normal `n`) can move from the fit `pf` at `p` while its
+    /// cost stays within `delta` of `pf.cost` and it stays in the friction cone, relative to
+    /// `‖pf.force‖`. Along a unit eigenvector `u` of the cost's Hessian `M` (eigenvalue `λ`) the
+    /// cost is `pf.cost + 2s·uᵀ(M f̂ − b) + s²λ`: the weakest `u` gives the widest interval of
+    /// `s`, which the cone then cuts (the force keeps pushing into the surface). When `M` is
+    /// rank-deficient the interval is open up to the cone: on Panda link 3 the axes of joints
+    /// 1–3 meet at the shoulder, a force along the line from the shoulder to the point makes no
+    /// torque at all, and at any point of the link the torques fix the force only up to that
+    /// component (`tests/contact_pipeline.rs` checks this rank).
+    pub fn force_range(
+        &self,
+        p: &Vector3<f64>,
+        n: &Vector3<f64>,
+        mu: f64,
+        pf: &PointFit,
+        delta: f64,
+    ) -> f64 {
+        let fnorm = pf.force.norm();
+        if fnorm < 1e-12 {
+            return 0.0;
+        }
+        let s = skew(p);
+        let bs = self.b * s;
+        let m = self.a + bs + bs.transpose() + s.transpose() * self.c * s;
+        let bv = self.gf - s * self.gm;
+        let eig = m.symmetric_eigen();
+        let k = eig.eigenvalues.imin();
+        let u: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
+        let lam = eig.eigenvalues[k];
+        let g = u.dot(&(m * pf.force - bv));
+        // beyond 10 × ‖f̂‖ the force is undetermined whatever the exact bound
+        let cap = 10.0 * fnorm;
+        let (lo, hi) = if lam > 1e-12 * m.trace().abs() {
+            let r = (g * g + lam * delta).sqrt();
+            ((-g - r) / lam, (-g + r) / lam)
+        } else if g > 0.0 {
+            (-cap, delta / (2.0 * g))
+        } else if g < 0.0 {
+            (delta / (2.0 * g), cap)
+        } else {
+            (-cap, cap)
+        };
+        let (lo, hi) = (lo.max(-cap), hi.min(cap));
+        if lo.abs().max(hi.abs()) <= FORCE_AMBIGUITY * fnorm {
+            return lo.abs().max(hi.abs()) / fnorm; // the cone only narrows it
+        }
+        // the cone cuts the interval: it is convex and holds f̂, bisect each side's boundary
+        let tol = 1e-9 * fnorm;
+        let inside = |x: f64| {
+            let f = pf.force + u * x;
+            let fn_ = -f.dot(n);
+            fn_ >= -tol && (f + n * fn_).norm() <= mu * fn_ + tol
+        };
+        if !inside(0.0) {
+            return lo.abs().max(hi.abs()) / fnorm;
+        }
+        let edge = |end: f64| {
+            if inside(end) {
+                return end;
+            }
+            let (mut a, mut b) = (0.0, end);
+            for _ in 0..24 {
+                let mid = 0.5 * (a + b);
+                if inside(mid) {
+                    a = mid;
+                } else {
+                    b = mid;
+                }
+            }
+            a
+        };
+        edge(lo).abs().max(edge(hi).abs()) / fnorm
+    }
+}
+
 /// Whether `f` pushes into the surface (outward normal `n`) within the cone of coefficient `mu`.
 #[inline]
 fn in_cone(f: &Vector3<f64>, n: &Vector3<f64>, mu: f64) -> bool {
@@ -605,66 +681,36 @@ impl Localizer {
         let best = self.particles[0];
         let surf = &surfaces[best.slot as usize];
         let s = &surf.samples[best.sample as usize];
-        let pf = fits[best.slot as usize].fit(&s.point, &s.normal, self.cfg.mu);
+        let fit = &fits[best.slot as usize];
+        let pf = fit.fit(&s.point, &s.normal, self.cfg.mu);
         let delta = ambiguity_margin(best.cost, self.residual_dof);
-        self.clusters.clear();
-        let mut spread: f64 = 0.0;
-        // clusters in the best body's frame; other bodies' points count as clusters of their own
-        let mut other_bodies = 0u32;
-        let mut seen_slot = [u16::MAX; 8];
+        let mut amb = Ambiguity {
+            clusters: &mut self.clusters,
+            home: best.slot,
+            origin: s.point,
+            spread: 0.0,
+            other_bodies: 0,
+            seen_slot: [u16::MAX; 8],
+        };
+        amb.clusters.clear();
+        // the particles, then the witnesses: other points that still explain the torques as
+        // well, and how far their forces are from the estimate's
         for p in &self.particles {
             if p.cost > best.cost + delta {
                 break;
             }
-            if p.slot != best.slot {
-                if !seen_slot.contains(&p.slot) {
-                    if let Some(e) = seen_slot.iter_mut().find(|e| **e == u16::MAX) {
-                        *e = p.slot;
-                    }
-                    other_bodies += 1;
-                }
-                continue;
-            }
-            let q = surf.samples[p.sample as usize].point;
-            spread = spread.max((q - s.point).norm());
-            if self.clusters.len() < self.clusters.capacity()
-                && !self
-                    .clusters
-                    .iter()
-                    .any(|c| (c - q).norm() < CLUSTER_RADIUS)
-            {
-                self.clusters.push(q);
-            }
+            amb.note(surfaces, p);
         }
-        // the witnesses: other points that still explain the torques as well, and how far
-        // their forces are from the estimate's
-        let f_best = fits[best.slot as usize].rot * pf.force;
-        let mut force_spread: f64 = 0.0;
+        let f_best = fit.rot * pf.force;
+        // at the point itself: the forces within the margin along the fit's weakest direction
+        let mut force_spread = fit.force_range(&s.point, &s.normal, self.cfg.mu, &pf, delta);
         for w in &self.witnesses {
             if w.cost > best.cost + delta {
                 continue;
             }
             let fw = fits[w.slot as usize].rot * w.force;
             force_spread = force_spread.max((fw - f_best).norm() / f_best.norm().max(1e-12));
-            if w.slot != best.slot {
-                if !seen_slot.contains(&w.slot) {
-                    if let Some(e) = seen_slot.iter_mut().find(|e| **e == u16::MAX) {
-                        *e = w.slot;
-                    }
-                    other_bodies += 1;
-                }
-                continue;
-            }
-            let q = surf.samples[w.sample as usize].point;
-            spread = spread.max((q - s.point).norm());
-            if self.clusters.len() < self.clusters.capacity()
-                && !self
-                    .clusters
-                    .iter()
-                    .any(|c| (c - q).norm() < CLUSTER_RADIUS)
-            {
-                self.clusters.push(q);
-            }
+            amb.note(surfaces, w);
         }
         Located {
             slot: best.slot as usize,
@@ -672,9 +718,46 @@ impl Localizer {
             point: s.point,
             force: pf.force,
             cost: pf.cost,
-            candidates: self.clusters.len().max(1) as u32 + other_bodies,
-            spread,
+            candidates: amb.clusters.len().max(1) as u32 + amb.other_bodies,
+            spread: amb.spread,
             force_spread,
+        }
+    }
+}
+
+/// The ambiguity report being gathered: clusters (2 cm) of equally good points on the best
+/// point's body, their largest distance from it, and the other bodies with such points.
+struct Ambiguity<'a> {
+    clusters: &'a mut Vec<Vector3<f64>>,
+    home: u16,
+    origin: Vector3<f64>,
+    spread: f64,
+    other_bodies: u32,
+    seen_slot: [u16; 8],
+}
+
+impl Ambiguity<'_> {
+    /// Counts `p`, a point that explains the torques as well as the best: a body of its own when
+    /// on another body, else into the spread and a new cluster when 2 cm from the others.
+    fn note(&mut self, surfaces: &[LinkSurface], p: &Particle) {
+        if p.slot != self.home {
+            if !self.seen_slot.contains(&p.slot) {
+                if let Some(e) = self.seen_slot.iter_mut().find(|e| **e == u16::MAX) {
+                    *e = p.slot;
+                }
+                self.other_bodies += 1;
+            }
+            return;
+        }
+        let q = surfaces[p.slot as usize].samples[p.sample as usize].point;
+        self.spread = self.spread.max((q - self.origin).norm());
+        if self.clusters.len() < self.clusters.capacity()
+            && !self
+                .clusters
+                .iter()
+                .any(|c| (c - q).norm() < CLUSTER_RADIUS)
+        {
+            self.clusters.push(q);
         }
     }
 }

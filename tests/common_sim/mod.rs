@@ -135,6 +135,9 @@ pub struct SimSpec {
     pub force: ForceFn,
     /// Where on the frame's link the force acts (frame axes, m; zero: the frame origin).
     pub point: [f64; 3],
+    /// Whether `force` is in the frame's axes (it turns with the link, like a probe pressing on
+    /// the moving surface: its angle to the surface stays as given) rather than the world's.
+    pub force_in_frame: bool,
     /// Closed-loop bandwidth of the PD (rad/s): Kp = ω²·M_ii, Kd = 2ω·M_ii at the start pose.
     pub omega: f64,
     /// Sample times (increasing, from 0), overriding `0, dt, 2dt, …` up to `duration`: a
@@ -154,6 +157,7 @@ impl SimSpec {
             reference,
             force: no_force(),
             point: [0.0; 3],
+            force_in_frame: false,
             omega: 10.0,
             sample_times: None,
         }
@@ -214,7 +218,9 @@ pub struct SimLog {
 }
 
 /// `J_p(q)ᵀ f` of the point `point` (frame axes) of the frame's link: `J_vᵀ f + J_ωᵀ (r × f)`,
-/// `r` the point's offset from the frame origin in world axes. Returns the point (world).
+/// `r` the point's offset from the frame origin in world axes; `f` in the frame's axes when
+/// `in_frame`, else the world's. Returns the point and the force (world).
+#[allow(clippy::too_many_arguments)]
 fn jv_t_f(
     model: &Model,
     ws: &mut Workspace,
@@ -223,18 +229,22 @@ fn jv_t_f(
     frame: usize,
     point: &[f64; 3],
     f: &[f64; 3],
+    in_frame: bool,
     out: &mut [f64],
-) -> [f64; 3] {
+) -> ([f64; 3], [f64; 3]) {
     let pose = frame_jacobian(model, ws, q, frame, jac);
     let r = pose.rot * nalgebra::Vector3::from(*point);
-    let m = r.cross(&nalgebra::Vector3::from(*f));
+    let fv = nalgebra::Vector3::from(*f);
+    let fw = if in_frame { pose.rot * fv } else { fv };
+    let f = [fw.x, fw.y, fw.z];
+    let m = r.cross(&fw);
     for k in 0..model.dof() {
         out[k] = (0..3)
             .map(|i| jac[(i, k)] * f[i] + jac[(i + 3, k)] * m[i])
             .sum();
     }
     let p = pose.trans + r;
-    [p.x, p.y, p.z]
+    ([p.x, p.y, p.z], f)
 }
 
 fn sigma_min_v(jac: &DMatrix<f64>) -> f64 {
@@ -303,15 +313,15 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
             tau[i] = g[i] + mdiag[i] * qddr[i] + kp[i] * (qr[i] - q[i]) + kd[i] * (qdr[i] - qd[i]);
         }
         // truth at the sample
-        let f = (spec.force)(t);
-        let p = jv_t_f(
+        let (p, f) = jv_t_f(
             model,
             &mut ws,
             &mut jac,
             &q,
             frame,
             &spec.point,
-            &f,
+            &(spec.force)(t),
+            spec.force_in_frame,
             &mut text,
         );
         log.point.push(p);
@@ -342,6 +352,7 @@ pub fn simulate(spec: &SimSpec) -> SimLog {
                     frame,
                     &spec.point,
                     &f,
+                    spec.force_in_frame,
                     &mut text,
                 );
                 for i in 0..n {
