@@ -4,45 +4,24 @@
 //! `retract` and `comply` lower it too; the plant's truth puts the contact on link 6, and
 //! `estimate --contacts` on the run's own log isolates link 6.
 
+use crate::cli_contacts::read_csv;
+use crate::common::{path_str, run_bin, stderr_text};
 use crate::common_sim::*;
 use serde_json::Value;
 use std::path::Path;
-use std::process::Command;
 
 fn simulate(out: &Path, kind: &str) -> Value {
-    let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .arg("simulate")
-        .arg(repo("examples/panda_collision.toml"))
-        .arg("--out")
-        .arg(out)
-        .arg("--set")
-        .arg(format!("reaction.kind={kind}"))
-        .output()
-        .expect("run sensorless simulate");
+    let set = format!("reaction.kind={kind}");
+    let scenario = repo("examples/panda_collision.toml");
+    let o = run_bin(&["simulate", &scenario, "--out", path_str(out), "--set", &set]);
     assert!(
         o.status.success(),
         "simulate ({kind}) failed: {}",
-        String::from_utf8_lossy(&o.stderr)
+        stderr_text(&o)
     );
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
     let s: Value = serde_json::from_str(&text).expect("summary is JSON");
     s["collision"].clone()
-}
-
-/// Rows of a CSV as maps from its header.
-fn csv_rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(path).expect("read CSV");
-    let mut lines = text.lines();
-    let header = lines
-        .next()
-        .expect("header")
-        .split(',')
-        .map(str::to_string)
-        .collect::<Vec<_>>();
-    let rows = lines
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
-    (header, rows)
 }
 
 fn col(header: &[String], name: &str) -> usize {
@@ -104,7 +83,7 @@ fn reactions_lower_the_peak_force_and_the_contact_is_isolated_on_link_6() {
 
     // the truth columns of the run without reaction: link 6, the force pushing out of the box
     let run = dir.join("none");
-    let (h, rows) = csv_rows(&run.join("timeseries.csv"));
+    let (h, rows) = read_csv(&run.join("timeseries.csv"));
     let (il, ifx) = (col(&h, "contact_true_link"), col(&h, "contact_true_fx"));
     let touched: Vec<&Vec<String>> = rows.iter().filter(|r| !r[il].is_empty()).collect();
     assert!(touched.len() > 100, "{} rows in contact", touched.len());
@@ -114,26 +93,33 @@ fn reactions_lower_the_peak_force_and_the_contact_is_isolated_on_link_6() {
         fx.iter().all(|f| *f <= 0.0),
         "the box's −x face pushes along −x"
     );
+    // `f_true` is the force at the scenario's frame (the flange): the box touches link 6, so
+    // the truth is in contact_true_* (and tau_ext_true.*) only
+    let f_frame = col(&h, "f_true.x");
+    assert!(
+        rows.iter()
+            .all(|r| (0..3).all(|a| r[f_frame + a].parse::<f64>().unwrap() == 0.0)),
+        "f_true is non-zero with the box on link 6 only"
+    );
 
     // `estimate --contacts` on the run's own log isolates link 6 once the force is established
     let est = run.join("contacts.csv");
-    let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(["estimate", "--urdf"])
-        .arg(repo("robots/panda/panda.urdf"))
-        .args(["--lock", "panda_finger_joint1=0.02", "--contacts", "--log"])
-        .arg(run.join("log.csv"))
-        .arg("--config")
-        .arg(run.join("estimator.toml"))
-        .arg("--out")
-        .arg(&est)
-        .output()
-        .expect("run sensorless estimate");
-    assert!(
-        o.status.success(),
-        "estimate failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let (eh, erows) = csv_rows(&est);
+    let o = run_bin(&[
+        "estimate",
+        "--urdf",
+        &repo("robots/panda/panda.urdf"),
+        "--lock",
+        "panda_finger_joint1=0.02",
+        "--contacts",
+        "--log",
+        path_str(&run.join("log.csv")),
+        "--config",
+        path_str(&run.join("estimator.toml")),
+        "--out",
+        path_str(&est),
+    ]);
+    assert!(o.status.success(), "estimate failed: {}", stderr_text(&o));
+    let (eh, erows) = read_csv(&est);
     let (ic, ilink) = (col(&eh, "collision"), col(&eh, "contact_link"));
     let (ify, ifz) = (col(&h, "contact_true_fy"), col(&h, "contact_true_fz"));
     let t_detect = peak["none"].1["detection_time_s"].as_f64().unwrap();
@@ -185,12 +171,11 @@ fn scenario_with_obstacle(dir: &Path, obstacle: &str) -> std::path::PathBuf {
 }
 
 fn simulate_file(path: &Path, out: &Path, sets: &[&str]) -> std::process::Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sensorless"));
-    c.arg("simulate").arg(path).arg("--out").arg(out);
+    let mut args = vec!["simulate", path_str(path), "--out", path_str(out)];
     for s in sets {
-        c.args(["--set", s]);
+        args.extend(["--set", s]);
     }
-    c.output().expect("run sensorless simulate")
+    run_bin(&args)
 }
 
 #[test]
@@ -214,7 +199,7 @@ fn bad_obstacles_and_reactions_are_refused_naming_the_key() {
     ] {
         let path = scenario_with_obstacle(&dir, obstacle);
         let o = simulate_file(&path, &dir.join("out"), &[]);
-        let err = String::from_utf8_lossy(&o.stderr);
+        let err = stderr_text(&o);
         assert_eq!(o.status.code(), Some(2), "{obstacle}: {err}");
         assert!(
             err.contains(key) && err.contains("scenario.toml"),
@@ -229,7 +214,7 @@ fn bad_obstacles_and_reactions_are_refused_naming_the_key() {
         ("reaction.kind=flee", "kind"),
     ] {
         let o = simulate_file(&path, &dir.join("out"), &[set]);
-        let err = String::from_utf8_lossy(&o.stderr);
+        let err = stderr_text(&o);
         assert_eq!(o.status.code(), Some(2), "{set}: {err}");
         assert!(err.contains(key), "{set}: {err}");
     }
@@ -244,7 +229,7 @@ fn a_stiff_obstacle_refines_the_rk4_step_and_says_so() {
     let path = scenario_with_obstacle(&dir, stiff);
     let coarse = ["sim.duration=0.02", "sim.sim_dt=0.001"];
     let o = simulate_file(&path, &dir.join("out"), &coarse);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = stderr_text(&o);
     assert!(o.status.success(), "{err}");
     assert!(
         err.contains("too coarse for the plant's contact stiffness"),
@@ -254,10 +239,19 @@ fn a_stiff_obstacle_refines_the_rk4_step_and_says_so() {
     let soft = "kind = \"box\"\nposition = [0.465, 0.0, 0.80]\nsize = [0.2, 0.3, 0.2]";
     let path = scenario_with_obstacle(&dir, soft);
     let o = simulate_file(&path, &dir.join("out"), &coarse);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = stderr_text(&o);
     assert!(
         o.status.success() && !err.contains("contact stiffness"),
         "{err}"
     );
+    // 1e15 N/m (issue 16: the plant diverged with no detection) is refused at load, naming
+    // the key, before anything is integrated
+    let rigid =
+        "kind = \"box\"\nposition = [0.465, 0.0, 0.80]\nsize = [0.2, 0.3, 0.2]\nstiffness = 1e15";
+    let path = scenario_with_obstacle(&dir, rigid);
+    let o = simulate_file(&path, &dir.join("out"), &[]);
+    let err = stderr_text(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("obstacles[0].stiffness"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

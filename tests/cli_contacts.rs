@@ -2,22 +2,13 @@
 //! fire in free motion (on the real Panda log of Gaz et al. 2019 when it is present), a contact
 //! in a calibration log reported instead of absorbed, the binding output columns.
 
+use crate::common::{run_bin as run, stderr_text};
 use crate::common_sim::*;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_sensorless")
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(bin())
-        .args(args)
-        .output()
-        .expect("run sensorless")
-}
-
+/// The run's stderr, once it succeeded.
 fn ok(o: &Output, what: &str) -> String {
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    let err = stderr_text(o);
     assert!(o.status.success(), "{what} failed: {err}");
     err
 }
@@ -281,8 +272,8 @@ fn calibrate_reports_a_contact_in_its_log_and_leaves_it_out() {
     assert_eq!(outside, 0, "false positives outside the push");
 }
 
-/// A CSV with a header as rows of strings, and the index of a column.
-fn read_csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+/// A CSV with a header as rows of strings (link names and empty fields among the numbers).
+pub fn read_csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).expect("read csv");
     let mut lines = text.lines();
     let header = lines
@@ -343,6 +334,15 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
     let residual_svg = std::fs::read_to_string(tmp.join("est_contact_residual.svg")).unwrap();
     assert!(residual_svg.contains("panda_joint7") && residual_svg.contains("collision level"));
     let (th, truth) = read_csv(&sim_dir.join("timeseries.csv"));
+    // `f_true` is the force at the scenario's frame (panda_link8): the pushes act on links
+    // 3–7, so it stays zero and the truth is in contact_true_* (and tau_ext_true.*)
+    let f_frame = th.iter().position(|x| x == "f_true.x").expect("f_true.x");
+    assert!(
+        truth
+            .iter()
+            .all(|r| (0..3).all(|a| r[f_frame + a].parse::<f64>() == Ok(0.0))),
+        "f_true is non-zero with the pushes on links 3–7 only"
+    );
     let (eh, rows) = read_csv(&est);
     assert_eq!(
         truth.len(),
@@ -483,21 +483,35 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
             .sum::<f64>()
             / with_force.len().max(1) as f64)
             .sqrt();
+        let force_text = if with_force.is_empty() {
+            "force undetermined on every sample".to_string()
+        } else {
+            format!(
+                "force RMS {:.1} % on {:.0} % of the samples (undetermined on the rest)",
+                ferr * 100.0,
+                100.0 * with_force.len() as f64 / right.len().max(1) as f64
+            )
+        };
         eprintln!(
-            "{link}: delay {:.1} ms, isolation {:.1} %, median point error {:.1} mm, force RMS {:.1} % on {:.0} % of the samples (undetermined on the rest), median candidates {median_candidates}",
+            "{link}: delay {:.1} ms, isolation {:.1} %, median point error {:.1} mm, {force_text}, median candidates {median_candidates}",
             delay * 1e3,
             isolation * 100.0,
             perr.get(perr.len() / 2).copied().unwrap_or(f64::NAN) * 1e3,
-            ferr * 100.0,
-            100.0 * with_force.len() as f64 / right.len().max(1) as f64
         );
-        // a force given is within the 10 % RMS target on links 4–7; on link 3 (3 joints
-        // upstream) the pipeline says on most samples that the torques do not determine it
+        // a force given is within the 10 % RMS target; on link 3 the torques never determine
+        // it (the axes of joints 1–3 meet at the shoulder: a force along the line from there to
+        // the point makes no torque, tests/contact_pipeline.rs) and the pipeline must say so,
+        // leaving it empty, with the point's ambiguity in contact_candidates
         let given = with_force.len() as f64 / right.len().max(1) as f64;
-        let said_undetermined = link == "panda_link3" && given <= 0.2;
-        if !with_force.is_empty() && ferr > 0.1 && !said_undetermined {
+        if !with_force.is_empty() && ferr > 0.1 {
             failures.push(format!(
                 "{link}: force RMS {ferr} on the {:.0} % of samples where given",
+                given * 100.0
+            ));
+        }
+        if link == "panda_link3" && (given > 0.05 || median_candidates <= 1.0) {
+            failures.push(format!(
+                "{link}: force given on {:.0} % of the samples, median candidates {median_candidates}: the torques do not determine it",
                 given * 100.0
             ));
         }

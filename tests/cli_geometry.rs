@@ -1,20 +1,17 @@
 //! `inspect` lists each link's collision shapes; `--package-path NAME=DIR` resolves
 //! `package://` mesh URIs.
 
-use crate::common::repo;
+use crate::common::{repo, run_bin_env, stderr_text};
 use serde_json::Value;
-use std::process::{Command, Output};
+use std::process::Output;
 
+/// The binary without the caller's `ROS_PACKAGE_PATH` (the tests say where packages are).
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .env_remove("ROS_PACKAGE_PATH")
-        .output()
-        .expect("run the binary")
+    run_bin_env(args, &[("ROS_PACKAGE_PATH", None)])
 }
 
 fn json(o: &Output) -> Value {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{}", stderr_text(o));
     serde_json::from_slice(&o.stdout).expect("JSON on stdout")
 }
 
@@ -103,19 +100,16 @@ fn inspect_resolves_meshes_through_package_paths() {
     assert_eq!(collisions(&v, "panda_link0")[0]["found"], true);
     assert_eq!(collisions(&v, "panda_hand")[0]["found"], true);
     // ROS_PACKAGE_PATH: the package folder itself, listed
-    let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(["inspect", &fixture, "--json"])
-        .env(
-            "ROS_PACKAGE_PATH",
-            format!("/nonexistent:{}", dir.parent().unwrap().display()),
-        )
-        .output()
-        .unwrap();
+    let ros = format!("/nonexistent:{}", dir.parent().unwrap().display());
+    let o = run_bin_env(
+        &["inspect", &fixture, "--json"],
+        &[("ROS_PACKAGE_PATH", Some(&ros))],
+    );
     let _ = json(&o);
     let _ = std::fs::remove_dir_all(&dir);
     let o = run(&["inspect", &fixture, "--package-path", "no-equals-sign"]);
     assert_eq!(o.status.code(), Some(2));
-    let e = String::from_utf8_lossy(&o.stderr);
+    let e = stderr_text(&o);
     assert!(
         e.contains("--package-path no-equals-sign") && e.contains("NAME=DIR"),
         "{e}"

@@ -436,3 +436,61 @@ fn readme_shows_every_example_with_its_command() {
         );
     }
 }
+
+/// README's `timeseries.csv` table against the headers `simulate` writes: every column
+/// documented, every documented name written by one of the runs, the "always" ones by each
+/// (the per-joint columns interleave, so the check is by name, not by order).
+#[test]
+fn timeseries_columns_in_readme_are_what_simulate_writes() {
+    let doc = readme_table(&readme(), "`timeseries.csv` of `simulate`");
+    let dir = temp_dir("timeseries");
+    let paper = dir.join("paper");
+    run(&[
+        "simulate",
+        "paper",
+        "--set",
+        "sim.duration=0.05",
+        "--out",
+        paper.to_str().unwrap(),
+    ]);
+    let collision = dir.join("collision");
+    run(&[
+        "simulate",
+        "examples/panda_collision.toml",
+        "--set",
+        "sim.duration=0.02",
+        "--out",
+        collision.to_str().unwrap(),
+    ]);
+    let mut used = BTreeSet::new();
+    for run_dir in [
+        paper.join("paper-mass"),
+        paper.join("paper-force"),
+        paper.join("paper-hybrid"),
+        collision,
+    ] {
+        let text = std::fs::read_to_string(run_dir.join("timeseries.csv")).unwrap();
+        let header = csv_header(&text);
+        let mut here = BTreeSet::new();
+        for col in &header {
+            let name = doc
+                .iter()
+                .flat_map(|e| e.names.iter())
+                .find(|n| matches(n, col).is_some())
+                .unwrap_or_else(|| panic!("{}: column {col:?} not documented", run_dir.display()));
+            here.insert(name.clone());
+        }
+        for e in &doc {
+            if e.when.as_deref().is_some_and(|w| w.starts_with("always")) {
+                for n in &e.names {
+                    assert!(here.contains(n), "{}: {n} missing", run_dir.display());
+                }
+            }
+        }
+        used.extend(here);
+    }
+    let documented: BTreeSet<String> = flat_names(&doc).into_iter().collect();
+    let never: Vec<_> = documented.difference(&used).collect();
+    assert!(never.is_empty(), "documented but never written: {never:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

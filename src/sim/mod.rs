@@ -72,7 +72,10 @@ impl ForceProfile {
 pub struct StepReport {
     /// True external torque at the end of the tick (N m), `Jᵀ·f` at the point of application.
     pub tau_ext: DVector<f64>,
-    /// True external force at the tool (world, on the robot), profile + contact.
+    /// True external force at the simulator's frame (world, on the robot): the environment's
+    /// contact there, the force profiles acting at that frame (no `link`, or the frame's own) and
+    /// obstacle contacts on the frame's link: what `f_hat` estimates (`f_true.*` of
+    /// `timeseries.csv`). Forces elsewhere on the arm are in `tau_ext` and `truth` only.
     pub force: Vector3<f64>,
     /// The contact at the end of the tick.
     pub contact: ContactReport,
@@ -297,7 +300,9 @@ impl Simulator {
             if f == Vector3::zeros() {
                 continue;
             }
-            total += f;
+            if ap.frame == self.frame {
+                total += f;
+            }
             let fr = &self.model.frames[ap.frame];
             let Some(b) = fr.body else {
                 continue; // a link welded to the world: the force does not move the robot
@@ -344,6 +349,9 @@ impl Simulator {
         }
         if let (true, Some(obs)) = (record, self.obstacles.as_ref()) {
             for c in obs.contacts() {
+                if c.frame == self.frame {
+                    total += c.force;
+                }
                 if truth.is_none_or(|tr| tr.force.norm() < c.force.norm()) {
                     truth = Some(ContactTruth {
                         frame: c.frame,

@@ -335,6 +335,20 @@ pub fn run_bin(args: &[&str]) -> std::process::Output {
         .expect("run sensorless")
 }
 
+/// Runs the `sensorless` binary with `args`, each `(name, value)` of `env` set in its
+/// environment (`None`: removed), e.g. without the caller's `ROS_PACKAGE_PATH`.
+pub fn run_bin_env(args: &[&str], env: &[(&str, Option<&str>)]) -> std::process::Output {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_sensorless"));
+    c.args(args);
+    for (name, value) in env {
+        match value {
+            Some(v) => c.env(name, v),
+            None => c.env_remove(name),
+        };
+    }
+    c.output().expect("run sensorless")
+}
+
 /// A run's stderr as text.
 pub fn stderr_text(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
