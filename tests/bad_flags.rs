@@ -157,6 +157,48 @@ fn a_full_stdout_is_exit_1_and_a_full_stderr_no_panic() {
             "{args:?}: {e}"
         );
     }
+    // an output file that cannot be written: exit 1 naming it, whichever command writes it
+    let files: Vec<Vec<&str>> = vec![
+        vec![
+            "estimate",
+            "--urdf",
+            URDF,
+            "--log",
+            &log,
+            "--out",
+            "/dev/full",
+        ],
+        vec![
+            "identify",
+            "--urdf",
+            URDF,
+            "--log",
+            &log,
+            "--params",
+            "masses",
+            "--out",
+            "/dev/full",
+        ],
+        vec![
+            "calibrate",
+            "--urdf",
+            URDF,
+            "--log",
+            &log,
+            "--out",
+            "/dev/full",
+        ],
+        vec!["excite", "--urdf", URDF, "--out", "/dev/full"],
+    ];
+    for args in &files {
+        let o = run(args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(
+            e.contains("/dev/full: cannot write") && !e.contains("panicked"),
+            "{args:?}: {e}"
+        );
+    }
     // stderr gone: the command still runs to its end, without a panic (exit 101)
     let out = d.join("est.csv");
     let o = bin()
