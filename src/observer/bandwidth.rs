@@ -18,7 +18,7 @@
 //! predicted error, summed over the joints,
 //!
 //! ```text
-//! E(g) = (A + k²·ḋ²)/g²  +  Σ_bins |1 − Q_g(jω)|²·Ŝ_d(ω)·Δf  +  (dt/4)·σ_v²·‖M‖_F²·g³
+//! E(g) = (A + k²·ḋ²)/g²  +  Σ_bins |1 − Q_g(jω)|²·Ŝ_d(ω)·Δf  +  (dt/4)·σ_v²·‖M‖_F²·g³ + …
 //!        (prior lag)   (lag on the signal seen)          (velocity noise through M·s·Q)
 //! ```
 //!
@@ -32,6 +32,13 @@
 //!   than [`SIGNAL_TO_NOISE`] times above the noise's own spectrum `2·dt·σ_v²·Σ_k M_jk²·ω²`
 //!   (a noise-only periodogram bin, exponentially distributed, passes with probability e⁻²⁰),
 //!   and its excess `Ŝ_y − Ŝ_n` is the signal's power there. Bins up to twice the probe cutoff.
+//!   Measured torque noise `σ_τ` (a torque sensor's) adds `2·dt·σ_τ²` to the noise spectrum and
+//!   `(dt/4)·Σσ_τ²·g` to `E`.
+//! - Model error: the signal (slow and fast, summed over joints) counts only where its power
+//!   exceeds [`SIGNAL_TO_NOISE`] times the model's own error variance: a fit's residual at rest
+//!   when known ([`BandwidthChooser::set_model_error`]), else [`URDF_ERROR_SHARE`] of the
+//!   measured torque's RMS per joint. On the real Panda the first 0.2 s hold 0.1–0.2 N m of
+//!   unmodelled start-up friction, which is no force.
 //! - Prior: the lag of a slow force (`1 − Q ≈ k·s/g` for order k: its power falls as `1/g²`),
 //!   with `A` the level for which the minimiser of prior + noise is exactly the calibrated rule
 //!   (`−2A/g³ + 3B·g² = 0` at the rule's `g`, `B` the noise coefficient):
@@ -58,6 +65,10 @@ pub const SIGNAL_TO_NOISE: f64 = 20.0;
 const RULE_SIGMA2_DT: f64 = 1e-9;
 const RULE_HZ: f64 = 10.0;
 
+/// Without a fit, the model's error is taken as this share of the measured torque's RMS (the
+/// real Panda's URDF leaves 0.41 N m of 10.3 N m, 4 %: the log's README).
+pub const URDF_ERROR_SHARE: f64 = 0.05;
+
 /// Points of the logarithmic search grid over the cutoff range.
 const GRID: usize = 400;
 
@@ -70,6 +81,8 @@ pub struct BandwidthChooser {
     order: FilterOrder,
     cutoff_hz: f64,
     noise: NoiseEstimator,
+    /// The noise on the measured torque (a sensor's, e.g. the Panda's joint torque sensors).
+    torque_noise: NoiseEstimator,
     seen: usize,
     first_t: f64,
     last_t: f64,
@@ -81,6 +94,12 @@ pub struct BandwidthChooser {
     probe: Vec<f64>,
     /// Per periodogram bin, the signal power summed over joints (scratch of [`Self::choose`]).
     signal: Vec<f64>,
+    /// Per joint, the signal power of one joint's probe (scratch).
+    joint_signal: Vec<f64>,
+    /// Per joint, the model's own error variance (zero unless given).
+    model_error: Vec<f64>,
+    /// Per joint, the sum of the squared measured torques over the warm-up.
+    torque_rms: Vec<f64>,
 }
 
 impl BandwidthChooser {
@@ -95,7 +114,8 @@ impl BandwidthChooser {
             warmup,
             order,
             cutoff_hz: cutoff_hz.unwrap_or(MAX_CUTOFF_HZ),
-            noise: NoiseEstimator::new(if auto { n } else { 0 }),
+            noise: NoiseEstimator::new(m),
+            torque_noise: NoiseEstimator::new(m),
             seen: 0,
             first_t: 0.0,
             last_t: 0.0,
@@ -104,6 +124,17 @@ impl BandwidthChooser {
             probe_t: Vec::with_capacity(w),
             probe: Vec::with_capacity(w * m),
             signal: vec![0.0; w / 2 + 1],
+            joint_signal: vec![0.0; w / 2 + 1],
+            model_error: vec![0.0; m],
+            torque_rms: vec![0.0; m],
+        }
+    }
+
+    /// The model's own error variance per joint (N² m²): a joint's probe counts as signal only
+    /// where its power exceeds [`SIGNAL_TO_NOISE`] times it (module docs).
+    pub fn set_model_error(&mut self, variance: &[f64]) {
+        if variance.len() == self.model_error.len() {
+            self.model_error.copy_from_slice(variance);
         }
     }
 
@@ -170,8 +201,9 @@ impl BandwidthChooser {
         // Hann window and its power
         let hann = |i: usize| 0.5 - 0.5 * (TAU * i as f64 / (len - 1) as f64).cos();
         let wpow: f64 = (0..len).map(|i| hann(i).powi(2)).sum();
-        let mut any = false;
+        let mut total = 0.0;
         let mut slow = 0.0;
+        let mut sig = std::mem::take(&mut self.joint_signal);
         self.signal[..=bins].fill(0.0);
         for j in 0..n {
             let rhs: nalgebra::Vector4<f64> = (0..len).map(|i| basis(i) * xs(i, j)).sum();
@@ -179,10 +211,13 @@ impl BandwidthChooser {
             let fit = |i: usize| basis(i).dot(&c);
             let explained = (0..len).map(|i| (fit(i) - c[0]).powi(2)).sum::<f64>() / len as f64;
             let row2: f64 = (0..n).map(|c| self.inertia[(j, c)].powi(2)).sum();
-            // what the cubic takes of the noise: the noise's power below about 2/T (velocity
-            // noise through M·s: two-sided density dt·σ²·Σ M²·ω², integrated over |f| < 2/T)
-            let span = len as f64 * dt;
-            let slow_noise = dt * s2 * row2 * TAU * TAU * 2.0 / 3.0 * (2.0 / span).powi(3);
+            let st2 = self.torque_noise.sigma()[j].powi(2);
+            // what the cubic takes of the noise: the noise's power below about 2/T (two-sided
+            // density dt·(σ_v²·Σ M²·ω² + σ_τ²), integrated over |f| < 2/T)
+            let fp = 2.0 / (len as f64 * dt);
+            let slow_noise = dt * (s2 * row2 * TAU * TAU * 2.0 / 3.0 * fp.powi(3) + st2 * 2.0 * fp);
+            sig[..=bins].fill(0.0);
+            let mut slow_j = 0.0;
             if explained > SIGNAL_TO_NOISE * slow_noise {
                 let ddot2 = (0..len)
                     .map(|i| {
@@ -192,9 +227,9 @@ impl BandwidthChooser {
                     .map(|v| v * v)
                     .sum::<f64>()
                     / len as f64;
-                slow += k * k * ddot2;
-                any = true;
+                slow_j = k * k * ddot2;
             }
+            let mut power = if slow_j > 0.0 { explained } else { 0.0 };
             for b in 1..=bins {
                 let (mut re, mut im) = (0.0, 0.0);
                 for i in 0..len {
@@ -206,18 +241,36 @@ impl BandwidthChooser {
                 let w = TAU * b as f64 * df;
                 let q2 = (gp * gp / (w * w + gp * gp)).powf(k);
                 let sy = 2.0 * dt * (re * re + im * im) / wpow / q2;
-                let sn = 2.0 * dt * s2 * row2 * w * w;
+                let sn = 2.0 * dt * (s2 * row2 * w * w + st2);
                 if sy > SIGNAL_TO_NOISE * sn {
-                    self.signal[b] += (sy - sn) * df;
-                    any = true;
+                    sig[b] = (sy - sn) * df;
+                    power += sig[b];
+                }
+            }
+            if power > 0.0 {
+                total += power;
+                slow += slow_j;
+                for b in 1..=bins {
+                    self.signal[b] += sig[b];
                 }
             }
         }
+        self.joint_signal = sig;
+        // what the model's own error explains is no force: the fit's level where known, else
+        // a share of the torque the model must explain
+        let model_error: f64 = if self.model_error.iter().any(|v| *v > 0.0) {
+            self.model_error.iter().sum()
+        } else {
+            let rms = self.torque_rms.iter().map(|s| s / self.seen.max(1) as f64);
+            URDF_ERROR_SHARE.powi(2) * rms.sum::<f64>()
+        };
+        let any = total > 0.0 && total > SIGNAL_TO_NOISE * model_error;
         if !any {
             return None;
         }
         let prior = 3.0 / 8.0 * (TAU * RULE_HZ).powi(5) * RULE_SIGMA2_DT * mf2;
         let noise = dt / 4.0 * s2 * mf2;
+        let torque_noise = dt / 4.0 * self.torque_noise.sigma().iter().map(|s| s * s).sum::<f64>();
         let cost = |g: f64| {
             let lag: f64 = (1..=bins)
                 .map(|b| {
@@ -230,7 +283,7 @@ impl BandwidthChooser {
                     one_minus_q2 * self.signal[b]
                 })
                 .sum();
-            (prior + slow) / (g * g) + lag + noise * g.powi(3)
+            (prior + slow) / (g * g) + lag + noise * g.powi(3) + torque_noise * g
         };
         let (lo, hi) = ((TAU * MIN_CUTOFF_HZ).ln(), (TAU * MAX_CUTOFF_HZ).ln());
         let best = (0..GRID)
@@ -269,9 +322,9 @@ impl BandwidthChooser {
         }
     }
 
-    /// Feeds one warm-up sample: its time and measured velocity. Returns the new cutoff when it
-    /// changed.
-    pub fn update(&mut self, t: f64, qd: &[f64]) -> Option<f64> {
+    /// Feeds one warm-up sample: its time, measured velocity and torque. Returns the new
+    /// (provisional: the rule's) cutoff when it changed.
+    pub fn update(&mut self, t: f64, qd: &[f64], tau: &[f64]) -> Option<f64> {
         if !self.choosing() {
             return None;
         }
@@ -283,6 +336,10 @@ impl BandwidthChooser {
         self.ended = self.seen == self.warmup;
         // the noise is only needed to choose the bandwidth (a running median: not free)
         self.noise.push_at(t, qd);
+        self.torque_noise.push_at(t, tau);
+        for (s, v) in self.torque_rms.iter_mut().zip(tau) {
+            *s += v * v;
+        }
         if self.seen < 2 {
             return None;
         }
@@ -385,7 +442,7 @@ mod tests {
     fn a_given_cutoff_is_kept() {
         let mut c = BandwidthChooser::new(2, Some(25.0), FilterOrder::Second, 200);
         assert!(!c.choosing() && !c.is_auto());
-        assert_eq!(c.update(1e-3, &[1.0, 2.0]), None);
+        assert_eq!(c.update(1e-3, &[1.0, 2.0], &[0.0, 0.0]), None);
         assert_eq!(c.cutoff_hz(), 25.0);
         assert!(!c.take_chosen());
     }
@@ -401,7 +458,7 @@ mod tests {
         let mut ends = 0;
         for k in 0..2 * w {
             let t = k as f64 * 1e-3;
-            c.update(t, &[t.sin() + noise.sample(&mut rng)]);
+            c.update(t, &[t.sin() + noise.sample(&mut rng)], &[t.cos()]);
             ends += usize::from(c.take_chosen());
             assert_eq!(c.choosing(), k + 1 < w);
         }
@@ -427,7 +484,7 @@ mod tests {
             let mut v = vec![0.0; w];
             for (k, vk) in v.iter_mut().enumerate() {
                 *vk = noise.sample(&mut rng);
-                c.update(k as f64 * 1e-3, &[*vk]);
+                c.update(k as f64 * 1e-3, &[*vk], &[0.0]);
             }
             // the probe: M·d/dt of the velocity noise, low-passed at the probe cutoff, plus
             // the force

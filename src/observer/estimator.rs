@@ -508,6 +508,13 @@ impl Estimator {
         (b.cutoff_hz(), b.order(), b.sigma_max())
     }
 
+    /// The model's own error variance per joint (N² m², e.g. a fit's residual at rest): what
+    /// the bandwidth chooser must not read as a fast force during the warm-up (issue 14,
+    /// fault 3, on the real Panda). Call before the first sample.
+    pub fn set_model_error(&mut self, variance: &[f64]) {
+        self.bandwidth.set_model_error(variance);
+    }
+
     /// Whether the automatic cutoff is still being chosen.
     pub fn choosing_cutoff(&self) -> bool {
         self.bandwidth.choosing()
@@ -592,7 +599,7 @@ impl Estimator {
                 crate::dynamics::mass_matrix(&self.model, &mut self.ws, q, m);
             }
             self.warmup.push(t, q, &self.qd_buf, tau);
-            if let Some(hz) = self.bandwidth.update(t, &self.qd_buf) {
+            if let Some(hz) = self.bandwidth.update(t, &self.qd_buf, tau) {
                 self.apply_cutoff(hz);
             }
         }

@@ -7,10 +7,11 @@ use crate::observer::uncertainty::TauExtSd;
 use crate::observer::Estimator;
 
 /// The `tau_ext_sd.<joint>` columns: present when the `--fit` file carries the residual model
-/// ([`crate::observer::uncertainty`]).
+/// ([`crate::observer::uncertainty`]). The model's error level at rest also tells the
+/// bandwidth chooser what it must not read as a fast force ([`Estimator::set_model_error`]).
 pub(super) fn fit_uncertainty(
     a: &EstimateArgs,
-    est: &Estimator,
+    est: &mut Estimator,
 ) -> Result<Option<TauExtSd>, CliError> {
     let Some(path) = &a.fit else {
         return Ok(None);
@@ -22,6 +23,7 @@ pub(super) fn fit_uncertainty(
     model
         .check(&est.model().coord_names())
         .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
+    est.set_model_error(&model.variance_at_rest);
     Ok(Some(TauExtSd::new(model)))
 }
 
