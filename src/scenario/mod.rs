@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod output;
 pub mod run;
 pub mod sweep;
+pub mod trace;
 
 use crate::observer::EstimatorConfig;
 use crate::sim::ForceProfile;
