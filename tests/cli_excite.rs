@@ -4,30 +4,20 @@
 //! `[trajectory] file`, and — on the Panda (`#[ignore]`, README "Excitation design") —
 //! identification of the base parameters from the simulated optimised trajectory.
 
+use crate::common::{path_str as s, run_bin as run, stderr_text as stderr};
 use crate::common_sim::{load, repo, scale_links, temp_dir, Table};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .output()
-        .expect("run sensorless")
-}
 
 fn ok(o: &Output) -> String {
     assert!(
         o.status.success(),
         "exit {:?}: {}",
         o.status.code(),
-        String::from_utf8_lossy(&o.stderr)
+        stderr(o)
     );
     String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 /// `(initial, optimised)` condition numbers from excite's stdout.
@@ -146,7 +136,7 @@ fn excite_refuses_a_duration_that_is_not_whole_periods() {
         s(&dir.join("t.csv")),
     ]);
     assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = stderr(&o);
     assert!(
         err.contains("--duration") && err.contains("period"),
         "{err}"
@@ -194,7 +184,31 @@ fn simulate_tracks_a_trajectory_file_and_refuses_one_beyond_the_limits() {
         "tracking error {worst} rad of a {swing} rad swing"
     );
 
-    // the same file at 1.2× speed (time compressed) exceeds a velocity limit: refused at load
+    // the same file sped up (time compressed) until its fastest joint, relative to its limit,
+    // is 10 % over the URDF's velocity limit: refused at load
+    let limits: Vec<f64> = load(&repo("robots/ur5.urdf"))
+        .coords()
+        .iter()
+        .map(|c| c.velocity_limit.unwrap())
+        .collect();
+    let dq_columns: Vec<&String> = reference
+        .header
+        .iter()
+        .filter(|h| h.starts_with("dq."))
+        .collect();
+    assert_eq!(dq_columns.len(), limits.len());
+    let speed = 1.1
+        * dq_columns
+            .iter()
+            .zip(&limits)
+            .map(|(c, v)| {
+                let peak = reference
+                    .column(c)
+                    .iter()
+                    .fold(0.0f64, |m, x| m.max(x.abs()));
+                v / peak
+            })
+            .fold(f64::INFINITY, f64::min);
     let text = std::fs::read_to_string(traj).unwrap();
     let fast = dir.join("fast.csv");
     let mut lines = text.lines();
@@ -206,10 +220,10 @@ fn simulate_tracks_a_trajectory_file_and_refuses_one_beyond_the_limits() {
             .iter()
             .enumerate()
             .map(|(i, x)| match i {
-                0 => format!("{}", x / 1.2),
+                0 => format!("{}", x / speed),
                 i if i <= n => format!("{x}"),
-                i if i <= 2 * n => format!("{}", x * 1.2),
-                _ => format!("{}", x * 1.44),
+                i if i <= 2 * n => format!("{}", x * speed),
+                _ => format!("{}", x * speed * speed),
             })
             .collect();
         out_text.push_str(&row.join(","));
@@ -219,7 +233,7 @@ fn simulate_tracks_a_trajectory_file_and_refuses_one_beyond_the_limits() {
     let sc = file_scenario(&dir, &repo("robots/ur5.urdf"), &fast, "");
     let o = run(&["simulate", s(&sc), "--out", s(&dir.join("out-fast"))]);
     assert_ne!(o.status.code(), Some(0));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = stderr(&o);
     assert!(
         err.contains("trajectory.file") && err.contains("joint '"),
         "{err}"

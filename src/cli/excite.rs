@@ -44,7 +44,7 @@ pub struct ExciteArgs {
     #[arg(long, default_value_t = 3000)]
     pub evaluations: usize,
     /// Optimiser runs, each restarted from the best point.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 6)]
     pub restarts: usize,
     /// Seed of the restarts (and of `--initial random`).
     #[arg(long, default_value_t = 1)]

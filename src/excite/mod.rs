@@ -24,9 +24,13 @@
 //! each evaluation every joint's harmonics are scaled down until its 1 kHz samples fit and its
 //! `c_j` clamped into the interval that keeps the range inside the limits (a repair, so the
 //! optimiser searches the feasible set only). Self-collision (shapes on non-adjacent bodies,
-//! [`SelfCollision`]) is a penalty that dominates any condition number. The search is Nelder–Mead
-//! with the dimension-adapted coefficients of Gao & Han (2012), restarted from the best point with
-//! a fresh simplex; everything is seeded, so a run is reproducible.
+//! [`SelfCollision`]) is penalised twice: continuously by how far each pair falls short of a
+//! 1 cm clearance ([`SelfCollision::shortfall`], parry's signed distance), so that the search can
+//! slide along the boundary instead of stopping at a cliff, and by a penalty that dominates any
+//! condition number where shapes overlap. The search is block-coordinate Nelder–Mead with the
+//! dimension-adapted coefficients of Gao & Han (2012), restarted from the best point with a fresh
+//! simplex; each run's result is checked at every 1 kHz row and searched on with the colliding
+//! rows added to the checks. Everything is seeded, so a run is reproducible.
 
 mod optimise;
 
@@ -91,7 +95,7 @@ impl Default for ExciteOptions {
             accel_limit: None,
             samples: 200,
             evaluations: 3000,
-            restarts: 3,
+            restarts: 6,
             seed: 1,
             initial: Initial::MultiSine,
         }

@@ -39,15 +39,23 @@ pub struct Design {
 /// number, so the search never trades a collision for conditioning.
 const COLLISION_PENALTY: f64 = 20.0;
 
+/// Clearance (m) below which a shape pair adds a penalty growing with the shortfall (one decade
+/// of condition number per clearance short, at one check time). A hard rejection of overlaps
+/// alone leaves Nelder–Mead a cliff it creeps along; the continuous shortfall lets it slide
+/// along the boundary (measured on the Panda: README, "Excitation design"), and keeps the
+/// optimum a little clear of contact between the check times.
+const CLEARANCE: f64 = 0.01;
+
 /// Cost of a singular regressor (`log10` of an infinite condition number).
 const SINGULAR_COST: f64 = 18.0;
 
-/// Collision checks per period in the search (every 0.2 s at the default 10 s period); the
-/// written trajectory is checked at every 1 kHz row, and rows found colliding there join the
-/// search's checks for another run.
-const COLLISION_CHECKS: usize = 50;
+/// Collision checks per period in the search (every 0.1 s at the default 10 s period); each
+/// run's result is checked at every 1 kHz row of a period, and rows found colliding there join
+/// the search's checks (one per 5 ms) before the search goes on from that result.
+const COLLISION_CHECKS: usize = 100;
 
-/// Search rounds that add the 1 kHz rows found colliding to the checks.
+/// Times a run's result may be searched on with the 1 kHz rows it collides at added to the
+/// checks; a result still colliding after them is dropped.
 const COLLISION_ROUNDS: usize = 3;
 
 /// Points per period at which the limits are enforced during the search (5 ms at the default
@@ -164,7 +172,9 @@ impl<'a> Problem<'a> {
         (tr, repaired)
     }
 
-    /// `log10 cond` of the regressor over one period's samples, plus the collision penalty.
+    /// `log10 cond` of the regressor over one period's samples, plus the collision penalties:
+    /// the clearance shortfall (continuous: 1 per [`CLEARANCE`] short at one check time) and,
+    /// where shapes overlap, [`COLLISION_PENALTY`].
     fn cost(&mut self, x: &[f64]) -> f64 {
         self.evaluations += 1;
         let (tr, _) = self.decode(x);
@@ -173,15 +183,17 @@ impl<'a> Problem<'a> {
         let mut penalty = 0.0;
         if let Some((geo, checker, ws, hits)) = &mut self.collision {
             let mut count = 0;
+            let mut short = 0.0;
             for &t in &self.check_t {
                 tr.eval(t, &mut q, &mut qd, &mut qdd);
                 forward_kinematics(self.model, ws, &q);
-                checker.colliding(geo, ws, hits);
+                short += checker.shortfall(geo, ws, CLEARANCE, hits) / CLEARANCE;
                 count += usize::from(!hits.is_empty());
             }
             if count > 0 {
                 penalty = COLLISION_PENALTY + count as f64 / self.check_t.len() as f64;
             }
+            penalty += short;
         }
         self.cond.clear();
         for &t in &self.sample_t {
@@ -450,61 +462,71 @@ pub fn design(
     } else {
         0
     };
-    for round in 0..COLLISION_ROUNDS {
-        for run in 0..runs {
-            // first run: axis steps of 0.25; restarts: random signs and sizes around the best
-            let step: Vec<f64> = (0..p.dim())
-                .map(|_| {
-                    if run == 0 && round == 0 {
-                        0.25
-                    } else {
-                        let s = r.uniform(0.1, 0.3);
-                        if r.next_f64() < 0.5 {
-                            -s
-                        } else {
-                            s
-                        }
-                    }
-                })
-                .collect();
-            // a few random candidates (fitted into the limits, collision-penalised like any
-            // point): the landscape is wide, the best of them may start lower than `best`
-            let mut start = best.clone();
-            let mut start_cost = best_cost;
-            for k in 0..CANDIDATES {
-                let seed = opts
-                    .seed
-                    .wrapping_mul(1_000_003)
-                    .wrapping_add(((round * runs + run) * CANDIDATES + k) as u64);
-                let (_, cand) = p.decode(&initial_vector(n, nh, Initial::Random(seed)));
-                let c = p.cost(&cand);
-                if c < start_cost {
-                    (start, start_cost) = (cand, c);
-                }
-            }
-            let (x, c) = block_search(&mut p, &start, &step, opts.evaluations);
-            if c.min(start_cost) < best_cost {
-                best = if c < start_cost {
-                    p.decode(&x).1
-                } else {
-                    start
-                };
-                best_cost = c.min(start_cost);
-            }
-        }
-        // the search checked collisions at its check times only: add the 1 kHz rows of one
-        // period that collide, and search again from a collision-free point
+    let period_check = |p: &Problem, x: &[f64]| -> Vec<f64> {
         let Some((geo, checker, _, _)) = &p.collision else {
-            break;
+            return Vec::new();
         };
-        let period_rows = p.decode(&best).0.sample(period, SAMPLE_HZ);
-        let hits = collisions(model, geo, checker, &period_rows);
-        if hits.is_empty() {
-            break;
+        let rows = p.decode(x).0.sample(period, SAMPLE_HZ);
+        let mut times: Vec<f64> = Vec::new();
+        for (t, _) in collisions(model, geo, checker, &rows) {
+            if times.last().is_none_or(|&l| t - l >= 0.005) {
+                times.push(t);
+            }
         }
-        p.check_t.extend(hits.iter().map(|(t, _)| *t));
-        best = x0.clone();
-        best_cost = p.cost(&best);
+        times
+    };
+    for run in 0..runs {
+        // first run: axis steps of 0.25; restarts: random signs and sizes around the best
+        let step: Vec<f64> = (0..p.dim())
+            .map(|_| {
+                if run == 0 {
+                    0.25
+                } else {
+                    let s = r.uniform(0.1, 0.3);
+                    if r.next_f64() < 0.5 {
+                        -s
+                    } else {
+                        s
+                    }
+                }
+            })
+            .collect();
+        // a few random candidates (fitted into the limits, collision-penalised like any
+        // point): the landscape is wide, the best of them may start lower than `best`
+        let mut start = best.clone();
+        let mut start_cost = best_cost;
+        for k in 0..CANDIDATES {
+            let seed = opts
+                .seed
+                .wrapping_mul(1_000_003)
+                .wrapping_add((run * CANDIDATES + k) as u64);
+            let (_, cand) = p.decode(&initial_vector(n, nh, Initial::Random(seed)));
+            let c = p.cost(&cand);
+            if c < start_cost {
+                (start, start_cost) = (cand, c);
+            }
+        }
+        let (mut x, mut c) = block_search(&mut p, &start, &step, opts.evaluations);
+        // the search checked collisions at its check times only: add the 1 kHz rows of one
+        // period that collide and search on from there (small steps: the result is near a
+        // better point than any restart)
+        let mut free = false;
+        for _ in 0..COLLISION_ROUNDS {
+            let hits = period_check(&p, &x);
+            if hits.is_empty() {
+                free = true;
+                break;
+            }
+            p.check_t.extend(hits);
+            // the new check times may add clearance shortfall to the best point too
+            best_cost = p.cost(&best);
+            let small: Vec<f64> = step.iter().map(|s| 0.2 * s).collect();
+            (x, c) = block_search(&mut p, &x, &small, opts.evaluations / 2);
+        }
+        if free && c < best_cost {
+            best = p.decode(&x).1;
+            best_cost = c;
+        }
     }
     let trajectory = p.decode(&best).0;
     let sampled =

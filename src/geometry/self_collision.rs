@@ -84,17 +84,8 @@ impl SelfCollision {
     /// [`crate::dynamics::forward_kinematics`]), appended to `hits` (cleared first).
     pub fn colliding(&self, geometry: &RobotGeometry, ws: &Workspace, hits: &mut Vec<ShapePair>) {
         hits.clear();
-        let world = |(body, s): (Option<usize>, usize)| {
-            let (shape, body_pose) = match body {
-                Some(b) => (&geometry.body(b).shapes()[s], *ws.world_from_body(b)),
-                None => (&geometry.base().shapes()[s], Transform::IDENTITY),
-            };
-            let (g, pose) = shape.parry_shape();
-            (g, body_pose.compose(&pose))
-        };
         for (pair, [(ca, ra), (cb, rb)]) in self.pairs.iter().zip(&self.spheres) {
-            let (ga, pa) = world(pair.a);
-            let (gb, pb) = world(pair.b);
+            let ((ga, pa), (gb, pb)) = (world(geometry, ws, pair.a), world(geometry, ws, pair.b));
             if (pa.act_point(ca) - pb.act_point(cb)).norm() > ra + rb {
                 continue;
             }
@@ -112,6 +103,59 @@ impl SelfCollision {
             }
         }
     }
+
+    /// How far the pairs at the poses in `ws` fall short of the clearance `margin` (m): the sum
+    /// over pairs of `max(0, margin − d)`, `d` the signed distance (negative when the shapes
+    /// overlap: parry's penetration depth). Zero when every pair is `margin` apart; it grows
+    /// continuously as shapes approach and overlap, so a search can slide along the boundary
+    /// (a pair parry has no query for counts as touching: `margin`). Pairs that overlap are
+    /// appended to `hits` (cleared first), as [`SelfCollision::colliding`] would.
+    pub fn shortfall(
+        &self,
+        geometry: &RobotGeometry,
+        ws: &Workspace,
+        margin: f64,
+        hits: &mut Vec<ShapePair>,
+    ) -> f64 {
+        hits.clear();
+        let mut total = 0.0;
+        for (pair, [(ca, ra), (cb, rb)]) in self.pairs.iter().zip(&self.spheres) {
+            let ((ga, pa), (gb, pb)) = (world(geometry, ws, pair.a), world(geometry, ws, pair.b));
+            if (pa.act_point(ca) - pb.act_point(cb)).norm() > ra + rb + margin {
+                continue;
+            }
+            let d = match parry3d_f64::query::contact(
+                &to_pose(&pa),
+                ga.as_ref(),
+                &to_pose(&pb),
+                gb.as_ref(),
+                margin,
+            ) {
+                Ok(Some(c)) => c.dist,
+                Ok(None) => margin,
+                Err(_) => 0.0,
+            };
+            if d <= 0.0 {
+                hits.push(*pair);
+            }
+            total += (margin - d).max(0.0);
+        }
+        total
+    }
+}
+
+/// A shape of a pair and its pose in the world frame at the poses in `ws`.
+fn world<'g>(
+    geometry: &'g RobotGeometry,
+    ws: &Workspace,
+    (body, s): (Option<usize>, usize),
+) -> (&'g parry3d_f64::shape::SharedShape, Transform) {
+    let (shape, body_pose) = match body {
+        Some(b) => (&geometry.body(b).shapes()[s], *ws.world_from_body(b)),
+        None => (&geometry.base().shapes()[s], Transform::IDENTITY),
+    };
+    let (g, pose) = shape.parry_shape();
+    (g, body_pose.compose(&pose))
 }
 
 #[cfg(test)]
@@ -153,5 +197,63 @@ mod tests {
                 && n.contains(&"shoulder_link".to_string())),
             "{names:?}"
         );
+    }
+
+    /// The clearance shortfall of the UR5 stretched out is the sum of `margin − distance` over
+    /// the pairs closer than the margin (parry's distance query), grows without a jump as the
+    /// elbow folds towards the shoulder (each step of 0.02 rad changes it by less than 5 cm), is
+    /// above the margin once shapes overlap (negative distance), and names the same overlapping
+    /// pairs as [`SelfCollision::colliding`].
+    #[test]
+    fn ur5_shortfall_grows_continuously_into_the_overlap() {
+        let model = Model::from_urdf_file("robots/ur5.urdf", &Default::default()).unwrap();
+        let geo = RobotGeometry::build(&model, &GeometryOptions::default()).unwrap();
+        let checker = SelfCollision::new(&model, &geo);
+        let mut ws = Workspace::new(&model);
+        let (mut hits, mut reference) = (Vec::new(), Vec::new());
+        let margin = 0.01;
+        // separated shapes: the sum of margin − parry's distance over the pairs closer than it
+        let by_distance = |ws: &Workspace| -> f64 {
+            checker
+                .pairs()
+                .iter()
+                .map(|p| {
+                    let ((ga, pa), (gb, pb)) = (world(&geo, ws, p.a), world(&geo, ws, p.b));
+                    let d = parry3d_f64::query::distance(
+                        &to_pose(&pa),
+                        ga.as_ref(),
+                        &to_pose(&pb),
+                        gb.as_ref(),
+                    )
+                    .unwrap()
+                    .distance;
+                    (margin - d).max(0.0)
+                })
+                .sum()
+        };
+        forward_kinematics(&model, &mut ws, &[0.0; 6]);
+        let stretched = checker.shortfall(&geo, &ws, margin, &mut hits);
+        assert!(hits.is_empty() && stretched < margin, "{stretched}");
+        assert!((stretched - by_distance(&ws)).abs() < 1e-9, "{stretched}");
+        let mut last = 0.0;
+        let mut overlapped = false;
+        for k in 0..=50 {
+            let elbow = 2.0 + 0.02 * k as f64;
+            forward_kinematics(&model, &mut ws, &[0.0, 0.0, elbow, 0.0, 0.0, 0.0]);
+            let s = checker.shortfall(&geo, &ws, margin, &mut hits);
+            checker.colliding(&geo, &ws, &mut reference);
+            assert_eq!(hits, reference, "elbow {elbow}");
+            // the forearm's tip (0.4 m out) moves 8 mm per step: a few pairs' worth of that
+            assert!(
+                k == 0 || (s - last).abs() < 0.05,
+                "elbow {elbow}: {last} -> {s}"
+            );
+            if !hits.is_empty() {
+                assert!(s > margin, "elbow {elbow}: overlap but shortfall {s}");
+                overlapped = true;
+            }
+            last = s;
+        }
+        assert!(overlapped, "the elbow sweep to 3 rad reaches the shoulder");
     }
 }
