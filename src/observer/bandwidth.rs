@@ -471,16 +471,17 @@ mod tests {
 
     /// The probe decides: τ̂_ext holding only the velocity noise seen through `s·Q` leaves the
     /// rule's cutoff; a 40 N m force at 1.5 and 6 Hz on top raises it (its lag outweighs the
-    /// noise), the more the larger the force.
+    /// noise), the more the larger the force, unless the model's own error explains it.
     #[test]
     fn the_probe_raises_the_cutoff_only_for_a_signal() {
         let w = 200;
         let sigma = 3e-2;
-        let run = |amp: f64| {
+        let run = |amp: f64, model_error: f64| {
             let mut rng = StdRng::seed_from_u64(9);
             let noise = Normal::new(0.0, sigma).unwrap();
             let mut c = BandwidthChooser::new(1, None, FilterOrder::Second, w);
             c.inertia_mut()[(0, 0)] = 1.0;
+            c.set_model_error(&[model_error]);
             let mut v = vec![0.0; w];
             for (k, vk) in v.iter_mut().enumerate() {
                 *vk = noise.sample(&mut rng);
@@ -506,12 +507,18 @@ mod tests {
             }
             (c.choose(), default_cutoff(c.sigma_max(), 1e-3).0)
         };
-        let (quiet, rule) = run(0.0);
+        let (quiet, rule) = run(0.0, 0.0);
         assert_eq!(quiet, rule, "no signal: the rule");
-        let (loud, rule) = run(40.0);
+        let (loud, rule) = run(40.0, 0.0);
         assert!(loud > 3.0 * rule, "{loud} vs rule {rule}");
-        let (louder, _) = run(400.0);
+        let (louder, _) = run(400.0, 0.0);
         assert!(louder > loud, "{louder} vs {loud}");
+        // a model error of 40 N m RMS (variance 1600) explains the 40 N m force: the rule
+        let (explained, rule) = run(40.0, 1600.0);
+        assert_eq!(explained, rule);
+        // and 1 N m does not
+        let (seen, _) = run(40.0, 1.0);
+        assert!(seen > 3.0 * rule, "{seen} vs rule {rule}");
     }
 
     #[test]
