@@ -69,7 +69,9 @@ pub struct WrenchFit {
     /// Prior penalty added to every cost on this body (χ² units): the isolated body has 0, a
     /// child a margin, so that a child is chosen only when it explains the torques clearly
     /// better (a point on a child whose line of action meets the child's joint axis explains
-    /// whatever a point on the parent does).
+    /// whatever a point on the parent does). Like the ambiguity margin it is scaled by the
+    /// reduced χ² (when above 1) of the best fit over the candidates, penalty left out: a
+    /// child is chosen when it is clearly better in units of the best fit's own error.
     pub penalty: f64,
     /// World-from-body rotation of the body (compares forces found on different bodies).
     pub rot: Matrix3<f64>,
@@ -382,6 +384,8 @@ pub struct Localizer {
     witnesses: Vec<Particle>,
     /// Degrees of freedom of the fit's residual (joints less the 5 unknowns, at least 1).
     residual_dof: f64,
+    /// The factor of the prior penalties: the isolated body's best reduced χ² (at least 1).
+    penalty_scale: f64,
     rng: u64,
 }
 
@@ -401,6 +405,7 @@ impl Localizer {
             all: Vec::new(),
             witnesses: Vec::with_capacity(WITNESSES),
             residual_dof: 1.0,
+            penalty_scale: 1.0,
             rng: 0x9E37_79B9_7F4A_7C15,
         }
     }
@@ -445,6 +450,16 @@ impl Localizer {
         (self.rand_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// `max(1, cost/ν)`: the factor of the margins when a fit is worse than its noise says.
+    #[inline]
+    fn reduced_chi2(&self, cost: f64) -> f64 {
+        if cost.is_finite() {
+            (cost / self.residual_dof).max(1.0)
+        } else {
+            1.0
+        }
+    }
+
     /// The cost of a sample: its fit's weighted residual plus its surface's prior penalty.
     #[inline]
     fn eval(
@@ -460,7 +475,7 @@ impl Localizer {
         Particle {
             slot,
             sample,
-            cost: pf.cost + f.penalty,
+            cost: pf.cost + f.penalty * self.penalty_scale,
             force: pf.force,
         }
     }
@@ -499,6 +514,15 @@ impl Localizer {
             self.active.extend_from_slice(slots);
             self.particles.clear();
             self.all.clear();
+            // the best fit over the candidates, without penalties, scales the penalties
+            self.penalty_scale = 0.0;
+            let mut best_raw = f64::INFINITY;
+            for &slot in slots {
+                for i in 0..surfaces[slot as usize].samples.len() {
+                    best_raw = best_raw.min(self.eval(surfaces, fits, slot, i as u32).cost);
+                }
+            }
+            self.penalty_scale = self.reduced_chi2(best_raw);
             for &slot in slots {
                 for i in 0..surfaces[slot as usize].samples.len() {
                     let p = self.eval(surfaces, fits, slot, i as u32);
@@ -514,7 +538,15 @@ impl Localizer {
             }
             self.follow_witnesses(surfaces, fits, k);
         }
-        Some(self.report(surfaces, fits))
+        let located = self.report(surfaces, fits);
+        // the next tick's penalty factor, from this tick's best fit without its penalty
+        let best_raw = self
+            .particles
+            .iter()
+            .map(|p| p.cost - fits[p.slot as usize].penalty * self.penalty_scale)
+            .fold(f64::INFINITY, f64::min);
+        self.penalty_scale = self.reduced_chi2(best_raw);
+        Some(located)
     }
 
     /// The witnesses of a new contact: from the exhaustive pass, the best sample of each
