@@ -2,20 +2,14 @@
 //! each output byte for byte the one a run on that log alone writes, a bad log named while the
 //! others still finish (interfaces.md, "Many logs").
 
+use crate::common::{path_str as s, run_bin_env};
 use crate::common_sim::*;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
+/// Runs the binary with rayon's pool set to `threads`.
 fn run(args: &[&str], threads: &str) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", threads)
-        .output()
-        .expect("run sensorless")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
+    run_bin_env(args, &[("RAYON_NUM_THREADS", Some(threads))])
 }
 
 /// A folder of three planar-arm logs (different forces, one without `dq`) and a text file that

@@ -4,10 +4,10 @@
 //! README's Rust example is the crate's front-page doctest, and every `examples/*.rs` is shown
 //! in README with its command.
 
+use crate::common::run_bin;
 use serde_json::Value;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn repo(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -26,11 +26,7 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// Runs the binary; panics with its stderr unless it exits 0. Returns stdout.
 fn run(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_sensorless"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run sensorless");
+    let out = run_bin(args);
     assert!(
         out.status.success(),
         "sensorless {}: {}",
