@@ -23,6 +23,17 @@ fn names(dir: &Path) -> Vec<String> {
     v
 }
 
+/// Every file of `dir` with its bytes, by name.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    names(dir)
+        .into_iter()
+        .map(|n| {
+            let bytes = std::fs::read(dir.join(&n)).unwrap();
+            (n, bytes)
+        })
+        .collect()
+}
+
 /// Absurd requests are refused at load (exit 2), naming the key and the limit they exceed.
 #[test]
 fn absurd_durations_and_steps_are_refused_naming_the_bound() {
@@ -72,13 +83,7 @@ fn a_run_failing_half_way_leaves_the_earlier_outputs_and_no_temporary_file() {
         out,
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr_text(&o));
-    let before: Vec<(String, Vec<u8>)> = names(&d)
-        .into_iter()
-        .map(|n| {
-            let bytes = std::fs::read(d.join(&n)).unwrap();
-            (n, bytes)
-        })
-        .collect();
+    let before = snapshot(&d);
     let o = run_bin(&[
         "simulate",
         "paper-mass",
@@ -96,13 +101,7 @@ fn a_run_failing_half_way_leaves_the_earlier_outputs_and_no_temporary_file() {
         "{e}"
     );
     assert!(!e.contains("`estimator`"), "{e}");
-    let after: Vec<(String, Vec<u8>)> = names(&d)
-        .into_iter()
-        .map(|n| {
-            let bytes = std::fs::read(d.join(&n)).unwrap();
-            (n, bytes)
-        })
-        .collect();
+    let after = snapshot(&d);
     assert!(
         before == after,
         "the earlier outputs changed: {:?}",
