@@ -376,6 +376,13 @@ fn payload_summary(s: &mut String, p: &PayloadEstimate) {
         let _ = writeln!(s, "  point mass: {n}");
     }
     let _ = writeln!(s, "  estimate {}", p.estimate_flags());
+    if p.inertia.is_some() {
+        // `estimate --payload` takes a point mass (interfaces.md): the inertia rides on --fit
+        let _ = writeln!(
+            s,
+            "  (those flags apply the mass and COM only; `estimate --fit` with `--json` applies the inertia too)"
+        );
+    }
 }
 
 /// The URDF text with the fitted masses and friction written in: returns the text and the parts
