@@ -7,8 +7,9 @@
 //! PATH: `rnea`, `crba`, `aba`, `regressor`, `momentum_regressors`, `jacobian`, `momentum`
 //! (`momentum_and_beta`), `observer_step` (masses, RLS), `observer_gradient_inertial`,
 //! `observer_fixed`, `observer_rls_base` (base parameters, RLS); ROBOT: `ur5` or `panda`
-//! (fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`: deterministic where wall time on a shared machine
-//! is not.
+//! (fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`:
+//! deterministic where wall time on a shared machine is not. The estimator paths make the same
+//! samples whatever `ITERS` (≤ 5000), so the difference counts the ticks alone.
 
 use nalgebra::DMatrix;
 use sensorless::dynamics::{
@@ -22,6 +23,11 @@ use std::hint::black_box;
 
 /// One estimator input: `(t, q, q̇, τ)`.
 type Sample = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// Estimator ticks run before the counted ones (warm-up, cutoff chosen, adaptation on).
+const WARM_TICKS: usize = 1000;
+/// Most counted estimator ticks (`ITERS`).
+const MAX_TICKS: usize = 5000;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -72,9 +78,11 @@ fn main() {
         _ => None,
     };
     if let Some(e) = est.as_mut() {
-        // samples first, so that only the ticks run in the loop below
+        // samples first, so that only the ticks run in the loop below; always as many, so that
+        // their making cancels in `Ir(ITERS) − Ir(0)` and only the ticks are counted
+        assert!(iters <= MAX_TICKS, "at most {MAX_TICKS} estimator ticks");
         let mut ws2 = Workspace::new(&model);
-        let samples: Vec<Sample> = (0..(1000 + iters))
+        let samples: Vec<Sample> = (0..(WARM_TICKS + MAX_TICKS))
             .map(|k| {
                 let t = k as f64 * 1e-3;
                 let qk: Vec<f64> = q.iter().map(|x| x + 0.2 * (2.0 * t).sin()).collect();
@@ -85,7 +93,7 @@ fn main() {
                 (t, qk, qdk, tau)
             })
             .collect();
-        for (t, qk, qdk, tau) in &samples {
+        for (t, qk, qdk, tau) in &samples[..WARM_TICKS + iters] {
             black_box(e.step(*t, qk, Some(qdk), tau).unwrap());
         }
         return;

@@ -555,11 +555,45 @@ pub fn numerical_rank(w: &DMatrix<f64>) -> usize {
     sv.iter().filter(|&&s| s > tol).count()
 }
 
+/// Whether a body's inertia about its COM `I_c` is clearly physical: its second moment of mass
+/// `Σ = ½·tr(I_c)·1 − I_c` positive definite by an LDLᵀ factorisation. `Σ ⪰ 0` is exactly
+/// "`I_c` positive semi-definite with the triangle inequalities" (the principal moments are
+/// `λᵢ = σⱼ + σₖ`; Wensing et al., "Linear matrix inequalities for physically consistent
+/// inertial parameter identification", 2017), and a factorisation that succeeds in floating point
+/// is exact for a `Σ` within ~1e-15 relative (Cholesky's backward stability), far inside the
+/// 1e-9 tolerance of [`SpatialInertia::is_physical`]: where this is true, that test is too.
+/// ~20 flops instead of the closed-form eigenvalues' `acos` and `cos`, for every tick of the
+/// inertial map's projection. False (not clearly physical) for non-finite input.
+fn second_moment_positive(i_com: &nalgebra::Matrix3<f64>) -> bool {
+    // the symmetric part, as the eigenvalue test takes it
+    let sym = (i_com + i_com.transpose()) * 0.5;
+    let half_trace = 0.5 * sym.trace();
+    let s = |r: usize, c: usize| {
+        if r == c {
+            half_trace - sym[(r, c)]
+        } else {
+            -sym[(r, c)]
+        }
+    };
+    // the pivots; where one is not positive the later ones are garbage, never looked at
+    let d0 = s(0, 0);
+    let (l10, l20) = (s(1, 0) / d0, s(2, 0) / d0);
+    let d1 = s(1, 1) - l10 * s(1, 0);
+    let l21 = (s(2, 1) - l20 * s(1, 0)) / d1;
+    let d2 = s(2, 2) - l20 * s(2, 0) - l21 * l21 * d1;
+    d0 > 0.0 && d1 > 0.0 && d2 > 0.0
+}
+
 /// Projects a body's 10-vector onto the physical set: mass at least `min_mass`, inertia about the
 /// COM positive semi-definite with principal moments satisfying the triangle inequalities.
 /// Returns whether it changed.
 pub fn project_physical(p: &mut [f64], min_mass: f64) -> bool {
     let body = SpatialInertia::from_params(p);
+    let clearly = second_moment_positive(&body.inertia_about_com());
+    if body.mass.is_finite() && body.mass >= min_mass && clearly {
+        // clearly inside: the eigenvalue test below would pass (a shortcut, no other result)
+        return false;
+    }
     if body.is_physical(1e-9) && body.mass >= min_mass {
         return false;
     }
@@ -593,4 +627,57 @@ pub fn project_physical(p: &mut [f64], min_mass: f64) -> bool {
     let fixed = SpatialInertia::from_com(m, &c, &i_fixed);
     p.copy_from_slice(&fixed.to_params());
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spatial::is_physical_com;
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    use rand::{Rng, SeedableRng};
+
+    /// The LDLᵀ shortcut of `project_physical` never calls physical a body the eigenvalue test
+    /// refuses, on bodies on both sides of and on the boundary (a principal moment the sum of the
+    /// other two, or zero, up to ±1e-6 relative), at scales from 1e-8 to 1e4; and it fires on
+    /// bodies clearly inside (so it saves the eigenvalues there).
+    #[test]
+    fn second_moment_test_implies_the_eigenvalue_test() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let (mut fired, mut inside) = (0, 0);
+        for k in 0..20_000 {
+            let scale = 10f64.powf(rng.random_range(-8.0..4.0));
+            let (a, b) = (rng.random_range(0.0..1.0), rng.random_range(0.0..1.0));
+            let edge = 10f64.powf(rng.random_range(-16.0..-6.0)) * rng.random_range(-1.0..1.0);
+            let moments = match k % 4 {
+                0 => [a, b, (a + b) * (1.0 + edge)],
+                1 => [a, b, edge],
+                2 => [a, b, rng.random_range(0.0..(a + b))],
+                _ => [a, b, (a + b) * (1.0 + rng.random_range(-1.0..1.0))],
+            };
+            let d = Matrix3::from_diagonal(&Vector3::from(moments)) * scale;
+            let r = Rotation3::from_euler_angles(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+            );
+            let i_com = r * d * r.transpose();
+            let clearly = second_moment_positive(&i_com);
+            if clearly {
+                assert!(is_physical_com(1.0, &i_com, 1e-9), "{moments:?} x {scale}");
+            }
+            let [x, y, z] = moments;
+            let margin = (x + y - z)
+                .min(y + z - x)
+                .min(z + x - y)
+                .min(x)
+                .min(y)
+                .min(z);
+            if margin > 1e-6 {
+                inside += 1;
+                fired += usize::from(clearly);
+            }
+        }
+        assert!(inside > 1000 && fired == inside, "{fired} of {inside}");
+        assert!(!second_moment_positive(&Matrix3::from_element(f64::NAN)));
+    }
 }

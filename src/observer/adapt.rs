@@ -59,6 +59,8 @@ pub struct Adapter {
     excitation: DVector<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
+    /// The bodies the map adapts inertial entries of, with their mass floors.
+    inertial_bodies: Vec<(usize, f64)>,
     /// Floor of the measurement variance of one joint's torque in RLS ((N m)²).
     pub rls_noise: f64,
     /// Running mean of each joint's squared prediction error: RLS's measurement variance, so
@@ -98,6 +100,7 @@ impl Adapter {
             excitation: DVector::zeros(np),
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
+            inertial_bodies: inertial_bodies(&map),
             rls_noise: 1e-4,
             resid_var: DVector::zeros(n),
             map,
@@ -273,21 +276,11 @@ impl Adapter {
         if touched_inertial {
             self.map
                 .to_full(self.theta.as_slice(), &mut self.pi_scratch);
-            let nb = self.map.offset.len() / PARAMS_PER_BODY;
             let mut changed = false;
-            for b in 0..nb {
-                let has = self
-                    .map
-                    .kind
-                    .iter()
-                    .any(|k| matches!(k, ThetaKind::Inertial(bb, _) if *bb == b));
-                if !has {
-                    continue;
-                }
+            for &(b, floor) in &self.inertial_bodies {
                 self.block.copy_from_slice(
                     &self.pi_scratch.as_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)],
                 );
-                let floor = 1e-3 * self.nominal_mass(b).max(1e-3);
                 if project_physical(&mut self.block, floor) {
                     self.pi_scratch.as_mut_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)]
                         .copy_from_slice(&self.block);
@@ -303,15 +296,32 @@ impl Adapter {
             }
         }
     }
+}
 
-    fn nominal_mass(&self, body: usize) -> f64 {
-        for j in 0..self.theta.len() {
-            if self.map.kind[j] == ThetaKind::Inertial(body, 0) {
-                return self.map.nominal[j].abs();
-            }
-        }
-        1.0
-    }
+/// The bodies of the map's inertial entries, each with its mass floor (a thousandth of its
+/// nominal mass, at least 1e-6 kg): what [`Adapter::project`] keeps physical, fixed by the map.
+fn inertial_bodies(map: &ParamMap) -> Vec<(usize, f64)> {
+    let nominal_mass = |body: usize| {
+        let mass = map
+            .kind
+            .iter()
+            .position(|k| *k == ThetaKind::Inertial(body, 0));
+        mass.map_or(1.0, |j| map.nominal[j].abs())
+    };
+    let mut bodies: Vec<usize> = map
+        .kind
+        .iter()
+        .filter_map(|k| match k {
+            ThetaKind::Inertial(b, _) => Some(*b),
+            _ => None,
+        })
+        .collect();
+    bodies.sort_unstable();
+    bodies.dedup();
+    bodies
+        .into_iter()
+        .map(|b| (b, 1e-3 * nominal_mass(b).max(1e-3)))
+        .collect()
 }
 
 /// The automatic contact detector (design.md, step 4): a residual computed with a **delayed**
