@@ -321,6 +321,27 @@ fn primitive_arm_pushes_are_isolated_and_located() {
     );
 }
 
+/// The push of the filters table that was isolated worst (78.5 % particle filter, 88.7 %
+/// descent): Panda link 3, its line of action near joint 3's axis, q̇ noise 2e-3 rad/s. Joint 3
+/// carries 3–4 σ, which the isolation test (χ² over joints 3–7) takes for noise, so link 2 is
+/// isolated on about half the samples and link 3 is a child candidate: the pipeline must stay on
+/// link 3 (the held child, and penalties scaled without the joints no candidate reaches), with
+/// both filters. The push is cut to the 150 ms where it failed (from 20 to ~75 ms after
+/// detection it said `panda_link2`).
+#[test]
+fn panda_link_3_push_near_joint_3_axis_stays_on_link_3() {
+    let (model, geo, surfaces, q0) = panda();
+    let push = push_at(&model, &geo, &q0, "panda_link3", 103, 20.0);
+    let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
+    for filter in [FilterKind::Particle, FilterKind::Descent] {
+        let sc = score(&model, &surfaces, &log, &push, filter);
+        eprintln!("{filter:?}: {sc:?}");
+        assert_eq!(sc.false_positives, 0, "{sc:?}");
+        assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
+        assert!(sc.isolation >= 0.95, "{filter:?}: {sc:?}");
+    }
+}
+
 /// The particle filter against the warm-started descent on the same pushes: four points per
 /// link on Panda links 3–7, 20 N, clean q̇ and q̇ noise 2e-3 rad/s; prints per link and filter
 /// the median detection delay, the isolation, the median point error, the median settled force

@@ -70,8 +70,9 @@ pub struct WrenchFit {
     /// child a margin, so that a child is chosen only when it explains the torques clearly
     /// better (a point on a child whose line of action meets the child's joint axis explains
     /// whatever a point on the parent does). Like the ambiguity margin it is scaled by the
-    /// reduced χ² (when above 1) of the best fit over the candidates, penalty left out: a
-    /// child is chosen when it is clearly better in units of the best fit's own error.
+    /// reduced χ² (when above 1) of the best fit over the candidates, penalty left out and over
+    /// the joints some candidate reaches ([`Localizer::set_penalty_basis`]): a child is chosen
+    /// when it is clearly better in units of the best fit's own error.
     pub penalty: f64,
     /// World-from-body rotation of the body (compares forces found on different bodies).
     pub rot: Matrix3<f64>,
@@ -386,6 +387,10 @@ pub struct Localizer {
     residual_dof: f64,
     /// The factor of the prior penalties: the isolated body's best reduced χ² (at least 1).
     penalty_scale: f64,
+    /// Cost of the joints no candidate explains (common to every candidate) and the degrees of
+    /// freedom of the rest, for the penalty factor.
+    penalty_shared: f64,
+    penalty_dof: f64,
     rng: u64,
 }
 
@@ -406,6 +411,8 @@ impl Localizer {
             witnesses: Vec::with_capacity(WITNESSES),
             residual_dof: 1.0,
             penalty_scale: 1.0,
+            penalty_shared: 0.0,
+            penalty_dof: 0.0,
             rng: 0x9E37_79B9_7F4A_7C15,
         }
     }
@@ -414,6 +421,27 @@ impl Localizer {
     /// freedom (at least 1), which scales the ambiguity margin.
     pub fn set_joints(&mut self, joints: usize) {
         self.residual_dof = joints.saturating_sub(5).max(1) as f64;
+    }
+
+    /// Sets the part of every candidate's cost that no candidate can explain (the joints
+    /// downstream of all of them) and the degrees of freedom of the rest (`dof` 0: the whole
+    /// residual, as [`Localizer::set_joints`]). The prior penalties are scaled by the best fit's
+    /// reduced χ² over the rest only: a transient on joints that no candidate reaches is the
+    /// same in every candidate's cost, and scaling by it made a child's clear advantage
+    /// (4 σ on its extra joint, Panda link 3 under q̇ noise) look like noise.
+    pub fn set_penalty_basis(&mut self, shared: f64, dof: f64) {
+        self.penalty_shared = shared;
+        self.penalty_dof = dof;
+    }
+
+    /// The penalties' factor from the best fit's cost without penalty.
+    #[inline]
+    fn penalty_factor(&self, best_raw: f64) -> f64 {
+        if self.penalty_dof > 0.0 && best_raw.is_finite() {
+            ((best_raw - self.penalty_shared) / self.penalty_dof).max(1.0)
+        } else {
+            self.reduced_chi2(best_raw)
+        }
     }
 
     /// Makes room for an exhaustive pass over `samples` surface samples (the total of the
@@ -522,7 +550,7 @@ impl Localizer {
                     best_raw = best_raw.min(self.eval(surfaces, fits, slot, i as u32).cost);
                 }
             }
-            self.penalty_scale = self.reduced_chi2(best_raw);
+            self.penalty_scale = self.penalty_factor(best_raw);
             for &slot in slots {
                 for i in 0..surfaces[slot as usize].samples.len() {
                     let p = self.eval(surfaces, fits, slot, i as u32);
@@ -545,7 +573,7 @@ impl Localizer {
             .iter()
             .map(|p| p.cost - fits[p.slot as usize].penalty * self.penalty_scale)
             .fold(f64::INFINITY, f64::min);
-        self.penalty_scale = self.reduced_chi2(best_raw);
+        self.penalty_scale = self.penalty_factor(best_raw);
         Some(located)
     }
 

@@ -51,6 +51,16 @@ pub fn point_force_torques(
 /// freedom, the surface coordinates).
 pub const CHILD_PENALTY: f64 = 9.2;
 
+/// Prior penalty (χ² units) of the child the contact is already held on: the isolated body
+/// takes the contact back only when the child explains the torques by less than this (the 84 %
+/// level of a χ² with 1 degree of freedom, the child's extra joint). With [`CHILD_PENALTY`] to
+/// switch to the child this is a hysteresis band: on Panda link 3 the axes of joints 1–3 meet at
+/// the shoulder, a push whose line passes near joint 3's axis leaves its torque a few σ, and the
+/// isolation test, diluted over joints 3–7, then says link 2 on one sample and link 3 on the
+/// next; held, the contact stays on link 3 (one noisy push: 78.5 % of the samples right, 100 %
+/// held).
+pub const HELD_CHILD_PENALTY: f64 = 2.0;
+
 /// Relative error of the residual in contact (fraction of `‖τ̂_ext‖`, on every joint): the
 /// estimator's lag and model error act on the accelerations the contact itself causes, so the
 /// joints downstream of a contact carry a residual that grows with the contact's torque, not
@@ -244,6 +254,8 @@ pub struct ContactPipeline {
     auto_report: Option<thresholds::CalibrationReport>,
     /// Per joint, the contact and collision levels of the last tick (0 before arming).
     levels: Vec<[f64; 2]>,
+    /// Body of the last estimate while the contact lasts.
+    held: Option<usize>,
 }
 
 impl ContactPipeline {
@@ -321,6 +333,7 @@ impl ContactPipeline {
             just_armed: false,
             auto_report: None,
             levels: vec![[0.0; 2]; n],
+            held: None,
         }
     }
 
@@ -400,6 +413,7 @@ impl ContactPipeline {
         self.out.collision = level;
         if level == 0 {
             self.localizer.reset();
+            self.held = None;
             return &self.out;
         }
         self.isolate_and_locate(q, tau_ext);
@@ -453,11 +467,38 @@ impl ContactPipeline {
                 this.candidates.push(s);
             }
         };
+        // the child the contact was held on keeps a smaller penalty (hysteresis): it is left
+        // only when the isolated body explains the torques about as well (within
+        // HELD_CHILD_PENALTY), not lost whenever its extra joint dips back into the noise
+        let held_child = self.held.filter(|h| self.children[iso_body].contains(h));
+        if let Some(h) = held_child {
+            // first: the localizer keeps its witnesses on the first candidate
+            push(h, HELD_CHILD_PENALTY, self);
+        }
         push(iso_body, 0.0, self);
         for k in 0..self.children[iso_body].len() {
             let c = self.children[iso_body][k];
-            push(c, CHILD_PENALTY, self);
+            if Some(c) != held_child {
+                push(c, CHILD_PENALTY, self);
+            }
         }
+        // the joints downstream of every candidate: no candidate explains them, so their part
+        // of the cost is the same for all and says nothing of which one is touched
+        let mut shared = 0.0;
+        let mut explained = 0usize;
+        for c in 0..n {
+            let seen = self
+                .candidates
+                .iter()
+                .any(|&s| self.upstream[self.surfaces[s as usize].body][c]);
+            if seen {
+                explained += 1;
+            } else {
+                shared += tau_ext[c] * tau_ext[c] * self.inv_var[c];
+            }
+        }
+        self.localizer
+            .set_penalty_basis(shared, explained.saturating_sub(5).max(1) as f64);
         let Some(loc) = self
             .localizer
             .update(&self.surfaces, &self.fits, &self.candidates)
@@ -477,6 +518,7 @@ impl ContactPipeline {
             den += tau_ext[j].powi(2);
         }
         self.out.body = Some(body);
+        self.held = Some(body);
         self.out.point = [p.x, p.y, p.z];
         self.out.force = [f.x, f.y, f.z];
         self.out.residual = if den > 0.0 { (num / den).sqrt() } else { 0.0 };
