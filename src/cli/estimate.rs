@@ -13,6 +13,8 @@
 mod folder;
 mod uncertainty;
 
+pub(crate) use uncertainty::free_motion_levels;
+
 use super::{check_outputs, parse_vector, CliError, CliResult, ModelArgs};
 use crate::dynamics::params::build_param_map;
 use crate::io::atomic::{self, AtomicFile};
@@ -192,7 +194,18 @@ fn apply_fit(
     path: &str,
     learn_until_set: bool,
 ) -> Result<Model, CliError> {
-    let fit = read_fit(path)?;
+    apply_fit_file(model, cfg, &read_fit(path)?, path, learn_until_set)
+}
+
+/// [`apply_fit`] on a fit already read (`path` names it in messages): also what `identify`
+/// runs to calibrate the sd of the fit it writes ([`uncertainty::free_motion_levels`]).
+fn apply_fit_file(
+    model: Model,
+    cfg: &mut EstimatorConfig,
+    fit: &FitFile,
+    path: &str,
+    learn_until_set: bool,
+) -> Result<Model, CliError> {
     // the fit's friction model (offset, asymmetry, Stribeck terms get their slots in π)
     let mut model = fit
         .model_for(&model)
@@ -653,7 +666,7 @@ fn run_loop(
             line.push_str(if e.learning { "1," } else { "0," });
             RoundTrip(e.cutoff_hz).push_to(&mut line);
             if let Some(sd) = sd.as_mut() {
-                let s = sd.step(sample.t, sample.q.as_slice(), dq);
+                let s = sd.step(sample.t, sample.q.as_slice(), dq, e.cutoff_hz);
                 for v in s {
                     line.push(',');
                     RoundTrip(*v).push_to(&mut line);

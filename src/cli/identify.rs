@@ -197,11 +197,46 @@ pub fn run(a: &IdentifyArgs) -> CliResult {
         note!("identify: wrote {out}");
     }
     if a.json {
-        let v = serde_json::to_value(fit.to_file(&model)).map_err(CliError::failure)?;
+        let mut file = fit.to_file(&model);
+        calibrate_sd(&model, &mut file, &samples, log_name);
+        let v = serde_json::to_value(file).map_err(CliError::failure)?;
         super::print_json(&v)
     } else {
         emit(&summary(&fit));
         Ok(())
+    }
+}
+
+/// The sd of τ̂_ext at each observer cutoff, measured by running `estimate --fit`'s estimator
+/// over the fit's window ([`crate::observer::uncertainty`]); a warning (and the filtered
+/// residual's model alone) when it cannot run.
+fn calibrate_sd(
+    model: &Model,
+    file: &mut crate::observer::identify::FitFile,
+    samples: &[crate::io::joint_log::Sample],
+    log_name: &str,
+) {
+    let Some(sd) = &file.tau_ext_sd else {
+        return;
+    };
+    let [t0, t1] = file.window;
+    let a = samples.partition_point(|s| s.t < t0);
+    let b = samples.partition_point(|s| s.t <= t1).max(a);
+    let bar = super::inspect::spinner(format!(
+        "identify: calibrating tau_ext_sd over {} rows",
+        b - a
+    ));
+    let levels = super::estimate::free_motion_levels(model, file, &samples[a..b]);
+    bar.finish_and_clear();
+    match levels {
+        Ok(levels) => {
+            let mut sd = sd.clone();
+            sd.by_cutoff = levels;
+            file.tau_ext_sd = Some(sd);
+        }
+        Err(e) => note!(
+            "warning: {log_name}: tau_ext_sd is not calibrated per cutoff (the estimator could not run the fit: {e}): its 5 Hz model serves every cutoff"
+        ),
     }
 }
 

@@ -44,7 +44,18 @@
 //!   (`−2A/g³ + 3B·g² = 0` at the rule's `g`, `B` the noise coefficient):
 //!   `A = (3/8)·(2π·10 Hz)⁵·1e-9 rad²/s·‖M‖_F²`.
 //!
-//! With no signal bin the result is the rule itself; a force with fast content during the
+//! # Measured free-motion error (a `--fit` with the sd's table)
+//! A fit made by `identify --json` carries τ̂_ext's own free-motion error measured at each
+//! cutoff of a grid (the estimator run over the fit's window: [`crate::observer::uncertainty`]):
+//! the noise of both sensors *and* the model's error as this estimator sees them at that cutoff,
+//! the residual's spectrum in effect. Given it ([`BandwidthChooser::set_free_motion_error`]),
+//! the predicted noise terms `(dt/4)·σ_v²·‖M‖_F²·g³ + (dt/4)·Σσ_τ²·g` are replaced by that
+//! measured error (summed over the joints, interpolated in log-cutoff), and even without a
+//! signal bin the cutoff minimises the prior's lag plus it instead of taking the rule. On the
+//! real Panda the warm-up's velocity noise alone gives the rule's 6.9 Hz, where the torque
+//! sensors' noise doubles the error; the measured error moves the choice to 2.3 Hz.
+//!
+//! With no signal bin (and no measured error) the result is the rule itself; a force with fast content during the
 //! warm-up raises the cutoff as far as its lag outweighs the noise. The cutoff is searched on a
 //! logarithmic grid over `[MIN_CUTOFF_HZ, MAX_CUTOFF_HZ]`. Limits: only what the warm-up shows
 //! counts (a fast force arriving later is served by the prior), and the first
@@ -100,6 +111,10 @@ pub struct BandwidthChooser {
     model_error: Vec<f64>,
     /// Per joint, the sum of the squared measured torques over the warm-up.
     torque_rms: Vec<f64>,
+    /// A fit's measured free-motion error: cutoffs (Hz, ascending) and the mean square of
+    /// τ̂_ext summed over the joints there (N² m²); empty unless given.
+    free_motion_hz: Vec<f64>,
+    free_motion_error: Vec<f64>,
 }
 
 impl BandwidthChooser {
@@ -127,6 +142,8 @@ impl BandwidthChooser {
             joint_signal: vec![0.0; w / 2 + 1],
             model_error: vec![0.0; m],
             torque_rms: vec![0.0; m],
+            free_motion_hz: Vec::new(),
+            free_motion_error: Vec::new(),
         }
     }
 
@@ -136,6 +153,44 @@ impl BandwidthChooser {
         if variance.len() == self.model_error.len() {
             self.model_error.copy_from_slice(variance);
         }
+    }
+
+    /// A fit's free-motion error of τ̂_ext measured at each cutoff (Hz, ascending; the mean
+    /// square summed over the joints, N² m²: [`crate::observer::uncertainty::CutoffLevel`]):
+    /// it replaces the predicted noise terms of the choice (module docs, "Measured free-motion
+    /// error"). Ignored unless both lists have the same length, at least 2.
+    pub fn set_free_motion_error(&mut self, cutoffs_hz: &[f64], mean_square: &[f64]) {
+        if cutoffs_hz.len() == mean_square.len() && cutoffs_hz.len() >= 2 && self.auto {
+            self.free_motion_hz = cutoffs_hz.to_vec();
+            self.free_motion_error = mean_square.to_vec();
+        }
+    }
+
+    /// The measured free-motion error at `g` (rad/s), when a fit gave it.
+    fn measured_error(&self, g: f64) -> Option<f64> {
+        (!self.free_motion_hz.is_empty()).then(|| {
+            crate::observer::uncertainty::interpolate_in_log_cutoff(
+                &self.free_motion_hz,
+                &self.free_motion_error,
+                g / std::f64::consts::TAU,
+            )
+        })
+    }
+
+    /// The prior's level `A` (module docs), from `M(q₀)`.
+    fn prior(&self) -> f64 {
+        let mf2: f64 = self.inertia.iter().map(|m| m * m).sum();
+        3.0 / 8.0 * (std::f64::consts::TAU * RULE_HZ).powi(5) * RULE_SIGMA2_DT * mf2
+    }
+
+    /// With a fit's measured free-motion error and no signal in the probe: the cutoff (Hz)
+    /// minimising the prior's lag plus that error.
+    fn measured_cutoff(&self) -> Option<f64> {
+        if self.free_motion_hz.is_empty() || self.inertia.nrows() != self.n {
+            return None;
+        }
+        let prior = self.prior();
+        grid_minimum(|g| prior / (g * g) + self.measured_error(g).unwrap_or(0.0))
     }
 
     /// `M(q₀)`, for the estimator to fill at the first sample (empty unless choosing).
@@ -158,7 +213,10 @@ impl BandwidthChooser {
         let dt = self.mean_step();
         let sigma = self.noise.sigma_max();
         let rule = default_cutoff(sigma, dt).0;
-        let hz = self.lag_aware_cutoff(dt, sigma).unwrap_or(rule);
+        let hz = self
+            .lag_aware_cutoff(dt, sigma)
+            .or_else(|| self.measured_cutoff())
+            .unwrap_or(rule);
         self.probe_t.clear();
         self.probe.clear();
         self.cutoff_hz = hz;
@@ -268,7 +326,7 @@ impl BandwidthChooser {
         if !any {
             return None;
         }
-        let prior = 3.0 / 8.0 * (TAU * RULE_HZ).powi(5) * RULE_SIGMA2_DT * mf2;
+        let prior = self.prior();
         let noise = dt / 4.0 * s2 * mf2;
         let torque_noise = dt / 4.0 * self.torque_noise.sigma().iter().map(|s| s * s).sum::<f64>();
         let cost = |g: f64| {
@@ -283,14 +341,13 @@ impl BandwidthChooser {
                     one_minus_q2 * self.signal[b]
                 })
                 .sum();
-            (prior + slow) / (g * g) + lag + noise * g.powi(3) + torque_noise * g
+            // a fit's measured free-motion error holds both noises (and the model's error)
+            let free = self
+                .measured_error(g)
+                .unwrap_or(noise * g.powi(3) + torque_noise * g);
+            (prior + slow) / (g * g) + lag + free
         };
-        let (lo, hi) = ((TAU * MIN_CUTOFF_HZ).ln(), (TAU * MAX_CUTOFF_HZ).ln());
-        let best = (0..GRID)
-            .map(|i| (lo + (hi - lo) * i as f64 / (GRID - 1) as f64).exp())
-            .map(|g| (g, cost(g)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))?;
-        Some(best.0 / TAU)
+        grid_minimum(cost)
     }
 
     /// Whether the cutoff is chosen from the data.
@@ -366,6 +423,18 @@ impl BandwidthChooser {
     pub fn sigma_max(&self) -> f64 {
         self.noise.sigma_max()
     }
+}
+
+/// The minimiser (Hz) of `cost(g)` (`g` in rad/s) on the logarithmic grid over
+/// `[MIN_CUTOFF_HZ, MAX_CUTOFF_HZ]`.
+fn grid_minimum(cost: impl Fn(f64) -> f64) -> Option<f64> {
+    use std::f64::consts::TAU;
+    let (lo, hi) = ((TAU * MIN_CUTOFF_HZ).ln(), (TAU * MAX_CUTOFF_HZ).ln());
+    let best = (0..GRID)
+        .map(|i| (lo + (hi - lo) * i as f64 / (GRID - 1) as f64).exp())
+        .map(|g| (g, cost(g)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    Some(best.0 / TAU)
 }
 
 /// The samples of the warm-up, kept to be replayed at the chosen cutoff. Allocates in `new` only.

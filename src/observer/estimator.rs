@@ -515,6 +515,15 @@ impl Estimator {
         self.bandwidth.set_model_error(variance);
     }
 
+    /// A fit's free-motion error of τ̂_ext measured at each cutoff (Hz ascending, mean square
+    /// summed over the joints, N² m²: [`super::uncertainty::ResidualModel::free_motion_error`]):
+    /// the bandwidth chooser weighs it against the lag instead of the noise it predicts. Call
+    /// before the first sample.
+    pub fn set_free_motion_error(&mut self, cutoffs_hz: &[f64], mean_square: &[f64]) {
+        self.bandwidth
+            .set_free_motion_error(cutoffs_hz, mean_square);
+    }
+
     /// Whether the automatic cutoff is still being chosen.
     pub fn choosing_cutoff(&self) -> bool {
         self.bandwidth.choosing()

@@ -3,12 +3,16 @@
 
 use super::EstimateArgs;
 use crate::cli::CliError;
-use crate::observer::uncertainty::TauExtSd;
-use crate::observer::Estimator;
+use crate::io::joint_log::Sample;
+use crate::model::Model;
+use crate::observer::identify::FitFile;
+use crate::observer::uncertainty::{CutoffLevel, TauExtSd};
+use crate::observer::{Estimator, EstimatorConfig};
 
 /// The `tau_ext_sd.<joint>` columns: present when the `--fit` file carries the residual model
 /// ([`crate::observer::uncertainty`]). The model's error level at rest also tells the
-/// bandwidth chooser what it must not read as a fast force ([`Estimator::set_model_error`]).
+/// bandwidth chooser what it must not read as a fast force ([`Estimator::set_model_error`]),
+/// and its free-motion error per cutoff what each cutoff costs ([`Estimator::set_free_motion_error`]).
 pub(super) fn fit_uncertainty(
     a: &EstimateArgs,
     est: &mut Estimator,
@@ -24,7 +28,31 @@ pub(super) fn fit_uncertainty(
         .check(&est.model().coord_names())
         .map_err(|e| CliError::Input(format!("--fit {path}: {e}")))?;
     est.set_model_error(&model.variance_at_rest);
+    let (hz, error) = model.free_motion_error();
+    est.set_free_motion_error(&hz, &error);
     Ok(Some(TauExtSd::new(model)))
+}
+
+/// The sd's table per cutoff for the fit `file` of `model` (`identify --json`): `estimate
+/// --fit`'s own estimator, at each cutoff of the calibration grid forced, run over `samples`
+/// (the fit's window) with the fit's delay ([`crate::observer::uncertainty::free_motion_levels`]).
+///
+/// # Errors
+/// The fit cannot be applied, or the estimator refuses a row (a message).
+pub(crate) fn free_motion_levels(
+    model: &Model,
+    file: &FitFile,
+    samples: &[Sample],
+) -> Result<Vec<CutoffLevel>, String> {
+    crate::observer::uncertainty::free_motion_levels(samples, file.delay_s, |hz| {
+        let mut cfg = EstimatorConfig {
+            cutoff_hz: Some(hz),
+            ..EstimatorConfig::default()
+        };
+        let fitted = super::apply_fit_file(model.clone(), &mut cfg, file, "the fit", false)
+            .map_err(|(CliError::Input(e) | CliError::Failure(e))| e)?;
+        Estimator::new(&fitted, &cfg).map_err(|e| e.to_string())
+    })
 }
 
 /// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's

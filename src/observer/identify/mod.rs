@@ -348,6 +348,7 @@ impl Fit {
                 joints: model.coord_names(),
                 variance_at_rest: self.residual_variance.iter().map(|c| c[0]).collect(),
                 variance_per_speed2: self.residual_variance.iter().map(|c| c[1]).collect(),
+                by_cutoff: Vec::new(),
             }),
             payload: self.payload.clone(),
         }

@@ -171,24 +171,7 @@ impl Segment {
         let zj = self.gather(j, z);
         let sw =
             (self.ew[d][j] - 2.0 * self.rw[d][j].dot(&zj) + zj.dot(&(&self.nw[j] * &zj))).max(0.0);
-        let (w1, w2) = (self.w1[j], self.w2[j]);
-        let det = m * w2 - w1 * w1;
-        let mean = s0 / m;
-        if det > 1e-12 * m * w2.max(1e-300) {
-            let c1 = (m * sw - w1 * s0) / det;
-            let c0 = (w2 * s0 - w1 * sw) / det;
-            if c1 >= 0.0 && c0 > 0.0 {
-                return [c0, c1];
-            }
-            if c1 >= 0.0 {
-                // the whole variance grows with speed: keep a floor of 1 % of the mean
-                return [
-                    0.01 * mean,
-                    ((s0 - 0.01 * mean * m) / w1.max(1e-300)).max(0.0),
-                ];
-            }
-        }
-        [mean.max(1e-300), 0.0]
+        crate::observer::uncertainty::variance_model(m, self.w1[j], self.w2[j], s0, sw)
     }
 
     /// Residual sum of squares of joint `j` at scaled parameters `z`, delay `d`.
