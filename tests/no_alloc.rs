@@ -8,7 +8,8 @@
 //! and `J̇q̇`; one `Estimator::step` tick after warm-up (masses map with RLS, the full inertial
 //! map with the gradient law, no adaptation, the momentum observer, the base parameters with RLS
 //! and with the gradient law, RLS with forgetting and a payload, friction, armature, one link's
-//! mass by name, learning until `auto`, the wrench); the
+//! mass by name, learning until `auto`, the wrench; the bandwidth chooser with a fit's
+//! measured free-motion error, and `tau_ext_sd` read from its table at the row's cutoff); the
 //! contact pipeline of `estimate --contacts` (both filters); `Simulator::advance` with a force
 //! profile, with a wall and with an obstacle on the Panda's link 6; `simulate`'s per-tick recording
 //! (both CSV rows, the running metrics, the cutoff sweep).
@@ -338,6 +339,45 @@ fn estimator_tick_allocates_nothing_on_the_ur5() {
     let model = ur5();
     for (what, cfg) in configs(&model) {
         estimator_allocates_nothing(&format!("ur5, {what}"), &model, &cfg);
+    }
+}
+
+/// A `--fit` with the sd's table: the bandwidth chooser weighing the fit's measured
+/// free-motion error (its choice at the end of the warm-up included), and `tau_ext_sd` read
+/// from the table at the row's cutoff, allocate nothing per tick.
+#[test]
+fn estimator_with_a_measured_error_and_tau_ext_sd_allocate_nothing() {
+    use sensorless::observer::uncertainty::{CutoffLevel, ResidualModel, TauExtSd};
+    let model = ur5();
+    let n = model.dof();
+    let mut est = Estimator::new(&model, &EstimatorConfig::default()).unwrap();
+    est.set_free_motion_error(&[1.0, 10.0, 80.0], &[0.01, 0.05, 2.0]);
+    let level = |hz: f64| CutoffLevel {
+        cutoff_hz: hz,
+        variance_at_rest: vec![1e-3 * hz; n],
+        variance_per_speed2: vec![1e-4; n],
+        mean_square: vec![1e-3 * hz; n],
+    };
+    let mut sd = TauExtSd::new(ResidualModel {
+        joints: model.coord_names(),
+        variance_at_rest: vec![1e-3; n],
+        variance_per_speed2: vec![0.0; n],
+        by_cutoff: vec![level(1.0), level(10.0), level(80.0)],
+    });
+    let mut ws = Workspace::new(&model);
+    let samples: Vec<_> = (0..400).map(|k| sample(&model, &mut ws, k)).collect();
+    // the first row keeps q for the differenced speed
+    let (t, q, qd, tau) = &samples[0];
+    let hz = est.step(*t, q, Some(qd), tau).unwrap().cutoff_hz;
+    sd.step(*t, q, None, hz);
+    for (k, (t, q, qd, tau)) in samples.iter().enumerate().skip(1) {
+        assert_no_alloc(
+            &format!("measured error: Estimator::step (tick {k})"),
+            || {
+                let hz = est.step(*t, q, Some(qd), tau).unwrap().cutoff_hz;
+                sd.step(*t, q, None, hz);
+            },
+        );
     }
 }
 
