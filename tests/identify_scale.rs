@@ -10,6 +10,8 @@
 use crate::common_sim::*;
 use sensorless::dynamics::{inverse_dynamics, Workspace};
 use sensorless::io::joint_log::{write_header, write_row, Sample};
+use sensorless::model::{BuildOptions, Model};
+use sensorless::observer::identify::{identify, IdentifyOptions};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -46,13 +48,11 @@ pub fn tree_urdf(branches: usize, per_branch: usize) -> String {
     s
 }
 
-/// Writes the tree's URDF and a log of `rows` rows at 1 kHz into `dir`: returns their paths.
-pub fn tree_log(dir: &Path, rows: usize) -> (PathBuf, PathBuf) {
-    let urdf = dir.join("tree30.urdf");
-    std::fs::write(&urdf, tree_urdf(3, 10)).unwrap();
-    let model = load(urdf.to_str().unwrap());
+/// `rows` samples at 1 kHz of `model` (a [`tree_urdf`]) following an analytic multi-sine per
+/// joint, each with the torque held over its interval (inverse dynamics at its midpoint).
+pub fn tree_samples(model: &Model, rows: usize) -> Vec<Sample> {
     let n = model.dof();
-    let mut ws = Workspace::new(&model);
+    let mut ws = Workspace::new(model);
     let state = |t: f64, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]| {
         for j in 0..n {
             (q[j], qd[j], qdd[j]) = (0.0, 0.0, 0.0);
@@ -65,21 +65,34 @@ pub fn tree_log(dir: &Path, rows: usize) -> (PathBuf, PathBuf) {
             }
         }
     };
-    let log = dir.join("tree30.csv");
-    let mut out = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
-    write_header(&mut out, &model.coord_names(), true).unwrap();
     let (h, mut s) = (1e-3, Sample::new(n));
     s.has_dq = true;
     let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    for k in 0..rows {
-        let t = k as f64 * h;
-        s.t = t;
-        state(t, &mut q, &mut qd, &mut qdd);
-        s.q.copy_from_slice(&q);
-        s.dq.copy_from_slice(&qd);
-        // the torque held over [t, t + h): inverse dynamics at the midpoint
-        state(t + 0.5 * h, &mut q, &mut qd, &mut qdd);
-        inverse_dynamics(&model, &mut ws, &q, &qd, &qdd, None, s.tau.as_mut_slice());
+    (0..rows)
+        .map(|k| {
+            let t = k as f64 * h;
+            s.t = t;
+            state(t, &mut q, &mut qd, &mut qdd);
+            s.q.copy_from_slice(&q);
+            s.dq.copy_from_slice(&qd);
+            // the torque held over [t, t + h): inverse dynamics at the midpoint
+            state(t + 0.5 * h, &mut q, &mut qd, &mut qdd);
+            inverse_dynamics(model, &mut ws, &q, &qd, &qdd, None, s.tau.as_mut_slice());
+            s.clone()
+        })
+        .collect()
+}
+
+/// Writes the 30-joint tree's URDF and a log of `rows` rows ([`tree_samples`]) into `dir`:
+/// returns their paths.
+pub fn tree_log(dir: &Path, rows: usize) -> (PathBuf, PathBuf) {
+    let urdf = dir.join("tree30.urdf");
+    std::fs::write(&urdf, tree_urdf(3, 10)).unwrap();
+    let model = load(urdf.to_str().unwrap());
+    let log = dir.join("tree30.csv");
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
+    write_header(&mut out, &model.coord_names(), true).unwrap();
+    for s in tree_samples(&model, rows) {
         write_row(&mut out, &s).unwrap();
     }
     out.flush().unwrap();
@@ -112,5 +125,43 @@ fn identify_on_a_30_joint_tree_over_60000_rows() {
         if !cfg!(debug_assertions) {
             assert!(wall < 2.0, "{params}: {wall:.2} s (target < 2 s)");
         }
+    }
+}
+
+/// The streamed sums carry each chunk's shared rows to the next instead of forming them again,
+/// and only the core of a chunk enters them: on a branching tree, chunks shorter than the
+/// filter's overlap (so that a chunk's rows all come from the previous one) and longer ones give
+/// the one-chunk solution. Not bit for bit: each chunk's zero-phase filter starts from its own
+/// edges, whose transient is below 1e-9 of the signal, and the fit's conditioning amplifies it
+/// (normwise, as least-squares error bounds are).
+#[test]
+fn chunked_sums_on_a_tree_give_the_one_chunk_fit() {
+    let model =
+        Model::from_urdf_str(&tree_urdf(2, 3), "tree6.urdf", &BuildOptions::default()).unwrap();
+    let samples = tree_samples(&model, 3_000);
+    let fit = |chunk_rows| {
+        let opts = IdentifyOptions {
+            params: vec!["base".into(), "friction".into()],
+            chunk_rows,
+            ..Default::default()
+        };
+        identify(&model, &samples, &opts).unwrap()
+    };
+    let whole = fit(usize::MAX / 4);
+    let size = whole.values.norm();
+    for chunk_rows in [150, 1_100] {
+        let chunked = fit(chunk_rows);
+        let diff = (&chunked.values - &whole.values).norm();
+        assert!(
+            diff <= 1e-7 * size,
+            "{chunk_rows}-row chunks: θ off by {diff:e} (‖θ‖ = {size:e})"
+        );
+        // the residual of a noise-free log is rounding-sized itself: compare it on the torques'
+        // scale
+        let (a, b) = (chunked.rms_residual_nm, whole.rms_residual_nm);
+        assert!(
+            (a - b).abs() <= 1e-9 * whole.rms_torque_nm,
+            "rms {a} chunked, {b} whole"
+        );
     }
 }

@@ -22,7 +22,7 @@ use crate::dynamics::params::{random_state, SplitMix};
 use crate::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
 use crate::io::joint_log::Sample;
 use crate::model::{Model, Slot};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector};
 
 /// The normal equations of one segment of the window (the fit part, or the held-out part).
 /// Joint j's sums are over its pattern only (the θ columns its rows can touch,
@@ -343,10 +343,35 @@ pub(super) fn accumulate(
         .iter()
         .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, max_len))
         .collect();
+    // The rows a chunk shares with the next (the next one's left overlap and this one's right
+    // one) are kept unfiltered here and not formed again: each row's regressors are evaluated
+    // once, whatever the overlap.
+    let mut carry: Vec<DMatrix<f64>> = pattern
+        .iter()
+        .map(|pat| DMatrix::zeros(pat.len() + 1 + nd, (2 * overlap).min(max_len)))
+        .collect();
     // per joint, the speed weight q̇_j² of each equation row
     let mut speed2 = DMatrix::zeros(n, max_len);
+    // per joint, what the filtered core columns are multiplied by: θ entry c by scale_c/h̄, the
+    // right-hand side by 1/h̄ (the equations in scaled parameters, divided by h̄)
+    let factors: Vec<Vec<f64>> = pattern
+        .iter()
+        .map(|pat| {
+            let theta = pat.iter().map(|&c| setup.scale[c] / h_med);
+            theta
+                .chain(std::iter::repeat_n(1.0 / h_med, 1 + nd))
+                .collect()
+        })
+        .collect();
+    // scratch of the sums: a joint's core rows weighted by speed, and one right-hand side
+    let max_np = pattern.iter().map(Vec::len).max().unwrap_or(0);
+    let mut aw_buf = vec![0.0; max_np * core.min(m)];
+    let mut y_buf = DVector::zeros(core.min(m));
     let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
     let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
+    // the last sample whose regressors are in `prev_*`, and the equation rows held in `carry`
+    let mut last_sample: Option<usize> = None;
+    let mut carried = 0..0;
     // chunk boundaries (core rows), never straddling the split
     let mut c0 = 0;
     while c0 < m {
@@ -357,7 +382,24 @@ pub(super) fn accumulate(
         let seg = usize::from(c0 >= setup.split);
         let (e0, e1) = (c0.saturating_sub(overlap), (c1 + overlap).min(m));
         let len = e1 - e0;
-        for r in e0..=e1 {
+        // rows [e0, have) from the previous chunk, unfiltered
+        let have = if carried.start == e0 { carried.end } else { e0 };
+        for (ch, cy) in chans.iter_mut().zip(&carry) {
+            let r = ch.nrows();
+            ch.as_mut_slice()[..r * (have - e0)].copy_from_slice(&cy.as_slice()[..r * (have - e0)]);
+        }
+        for r in have..e1 {
+            velocity(i0 + r, &mut qd);
+            for j in 0..n {
+                speed2[(j, r - e0)] = qd[j] * qd[j];
+            }
+        }
+        // the regressors of samples have..=e1 (row k needs samples k and k + 1)
+        let from = match last_sample {
+            Some(s) if s == have => have + 1,
+            _ => have,
+        };
+        for r in from..=e1 {
             let s = &win[r];
             velocity(i0 + r, &mut qd);
             mapped.compute(
@@ -370,12 +412,7 @@ pub(super) fn accumulate(
                 &mut yba,
                 &mut ybb,
             );
-            if r < e1 {
-                for j in 0..n {
-                    speed2[(j, r - e0)] = qd[j] * qd[j];
-                }
-            }
-            if r > e0 {
+            if r > have {
                 let k = r - 1;
                 let h = s.t - win[k].t;
                 let (cp, cb) = (ypa.as_slice(), yba.as_slice());
@@ -404,6 +441,15 @@ pub(super) fn accumulate(
             std::mem::swap(&mut prev_pb, &mut ypb);
             std::mem::swap(&mut prev_bb, &mut ybb);
         }
+        last_sample = Some(e1);
+        // keep the rows the next chunk shares before they are filtered
+        let next_e0 = c1.saturating_sub(overlap);
+        carried = if c1 < m { next_e0..e1 } else { e1..e1 };
+        for (ch, cy) in chans.iter().zip(carry.iter_mut()) {
+            let r = ch.nrows();
+            let (a, b) = (r * (carried.start - e0), r * (carried.end - e0));
+            cy.as_mut_slice()[..b - a].copy_from_slice(&ch.as_slice()[a..b]);
+        }
         let (k0, kl) = (c0 - e0, c1 - c0);
         let sg = &mut chunk;
         sg.clear();
@@ -418,37 +464,45 @@ pub(super) fn accumulate(
                 setup.filter_hz,
                 h_med,
             );
-            // the equations in scaled parameters, divided by h̄: a row's θ entry c scaled by
-            // scale_c/h̄, its right-hand side by 1/h̄
-            for col in ch.as_mut_slice()[..rows * len].chunks_exact_mut(rows) {
-                for (v, &c) in col.iter_mut().zip(&pattern[j]) {
-                    *v *= setup.scale[c] / h_med;
-                }
-                for v in &mut col[np_j..] {
-                    *v *= 1.0 / h_med;
+            let core_cols = &mut ch.as_mut_slice()[rows * k0..rows * (k0 + kl)];
+            for col in core_cols.chunks_exact_mut(rows) {
+                for (v, f) in col.iter_mut().zip(&factors[j]) {
+                    *v *= f;
                 }
             }
-            let core = ch.view((0, k0), (rows, kl));
-            let a = core.rows(0, np_j);
-            // aᵀ formed once for both products (a transpose is a copy in nalgebra)
-            let at = a.transpose();
+            let core_cols = &ch.as_slice()[rows * k0..rows * (k0 + kl)];
+            // a (np_j × kl) and aᵀ as strided views of the same columns, no copy
+            let a = DMatrixView::from_slice_with_strides(core_cols, np_j, kl, 1, rows);
+            let at = DMatrixView::from_slice_with_strides(core_cols, kl, np_j, rows, 1);
+            let w = speed2.view((j, k0), (1, kl));
+            let aw = &mut aw_buf[..np_j * kl];
+            for (k, col) in aw.chunks_exact_mut(np_j.max(1)).enumerate() {
+                let wk = w[k];
+                for (v, &x) in col.iter_mut().zip(&core_cols[rows * k..rows * k + np_j]) {
+                    *v = x * wk;
+                }
+            }
+            let aw = DMatrixView::from_slice_with_strides(aw, np_j, kl, 1, np_j);
             sg.nj[j].gemm(1.0, &a, &at, 1.0);
-            let w = speed2.view((j, k0), (1, kl)).transpose();
-            let mut aw = a.clone_owned();
-            for (mut col, &wk) in aw.column_iter_mut().zip(w.iter()) {
-                col *= wk;
-            }
             sg.nw[j].gemm(1.0, &aw, &at, 1.0);
             sg.w1[j] += w.sum();
             sg.w2[j] += w.norm_squared();
+            let core = DMatrixView::from_slice_with_strides(core_cols, rows, kl, 1, rows);
             let off = core.row(np_j);
+            let y = &mut y_buf.rows_mut(0, kl);
             for d in 0..nd {
                 let rhs = core.row(np_j + 1 + d);
-                let y = (rhs - off).transpose();
-                sg.rj[d][j] += a * &y;
-                sg.rw[d][j] += &aw * &y;
+                for (k, yk) in y.iter_mut().enumerate() {
+                    *yk = rhs[k] - off[k];
+                }
+                sg.rj[d][j].gemv(1.0, &a, &*y, 1.0);
+                sg.rw[d][j].gemv(1.0, &aw, &*y, 1.0);
                 sg.ej[d][j] += y.norm_squared();
-                sg.ew[d][j] += y.component_mul(&y).dot(&w);
+                sg.ew[d][j] += y
+                    .iter()
+                    .zip(w.iter())
+                    .map(|(v, wk)| v * v * wk)
+                    .sum::<f64>();
                 sg.tj[d][j] += rhs.norm_squared();
             }
         }
