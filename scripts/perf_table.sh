@@ -2,10 +2,10 @@
 # Prints the markdown tables of README's "Performance" section, each from the command named in
 # its caption. Bench figures need an idle machine: on a loaded one timings spread by ±50 %, and
 # only the ratios of the interleaved run and the callgrind instruction counts are repeatable.
-# Usage: scripts/perf_table.sh [ratios] [callgrind] [ticks] [io] [fleet]   (default: all)
+# Usage: scripts/perf_table.sh [ratios] [callgrind] [ticks] [tickcounts] [io] [fleet]   (default: all)
 set -eu
 cd "$(dirname "$0")/.."
-parts=${*:-ratios callgrind ticks io fleet}
+parts=${*:-ratios callgrind ticks tickcounts io fleet}
 bin=./target/release/sensorless
 panda=tests/fixtures/reference/urdf/panda.urdf
 tmp=$(mktemp -d)
@@ -52,6 +52,15 @@ print("|---" * (len(cols) + 1) + "|")
 for robot, paths in d.items():
     print(f"| {robot} | " + " | ".join(f"{paths[c]:.0f}" if c in paths else "-" for c in cols) + " |")
 PY
+    echo ;;
+tickcounts)
+    ticks="observer_step observer_gradient_inertial observer_rls_base observer_fixed"
+    echo "\`scripts/callgrind_counts.sh 200 $ticks\` (instructions per estimator tick under callgrind, \`benches/profile.rs\`):"
+    echo
+    cargo build -q --release --bench profile 2>/dev/null
+    sh scripts/callgrind_counts.sh 200 $ticks | awk '
+        NR == 1 { print "| instructions / tick | UR5 | Panda |"; print "|---|---|---|"; next }
+        { printf "| %s | %s | %s |\n", $1, $2, $3 }'
     echo ;;
 io)
     "$bin" simulate --urdf robots/ur5.urdf --out "$tmp/sim" --set sim.duration=60 > /dev/null 2>&1
