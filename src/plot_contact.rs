@@ -14,6 +14,7 @@ use nalgebra::Vector3;
 use plotters::prelude::*;
 
 use crate::contact::surface::LinkSurface;
+use crate::contact::ContactEstimate;
 use crate::dynamics::{forward_kinematics, Workspace};
 use crate::model::Model;
 use crate::plot::{plot_panels, LineStyle, Panel, PlotError, Series};
@@ -118,6 +119,122 @@ pub struct DrawnContact {
     pub force: [f64; 3],
     /// The simulator's truth (drawn hollow, black) or the estimate (filled, red).
     pub truth: bool,
+}
+
+/// Most contact episodes [`ContactEpisodes`] keeps (later ones are not drawn).
+pub const MAX_EPISODES: usize = 64;
+
+/// How long after an episode's onset its sample is taken (s): the observer has settled (the
+/// force figures of README's collision section are from 100 ms after detection).
+pub const EPISODE_SAMPLE_DELAY_S: f64 = 0.1;
+
+/// The contacts of the arm figure, gathered tick by tick without allocating (buffers sized at
+/// [`ContactEpisodes::new`]): an episode is a run of located samples on one link (a detection,
+/// or a new link within one: pushes back to back stay detected); each is drawn at its sample
+/// [`EPISODE_SAMPLE_DELAY_S`] after its onset (its last when shorter): the estimate, and the
+/// truth at that same tick when the caller has it (`simulate`; `estimate` never sees it), or
+/// else the episode's last true contact before it.
+#[derive(Clone, Debug)]
+pub struct ContactEpisodes {
+    drawn: Vec<DrawnContact>,
+    episodes: usize,
+    /// The open episode: its body, onset, and whether its sample is final.
+    open: Option<(usize, f64, bool)>,
+    /// Estimate and truth of the open episode's sample.
+    est: DrawnContact,
+    truth: Option<DrawnContact>,
+    /// Joint positions of the open episode's sample, and of the last closed one.
+    open_q: Vec<f64>,
+    pose: Vec<f64>,
+    has_pose: bool,
+}
+
+impl ContactEpisodes {
+    /// For a robot of `dof` joints.
+    pub fn new(dof: usize) -> Self {
+        let blank = DrawnContact {
+            point: [0.0; 3],
+            force: [0.0; 3],
+            truth: false,
+        };
+        Self {
+            drawn: Vec::with_capacity(2 * MAX_EPISODES),
+            episodes: 0,
+            open: None,
+            est: blank.clone(),
+            truth: None,
+            open_q: vec![0.0; dof],
+            pose: vec![0.0; dof],
+            has_pose: false,
+        }
+    }
+
+    /// One sample: time, the joint positions to draw the arm at, the pipeline's estimate, and
+    /// the true contact (point, force on the robot; world) when known.
+    pub fn add(
+        &mut self,
+        t: f64,
+        q: &[f64],
+        est: &ContactEstimate,
+        truth: Option<([f64; 3], [f64; 3])>,
+    ) {
+        let located = est.collision > 0 && est.candidates > 0;
+        let body = est.body.filter(|_| located);
+        if self.open.map(|o| o.0) != body {
+            self.close();
+        }
+        let Some(b) = body else {
+            return;
+        };
+        let (start, fixed) = match self.open {
+            Some((_, start, fixed)) => (start, fixed),
+            None => {
+                self.truth = None;
+                (t, false)
+            }
+        };
+        if !fixed {
+            self.est.point = est.point;
+            self.est.force = est.force;
+            // the truth at the sample, or the last one of the episode before it (a reaction
+            // can end the contact before the sample while the flag still holds)
+            if let Some((point, force)) = truth {
+                self.truth = Some(DrawnContact {
+                    point,
+                    force,
+                    truth: true,
+                });
+            }
+            self.open_q.copy_from_slice(q);
+        }
+        self.open = Some((b, start, fixed || t - start >= EPISODE_SAMPLE_DELAY_S));
+    }
+
+    /// Ends the open episode (at the end of the log or run).
+    pub fn close(&mut self) {
+        if self.open.take().is_none() {
+            return;
+        }
+        if self.episodes < MAX_EPISODES {
+            self.drawn.push(self.est.clone());
+            if let Some(tr) = self.truth.take() {
+                self.drawn.push(tr);
+            }
+            self.episodes += 1;
+            self.pose.copy_from_slice(&self.open_q);
+            self.has_pose = true;
+        }
+    }
+
+    /// The closed episodes' contacts: each episode's estimate, then its truth when known.
+    pub fn drawn(&self) -> &[DrawnContact] {
+        &self.drawn
+    }
+
+    /// Joint positions at the last closed episode's sample.
+    pub fn pose(&self) -> Option<&[f64]> {
+        self.has_pose.then_some(self.pose.as_slice())
+    }
 }
 
 /// Each link's surface samples in world coordinates at `q` (one entry per surface, with its

@@ -50,6 +50,13 @@ fn reactions_lower_the_peak_force_and_the_contact_is_isolated_on_link_6() {
             let detect = c["detection_time_s"].as_f64().unwrap();
             assert!(start >= c["first_flag_s"].as_f64().unwrap() && start <= detect + 1e-9);
         }
+        // the arm figure: the box contact's truth and the in-loop pipeline's estimate
+        let (truth_marks, est_marks) =
+            crate::cli_contacts::arm_figure_markers(&dir.join(kind).join("contact_arm.svg"));
+        assert!(
+            truth_marks >= 2 && est_marks >= 2,
+            "{kind}: contact_arm.svg has {truth_marks} true, {est_marks} estimated markers"
+        );
         peak.insert(kind, (f, c));
     }
     let none = peak["none"].0;

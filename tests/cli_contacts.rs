@@ -288,11 +288,39 @@ pub fn read_csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
     (header, rows)
 }
 
+/// The contact markers of an arm figure (src/plot_contact.rs), legend left out: the true
+/// contacts are hollow black circles, the estimates filled red ones, one per contact and view.
+pub fn arm_figure_markers(path: &std::path::Path) -> (usize, usize) {
+    let svg = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let circles: Vec<&str> = svg
+        .split("<circle")
+        .skip(1)
+        .map(|c| c.split('>').next().unwrap_or(""))
+        .collect();
+    let count = |pred: &dyn Fn(&str) -> bool| circles.iter().filter(|c| pred(c)).count();
+    let truth = count(&|c| c.contains("fill=\"none\"") && c.contains("stroke=\"#000000\""));
+    let est = count(&|c| c.contains("fill=\"#D62728\""));
+    // the legend shows one marker of each kind present, in each of the two views
+    let legend = |n: usize, label: &str| {
+        if svg.contains(label) {
+            n.saturating_sub(2)
+        } else {
+            assert_eq!(n, 0, "{}: {n} markers without a legend", path.display());
+            0
+        }
+    };
+    (
+        legend(truth, "true point, force"),
+        legend(est, "estimated point, force"),
+    )
+}
+
 /// End to end through the binary: `simulate examples/panda_push.toml` (5 N pushes on Panda
 /// links 3–7 in turn), then `estimate --contacts --plot` on its `log.csv`, scored against the
 /// truth columns of its `timeseries.csv`: each push detected within 25 ms of the force reaching
 /// 5 N, the right link on ≥ 95 % of the samples from 20 ms after detection to the push's end;
-/// the point and force errors are printed (README's collision section); both figures written.
+/// the point and force errors are printed (README's collision section); both figures written,
+/// and `simulate`'s `contact_arm.svg` holds the true and the estimated contacts.
 #[test]
 fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
     let tmp = temp_dir("panda-push-e2e");
@@ -331,6 +359,15 @@ fn panda_push_scenario_scored_against_its_truth_through_the_binary() {
         let svg = std::fs::read_to_string(tmp.join(fig)).expect(fig);
         assert!(svg.contains("<svg") && svg.len() > 10_000, "{fig}: {err}");
     }
+    // simulate's own arm figure: the plant's true contacts beside the in-loop pipeline's
+    // estimates, one of each per push, in both views (estimate's has no truth to draw)
+    let (truth_marks, est_marks) = arm_figure_markers(&sim_dir.join("contact_arm.svg"));
+    assert!(
+        truth_marks >= 2 * 5 && est_marks >= 2 * 5,
+        "contact_arm.svg: {truth_marks} true and {est_marks} estimated markers for 5 pushes in 2 views"
+    );
+    let (truth_est, _) = arm_figure_markers(&tmp.join("est_contact_arm.svg"));
+    assert_eq!(truth_est, 0, "estimate drew true contacts it cannot know");
     let residual_svg = std::fs::read_to_string(tmp.join("est_contact_residual.svg")).unwrap();
     assert!(residual_svg.contains("panda_joint7") && residual_svg.contains("collision level"));
     let (th, truth) = read_csv(&sim_dir.join("timeseries.csv"));

@@ -583,6 +583,18 @@ fn simulate_outputs_record_allocates_nothing() {
     let (q, qd, tau) = state(n, 0.1);
     let tau_ext: Vec<f64> = tau.iter().map(|t| 0.1 * t).collect();
     let theta = [1.0, 2.1];
+    // the pipeline's estimates: a new episode (another link, or none) on every tick, so that
+    // the arm figure's episodes open and close inside the checked ticks
+    let located: Vec<sensorless::contact::ContactEstimate> = (0..3)
+        .map(|i| sensorless::contact::ContactEstimate {
+            collision: (i % 3) as u8,
+            body: Some(i % bodies),
+            candidates: 1,
+            point: [0.1, 0.2, 0.3],
+            force: [1.0, 0.0, -2.0],
+            ..Default::default()
+        })
+        .collect();
     let tick = |k: usize| {
         let push = k.is_multiple_of(3);
         let f = [0.0, 0.0, k as f64];
@@ -611,6 +623,7 @@ fn simulate_outputs_record_allocates_nothing() {
                 force: f,
             }),
             collision: Some(((k % 3) as u8, Some(k % bodies))),
+            located: Some(&located[k % 3]),
             tool_pos: [0.4, 0.1, 0.3],
             path_ref: [0.4, 0.1, 0.29],
             energy: k.is_multiple_of(10).then_some(1.5),

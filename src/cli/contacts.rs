@@ -14,6 +14,7 @@ use crate::contact::thresholds::Thresholds;
 use crate::contact::{ContactConfig, ContactPipeline, FilterKind};
 use crate::io::joint_log::{csv_field, RoundTrip};
 use crate::model::Model;
+use crate::plot_contact::ContactEpisodes;
 use clap::ValueEnum;
 use std::fmt::Write as _;
 
@@ -39,7 +40,7 @@ pub struct ContactRun {
 }
 
 /// Per row, for the figures of `estimate --contacts --plot`.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Record {
     t: Vec<f64>,
     /// Row-major `|τ̂_ext|`, contact level, collision level per joint.
@@ -48,13 +49,10 @@ struct Record {
     collision: Vec<f64>,
     /// Onsets of detection (s).
     detections: Vec<f64>,
-    /// Per contact episode: the sample in its middle (q, estimated point and force).
-    episodes: Vec<(Vec<f64>, [f64; 3], [f64; 3])>,
-    /// The episode being seen: its rows' q, point, force.
-    current: Vec<(Vec<f64>, [f64; 3], [f64; 3])>,
+    /// The contact episodes of the arm figure.
+    episodes: ContactEpisodes,
     last_q: Vec<f64>,
     in_contact: bool,
-    current_body: Option<usize>,
 }
 
 impl ContactRun {
@@ -110,7 +108,16 @@ impl ContactRun {
             dq: vec![0.0; n],
             prev_q: vec![0.0; n],
             prev_t: None,
-            record: plot.then(Record::default),
+            record: plot.then(|| Record {
+                t: Vec::new(),
+                residual: Vec::new(),
+                contact: Vec::new(),
+                collision: Vec::new(),
+                detections: Vec::new(),
+                episodes: ContactEpisodes::new(n),
+                last_q: Vec::new(),
+                in_contact: false,
+            }),
         })
     }
 
@@ -152,21 +159,10 @@ impl ContactRun {
             r.last_q.clear();
             r.last_q.extend_from_slice(q);
             let c = self.pipeline.last();
-            let located = c.collision > 0 && c.body.is_some() && c.candidates > 0;
             if c.collision > 0 && !r.in_contact {
                 r.detections.push(t);
             }
-            if located {
-                // a new link starts a new episode (pushes back to back stay detected)
-                if r.current_body != c.body {
-                    r.close_episode();
-                    r.current_body = c.body;
-                }
-                r.current.push((q.to_vec(), c.point, c.force));
-            }
-            if c.collision == 0 && r.in_contact {
-                r.close_episode();
-            }
+            r.episodes.add(t, q, c, None);
             r.in_contact = c.collision > 0;
         }
         let c = self.pipeline.last();
@@ -210,30 +206,20 @@ impl ContactRun {
     }
 }
 
-impl Record {
-    fn close_episode(&mut self) {
-        if !self.current.is_empty() {
-            let mid = self.current.swap_remove(self.current.len() / 2);
-            self.episodes.push(mid);
-        }
-        self.current.clear();
-    }
-}
-
 impl ContactRun {
     /// With `--plot FILE`: writes `FILE`'s stem + `_contact_residual.svg` (the residual per
     /// joint, both thresholds, the detection instants) and `_contact_arm.svg` (the arm at the
-    /// middle of the last contact, two orthogonal views, the estimated point and force of each
-    /// contact episode at its middle sample). Returns the files written.
+    /// last contact, two orthogonal views, the estimated point and force of each contact
+    /// episode, [`crate::plot_contact::ContactEpisodes`]). Returns the files written.
     ///
     /// # Errors
     /// A figure that cannot be drawn or written.
     pub fn write_plots(&mut self, model: &Model, plot: &str) -> Result<Vec<String>, CliError> {
-        use crate::plot_contact::{arm_figure, link_points, residual_figure, DrawnContact};
+        use crate::plot_contact::{arm_figure, link_points, residual_figure};
         let Some(r) = self.record.as_mut() else {
             return Ok(Vec::new());
         };
-        r.close_episode();
+        r.episodes.close();
         let base = std::path::Path::new(plot);
         let stem = base
             .file_stem()
@@ -271,23 +257,14 @@ impl ContactRun {
             &r.detections,
         )
         .map_err(fail)?;
-        let q = r.episodes.last().map_or(&r.last_q, |e| &e.0);
+        let q = r.episodes.pose().unwrap_or(&r.last_q);
         let links = link_points(model, self.pipeline.surfaces(), q);
-        let contacts: Vec<DrawnContact> = r
-            .episodes
-            .iter()
-            .map(|e| DrawnContact {
-                point: e.1,
-                force: e.2,
-                truth: false,
-            })
-            .collect();
         let arm_path = dir.join(format!("{stem}_contact_arm.svg"));
         arm_figure(
             &arm_path,
-            "estimated contacts (middle of each detection) on the collision geometry",
+            "estimated contacts (100 ms into each detection) on the collision geometry",
             &links,
-            &contacts,
+            r.episodes.drawn(),
         )
         .map_err(fail)?;
         Ok(vec![

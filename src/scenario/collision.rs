@@ -80,12 +80,14 @@ pub(super) struct CollisionHandling {
 }
 
 impl CollisionHandling {
-    /// Set up when the scenario has obstacles or a `[reaction]`; `None` otherwise.
+    /// Set up when the scenario has obstacles, a `[reaction]`, or force profiles on a `link`
+    /// (contacts whose truth the arm figure draws beside the estimates); `None` otherwise.
     ///
     /// # Errors
     /// Collision geometry that cannot be loaded, an unreadable thresholds file.
     pub(super) fn new(sc: &Scenario, nominal: &Model) -> Result<Option<Self>, ScenarioError> {
-        if sc.obstacles.is_empty() && sc.reaction.is_none() {
+        let on_links = sc.force.iter().chain(&sc.forces).any(|f| f.link.is_some());
+        if sc.obstacles.is_empty() && sc.reaction.is_none() && !on_links {
             return Ok(None);
         }
         let bad = |field: &str, reason: String| ScenarioError::Invalid {
@@ -145,6 +147,16 @@ impl CollisionHandling {
             self.reaction.trigger(nominal, t, q, input, tau_ext);
         }
         (level, body)
+    }
+
+    /// What the pipeline said on the last tick.
+    pub(super) fn last(&self) -> &crate::contact::ContactEstimate {
+        self.pipeline.last()
+    }
+
+    /// The pipeline's link surfaces.
+    pub(super) fn surfaces(&self) -> &[crate::contact::surface::LinkSurface] {
+        self.pipeline.surfaces()
     }
 
     /// The reaction.

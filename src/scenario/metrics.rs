@@ -438,6 +438,8 @@ pub struct RunStats {
     hybrid: Option<HybridScore>,
     pub(super) collision: Option<super::collision::CollisionStats>,
     pub(super) energy: Option<[f64; 2]>,
+    /// The arm figure's contacts (with the in-loop pipeline): estimates and truth.
+    pub(super) episodes: Option<crate::plot_contact::ContactEpisodes>,
     /// The figures' copy.
     pub plot: PlotCopy,
     sweep: Option<SweepRun>,
@@ -467,6 +469,9 @@ impl RunStats {
         self.collision = (info.has_pipeline && info.has_obstacles)
             .then(|| super::collision::CollisionStats::new(info));
         self.plot = PlotCopy::new(info);
+        self.episodes = info
+            .has_pipeline
+            .then(|| crate::plot_contact::ContactEpisodes::new(info.joints.len()));
         if let Some(model) = self.sweep_model.take() {
             self.sweep = Some(SweepRun::new(info, &model, duration)?);
         }
@@ -513,6 +518,9 @@ impl RunStats {
             self.energy = Some([self.energy.map_or(e, |x| x[0]), e]);
         }
         self.plot.add(k);
+        if let (Some(e), Some(est)) = (self.episodes.as_mut(), k.located) {
+            e.add(k.t, k.q, est, k.contact_true.map(|c| (c.point, c.force)));
+        }
         if let Some(s) = self.sweep.as_mut() {
             s.add(k, on)?;
         }

@@ -143,7 +143,7 @@ impl Outputs {
             ]
             .map(String::from),
         );
-        // the estimator's collision pipeline, run in the loop (obstacles or a reaction)
+        // the estimator's collision pipeline, run in the loop (obstacles, a reaction, forces on a link)
         if info.has_pipeline {
             fields.extend(["collision", "contact_link"].map(String::from));
         }
@@ -323,7 +323,9 @@ pub fn write_estimator_toml(
 }
 
 /// The paper's figures for this run: Fig. 6 (parameters), Fig. 7 (DOB vs observer estimator),
-/// Fig. 8 (force), Fig. 9 (force response), as applicable. Returns the files written.
+/// Fig. 8 (force), Fig. 9 (force response), as applicable, and with the in-loop collision
+/// pipeline `contact_arm.svg` (the arm from its collision geometry in two orthogonal views, the
+/// true and estimated contact points with their force arrows). Returns the files written.
 pub fn write_plots(
     info: &RunInfo,
     st: &RunStats,
@@ -496,6 +498,23 @@ pub fn write_plots(
         .map_err(|e| perr(&p, e))?;
         files.push(p.display().to_string());
         files.push(png_path(&p).display().to_string());
+    }
+    if let (Some(episodes), Some((model, surfaces))) = (&st.episodes, &info.arm) {
+        // the in-loop pipeline's estimates (it never saw the truth) beside the plant's truth at
+        // the same ticks
+        let mut episodes = episodes.clone();
+        episodes.close();
+        if let Some(q) = episodes.pose() {
+            let p = dir.join("contact_arm.svg");
+            crate::plot_contact::arm_figure(
+                &p,
+                "true (hollow) and estimated (filled) contacts, 100 ms into each detection",
+                &crate::plot_contact::link_points(model, surfaces, q),
+                episodes.drawn(),
+            )
+            .map_err(|e| perr(&p, e))?;
+            files.push(p.display().to_string());
+        }
     }
     Ok(files)
 }

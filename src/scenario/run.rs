@@ -322,6 +322,9 @@ pub fn record(
         frame_names: nominal.frames.iter().map(|f| f.name.clone()).collect(),
         body_names: nominal.bodies().iter().map(|b| b.name.clone()).collect(),
         has_pipeline: handling.is_some(),
+        arm: handling
+            .as_ref()
+            .map(|h| (nominal.clone(), h.surfaces().to_vec())),
         has_obstacles: !sc.obstacles.is_empty(),
         reaction_kind: sc
             .reaction
@@ -431,6 +434,7 @@ pub fn record(
                 force: [c.force.x, c.force.y, c.force.z],
             }),
             collision,
+            located: handling.as_ref().map(|h| h.last()),
             tool_pos: [pose.trans.x, pose.trans.y, pose.trans.z],
             path_ref: [path_pt.x, path_pt.y, path_pt.z],
             energy,

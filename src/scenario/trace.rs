@@ -33,8 +33,14 @@ pub struct RunInfo {
     pub frame_names: Vec<String>,
     /// Moving body names.
     pub body_names: Vec<String>,
-    /// Whether the collision pipeline runs in the loop (obstacles or a `[reaction]`).
+    /// Whether the collision pipeline runs in the loop (obstacles, a `[reaction]`, or force
+    /// profiles on a `link`).
     pub has_pipeline: bool,
+    /// With the pipeline: the nominal model and its link surfaces, to draw the arm figure.
+    pub arm: Option<(
+        crate::model::Model,
+        Vec<crate::contact::surface::LinkSurface>,
+    )>,
     /// Whether the scenario has obstacles.
     pub has_obstacles: bool,
     /// The reaction's kind (`none` without one).
@@ -101,6 +107,8 @@ pub struct Tick<'a> {
     /// The collision pipeline's level and isolated body (index into [`RunInfo::body_names`]),
     /// when it runs.
     pub collision: Option<(u8, Option<usize>)>,
+    /// The collision pipeline's whole estimate (point, force), when it runs.
+    pub located: Option<&'a crate::contact::ContactEstimate>,
     /// Tool position (true).
     pub tool_pos: [f64; 3],
     /// Path reference (hybrid task), before the force displacement.
