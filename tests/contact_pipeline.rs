@@ -47,6 +47,9 @@ pub struct PushScore {
     pub false_positives: usize,
     /// Median candidate count.
     pub candidates: u32,
+    /// Of the samples counted for isolation with the wrong link (or none), the fraction where
+    /// the pipeline flagged its estimate ambiguous (more than one candidate).
+    pub wrong_flagged: f64,
     /// Median wall time of one pipeline tick while in contact (µs).
     pub step_us: f64,
 }
@@ -157,6 +160,7 @@ pub fn score(
     let mut t_cross = None;
     let mut t_det = None;
     let (mut right, mut counted) = (0usize, 0usize);
+    let (mut wrong, mut flagged) = (0usize, 0usize);
     let mut errs = Vec::new();
     let mut ferr2 = 0.0;
     let (mut ferr2_settled, mut n_given, mut n_settled) = (0.0, 0usize, 0usize);
@@ -189,6 +193,10 @@ pub fn score(
             if on && s.t >= td + 0.02 && f.norm() >= 0.99 * fmag {
                 counted += 1;
                 let name = c.body.map(|b| model.bodies()[b].name.clone());
+                if name.as_deref() != Some(push.link.as_str()) {
+                    wrong += 1;
+                    flagged += usize::from(c.candidates > 1);
+                }
                 if name.as_deref() == Some(push.link.as_str()) {
                     right += 1;
                     let p = Vector3::from(log.point[k]);
@@ -209,6 +217,7 @@ pub fn score(
     }
     sc.delay_s = t_det.zip(t_cross).map(|(d, c)| d - c);
     sc.isolation = right as f64 / counted.max(1) as f64;
+    sc.wrong_flagged = flagged as f64 / wrong.max(1) as f64;
     errs.sort_by(f64::total_cmp);
     sc.median_error_m = errs.get(errs.len() / 2).copied().unwrap_or(f64::NAN);
     sc.force_rel_rms = (ferr2 / right.max(1) as f64).sqrt();
@@ -383,6 +392,60 @@ fn filters_compared_on_the_same_pushes() {
         for (i, f) in filters.iter().enumerate() {
             eprintln!("| {noise:.0e} | all | {f:?} | {} |", summary(&all[i]));
         }
+    }
+}
+
+/// Isolation over more pushes than the filters table's: 16 points per link on Panda links 3–7
+/// (picks 200–215), 20 N, q̇ noise 2e-3 rad/s, particle filter. Prints per link the pushes
+/// isolated on fewer than 95 % of their samples, the worst, and, on the wrong samples, how often
+/// the pipeline flagged its estimate as ambiguous (more than one candidate): a push whose line
+/// of action crosses the next joint's axis leaves that joint nothing, and no torque-only method
+/// can tell the two links apart. `cargo test --release --test integration
+/// contact_pipeline::isolation_over -- --ignored --nocapture`.
+#[test]
+#[ignore = "long measurement, see the README's collision section"]
+fn isolation_over_many_pushes() {
+    let (model, geo, surfaces, q0) = panda();
+    eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous |");
+    eprintln!("|---|---|---|---|---|");
+    for link in [
+        "panda_link3",
+        "panda_link4",
+        "panda_link5",
+        "panda_link6",
+        "panda_link7",
+    ] {
+        let mut scores = Vec::new();
+        for pick in 200..216u64 {
+            let push = push_at(&model, &geo, &q0, link, pick, 20.0);
+            let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, 2e-3);
+            let sc = score(&model, &surfaces, &log, &push, FilterKind::Particle);
+            assert_eq!(sc.false_positives, 0, "{sc:?}");
+            if sc.isolation < 0.95 {
+                eprintln!("  pick {pick}: {sc:?}");
+            }
+            scores.push(sc);
+        }
+        let below: Vec<&PushScore> = scores.iter().filter(|s| s.isolation < 0.95).collect();
+        let worst = scores
+            .iter()
+            .map(|s| s.isolation)
+            .fold(f64::INFINITY, f64::min);
+        let flagged: Vec<String> = below
+            .iter()
+            .map(|s| format!("{:.0} %", s.wrong_flagged * 100.0))
+            .collect();
+        eprintln!(
+            "| {link} | {} | {} | {:.1} % | {} |",
+            scores.len(),
+            below.len(),
+            worst * 100.0,
+            if flagged.is_empty() {
+                "—".to_string()
+            } else {
+                flagged.join(", ")
+            }
+        );
     }
 }
 
