@@ -10,6 +10,18 @@
 //!
 //! A fitted mass (the `masses` map) is kept positive as `θ = exp(s)`; other parameters with a lower
 //! bound (friction, armature) are projected onto it and held there while the gradient pushes out.
+//!
+//! # Convergence
+//! Where the data want a body on the boundary of the cone (a singular pseudo-inertia: on the real
+//! Panda log every one of the seven links, smallest eigenvalue ≈ 1e-17 of the trace), ξ heads to
+//! −∞ and the Jacobian vanishes with `exp(ξ)`: Levenberg–Marquardt's damping climbs (μ to
+//! 1e8–1e11) and it stops far from the optimum, wherever the ill-conditioned null directions of
+//! the inertial regressor left it (the held-out force ranged 0.78–1.06 N with `--regularization`
+//! from 1e-6 to 1e-3, not monotonically). So the cost is approached by continuation: a ridge
+//! toward the start `λ·‖z − z₀‖²/2`, `λ` from 1e-2 to 1e-7 of the normal matrix's mean diagonal
+//! ([`CONTINUATION_RIDGES`]), then none, each stage started from the last one's optimum; the
+//! early stages settle the well-determined combinations with the null directions held, the later
+//! ones release them (README, "A real robot").
 
 use crate::dynamics::params::ThetaKind;
 use crate::spatial::PARAMS_PER_BODY;
@@ -237,7 +249,6 @@ pub(super) fn solve(
             }
         }
     };
-    let cost = |z: &DVector<f64>| 0.5 * z.dot(&(h * z)) - g.dot(z);
     // which x are plain parameters with a bound
     let mut plain_bound = vec![None; nx];
     {
@@ -254,8 +265,65 @@ pub(super) fn solve(
         }
     }
     let mut z = DVector::zeros(np);
+    // continuation (module docs, "Convergence"): Levenberg–Marquardt on the cost plus a ridge
+    // toward the start, the ridge shrunk stage by stage to none, each stage from the last one's
+    // optimum
+    let mean_diag = (0..np).map(|i| h[(i, i)]).sum::<f64>() / np.max(1) as f64;
+    let mut iterations = 0;
+    for ridge in CONTINUATION_RIDGES.iter().chain(&[0.0]) {
+        let lam = ridge * mean_diag;
+        let h_stage = h + DMatrix::from_diagonal_element(np, np, lam);
+        let g_stage = g + z0 * lam;
+        iterations += levenberg_marquardt(&mut x, &h_stage, &g_stage, &plain_bound, eval);
+    }
+    eval(&x, &mut z, None);
+    let bound = (0..nx)
+        .filter_map(|i| plain_bound[i].filter(|&l| x[i] <= l).map(|_| i))
+        .collect::<Vec<_>>();
+    // map x indices of bound plain parameters back to z indices
+    let mut bound_z = Vec::new();
+    let mut o = 0;
+    for b in &blocks {
+        match b {
+            Block::Body(_) => o += PARAMS_PER_BODY,
+            Block::Mass(_) => o += 1,
+            Block::Plain(c, _) => {
+                if bound.contains(&o) {
+                    bound_z.push(*c);
+                }
+                o += 1;
+            }
+        }
+    }
+    Solution {
+        z,
+        bound: bound_z,
+        iterations,
+    }
+}
+
+/// Ridges of the continuation of [`solve`], relative to the mean diagonal of the normal matrix:
+/// each stage minimises `½ zᵀ(H + λ·1)z − (g + λ·z₀)ᵀz` from the previous stage's optimum,
+/// then the last one the cost itself.
+const CONTINUATION_RIDGES: [f64; 6] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7];
+
+/// Levenberg–Marquardt on `½ zᵀHz − gᵀz` over the free variables `x` (`eval` maps x to z and,
+/// when asked, its Jacobian); plain parameters with a bound are projected onto it and held there
+/// while the gradient pushes out. Stops when a step improves the cost by less than 1e-13
+/// relatively, when 30 damping increases find no improving step, or after 500 iterations.
+/// Returns the iterations made.
+fn levenberg_marquardt(
+    x: &mut Vec<f64>,
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    plain_bound: &[Option<f64>],
+    eval: impl Fn(&[f64], &mut DVector<f64>, Option<&mut DMatrix<f64>>),
+) -> usize {
+    let (np, nx) = (g.len(), x.len());
+    let cost = |z: &DVector<f64>| 0.5 * z.dot(&(h * z)) - g.dot(z);
+    let mut z = DVector::zeros(np);
     let mut jac = DMatrix::zeros(np, nx);
-    eval(&x, &mut z, Some(&mut jac));
+    eval(x, &mut z, Some(&mut jac));
     let mut f = cost(&z);
     let mut mu = 1e-3;
     let mut iterations = 0;
@@ -298,7 +366,7 @@ pub(super) fn solve(
             let fnew = cost(&zn);
             if fnew.is_finite() && fnew <= f {
                 let rel = (f - fnew) / f.abs().max(1e-300);
-                x = xn;
+                *x = xn;
                 f = fnew;
                 mu = (mu / 3.0).max(1e-12);
                 improved = rel > 1e-13;
@@ -309,32 +377,9 @@ pub(super) fn solve(
         if !improved {
             break;
         }
-        eval(&x, &mut z, Some(&mut jac));
+        eval(x, &mut z, Some(&mut jac));
     }
-    eval(&x, &mut z, None);
-    let bound = (0..nx)
-        .filter_map(|i| plain_bound[i].filter(|&l| x[i] <= l).map(|_| i))
-        .collect::<Vec<_>>();
-    // map x indices of bound plain parameters back to z indices
-    let mut bound_z = Vec::new();
-    let mut o = 0;
-    for b in &blocks {
-        match b {
-            Block::Body(_) => o += PARAMS_PER_BODY,
-            Block::Mass(_) => o += 1,
-            Block::Plain(c, _) => {
-                if bound.contains(&o) {
-                    bound_z.push(*c);
-                }
-                o += 1;
-            }
-        }
-    }
-    Solution {
-        z,
-        bound: bound_z,
-        iterations,
-    }
+    iterations
 }
 
 #[cfg(test)]
