@@ -997,8 +997,9 @@ fn adapting_base_parameters_from_the_urdf_changes_nothing() {
 /// `estimate` with the URDF it wrote, scored over the last 30 % (free motion: every estimated
 /// torque is model error). Measured: τ̂_ext RMS 0.241 N m (target ≤ 0.3), f̂ at panda_link8
 /// 1.316 N RMS (target ≤ 2.0); the URDF as shipped: 0.445 N m, 3.507 N. Going further,
-/// `identify --params base,friction` + `estimate --fit`: 0.158 N m, 0.991 N (floor ≈ 0.135 N m,
-/// 0.74 N). Fitting masses this way drives panda_link1 and panda_link2 to their lower bound
+/// `identify --params base,friction` + `estimate --fit`: 0.114 N m, 0.825 N (0.158 N m, 0.991 N
+/// before the fit carried its free-motion error per cutoff, which moved the data-chosen
+/// bandwidth from 6.9 Hz down: README, "Uncertainty"). Fitting masses this way drives panda_link1 and panda_link2 to their lower bound
 /// (0.1 % of the URDF's): their mass shows only weakly, and the fit uses them to absorb model
 /// error.
 #[test]

@@ -164,18 +164,17 @@ fn panda_friction_models_physical_fits_and_calibrated_sd() {
             pct.join(", ")
         );
         let worst = calib.iter().map(|c| c.0).fold(0.0, f64::max);
-        match cutoff {
-            // the default: the targets; the sd is not asserted there (measured: panda_joint2
-            // 1.33 % at 2.32 Hz, all in the stop at the log's end, which no training row shows:
-            // README)
-            None => {
-                assert!((2.0..=3.0).contains(&hz), "chosen {hz} Hz");
-                assert!(
-                    tau <= 0.13 && force <= 0.75,
-                    "default: {tau} N m, {force} N"
-                );
-            }
-            Some(c) => assert!(worst <= 0.01, "{c} Hz: {:.2} %", 100.0 * worst),
+        assert!(
+            worst <= 0.01,
+            "{cutoff:?} ({hz} Hz): {:.2} %",
+            100.0 * worst
+        );
+        if cutoff.is_none() {
+            assert!((2.0..=3.0).contains(&hz), "chosen {hz} Hz");
+            assert!(
+                tau <= 0.13 && force <= 0.75,
+                "default: {tau} N m, {force} N"
+            );
         }
     }
     // every friction model with the offset beats viscous + Coulomb

@@ -363,6 +363,7 @@ fn estimator_with_a_measured_error_and_tau_ext_sd_allocate_nothing() {
         variance_at_rest: vec![1e-3; n],
         variance_per_speed2: vec![0.0; n],
         by_cutoff: vec![level(1.0), level(10.0), level(80.0)],
+        prediction_factor: 1.5,
     });
     let mut ws = Workspace::new(&model);
     let samples: Vec<_> = (0..400).map(|k| sample(&model, &mut ws, k)).collect();

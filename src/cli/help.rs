@@ -37,7 +37,7 @@ Output columns (in this order; one row per input row, numbers at full round-trip
   learning                1 while the parameters adapt on this row, else 0
   cutoff_hz               cutoff of the observers' low-pass in use (Hz)
   tau_ext_sd.<joint>      with a --fit carrying identify's residual model: standard
-                          deviation of tau_ext.<joint> (N m)
+                          deviation of tau_ext.<joint> (N m) at the cutoff in use
   collision               with --contacts: 0 none, 1 contact, 2 collision
   contact_link            with --contacts: the URDF link judged touched (empty when none)
   contact.x, contact.y, contact.z

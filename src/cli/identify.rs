@@ -46,7 +46,8 @@ pub struct IdentifyArgs {
     /// Write the URDF with the fitted masses and friction here.
     #[arg(long, value_name = "URDF2")]
     pub out: Option<String>,
-    /// Print the fit as JSON (the file `estimate --fit` reads).
+    /// Print the fit as JSON (the file `estimate --fit` reads), with `tau_ext_sd` measured at
+    /// each observer cutoff by running the estimator over the window.
     #[arg(long)]
     pub json: bool,
     /// Cutoff of the zero-phase low-pass applied to the equations (Hz).

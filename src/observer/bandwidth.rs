@@ -590,6 +590,39 @@ mod tests {
         assert!(seen > 3.0 * rule, "{seen} vs rule {rule}");
     }
 
+    /// With a fit's measured free-motion error, a probe showing no signal no longer gives the
+    /// rule: the cutoff minimises the prior's lag `A/g²` plus that error. An error growing as
+    /// `a·g^3.15` puts the minimum where `g^5.15 = 2A/(3.15·a)` (5 Hz for the table below); a flat
+    /// one costs nothing more at the top cutoff.
+    #[test]
+    fn a_measured_error_replaces_the_predicted_noise() {
+        use std::f64::consts::TAU;
+        let w = 200;
+        let run = |table: Option<(&[f64], &[f64])>| {
+            let mut rng = StdRng::seed_from_u64(9);
+            let noise = Normal::new(0.0, 3e-2).unwrap();
+            let mut c = BandwidthChooser::new(1, None, FilterOrder::Second, w);
+            c.inertia_mut()[(0, 0)] = 1.0;
+            if let Some((hz, ms)) = table {
+                c.set_free_motion_error(hz, ms);
+            }
+            for k in 0..w {
+                c.update(k as f64 * 1e-3, &[noise.sample(&mut rng)], &[0.0]);
+            }
+            (c.choose(), default_cutoff(c.sigma_max(), 1e-3).0)
+        };
+        let (quiet, rule) = run(None);
+        assert_eq!(quiet, rule, "no table, no signal: the rule");
+        // a·g^3.15 at 1 and 80 Hz, a from the minimum at 5 Hz: 2A/(3.15·a) = (2π·5)^5.15
+        let prior = 3.0 / 8.0 * (TAU * RULE_HZ).powi(5) * RULE_SIGMA2_DT;
+        let a = 2.0 * prior / 3.15 / (TAU * 5.0).powf(5.15);
+        let steep = [a * TAU.powf(3.15), a * (TAU * 80.0).powf(3.15)];
+        let (hz, rule) = run(Some((&[1.0, 80.0], &steep)));
+        assert!((hz - 5.0).abs() < 0.1, "{hz} (rule {rule})");
+        let (flat, _) = run(Some((&[1.0, 80.0], &[0.01, 0.01])));
+        assert!((flat - MAX_CUTOFF_HZ).abs() < 1e-9, "{flat}");
+    }
+
     #[test]
     fn the_log_replays_what_it_recorded() {
         let mut log = WarmupLog::new(2, 3);

@@ -23,9 +23,13 @@
 //! reversals and stop), so a window holds few independent bursts and the share is small (0.1 %:
 //! on the Panda log 0.5 %, 0.2 % and 0.15 % left 2.2 %, 1.2 % and 1.1 % of the held-out rows of
 //! its worst joint above 3·sd at 6.9 Hz). The sd is never below the fit's own residual model
-//! (identify's 5 Hz filter): at low cutoffs the estimator's in-sample error understates the model
-//! error of unseen motion (on the Panda, the stop at the end of the log, which no training row
-//! shows, put 4.9 % of panda_joint2's held-out rows above the table's 3·sd at 2 Hz).
+//! (identify's 5 Hz filter) as it is expected on unseen rows: times Akaike's final prediction
+//! error factor `(1 + p/N)/(1 − p/N)` ([`prediction_factor`]; `p` the fitted parameters, `N` the
+//! residual's independent samples, `2·ENBW·T` as identify counts them for its sds). At low
+//! cutoffs the estimator's in-sample error understates the model error of unseen motion: on the
+//! Panda (p = 64, N = 122, factor 3.20) the stop at the end of the log, which no training row
+//! shows, put 4.9 % of panda_joint2's held-out rows above the table's 3·sd at 2 Hz, 1.3 % above
+//! the uncorrected floor at 2.32 Hz and 2.5 % at 3.3 Hz (0 % with the factor).
 //! `estimate` interpolates the table at its cutoff, linearly in
 //! log-cutoff and log-variance ([`ResidualModel::at_cutoff`]); the per-joint mean square of each
 //! level is the measured free-motion error that the bandwidth chooser weighs against lag
@@ -93,6 +97,23 @@ pub struct ResidualModel {
     /// fit files written before it: the filtered residual's model then serves every cutoff.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub by_cutoff: Vec<CutoffLevel>,
+    /// How much larger the residual's variance is on unseen rows than on the fit's own: Akaike's
+    /// final prediction error factor `(1 + p/N)/(1 − p/N)`, `p` the fitted parameters, `N` the
+    /// residual's independent samples (module docs); 1 in fit files written before it.
+    #[serde(default = "unit_factor")]
+    pub prediction_factor: f64,
+}
+
+fn unit_factor() -> f64 {
+    1.0
+}
+
+/// Akaike's final prediction error factor `(1 + p/N)/(1 − p/N)` for `p` parameters fitted to
+/// `N` independent samples, `p/N` capped at 0.8 (a factor of 9: a fit with more parameters
+/// than that is not worth an sd).
+pub fn prediction_factor(p: usize, independent_samples: f64) -> f64 {
+    let r = (p as f64 / independent_samples.max(1.0)).min(0.8);
+    (1.0 + r) / (1.0 - r)
 }
 
 /// The free-motion error of the estimator at one cutoff, measured on the fit's own window.
@@ -171,6 +192,12 @@ impl ResidualModel {
             Ok(())
         };
         lists(&self.variance_at_rest, &self.variance_per_speed2, "")?;
+        if !(self.prediction_factor.is_finite() && self.prediction_factor >= 1.0) {
+            return Err(format!(
+                "tau_ext_sd: prediction_factor {} must be a finite number >= 1",
+                self.prediction_factor
+            ));
+        }
         let mut prev = 0.0;
         for (i, l) in self.by_cutoff.iter().enumerate() {
             let what = format!(".by_cutoff[{i}]");
@@ -362,10 +389,11 @@ impl TauExtSd {
             &self.model.variance_at_rest,
             &self.model.variance_per_speed2,
         );
+        let k = self.model.prediction_factor;
         for j in 0..self.sd.len() {
             let v2 = speed(j, t, q, dq, &self.prev).powi(2);
-            // never below the fit's own residual level (module docs)
-            let var = (self.c0[j] + self.c1[j] * v2).max(base0[j] + base1[j] * v2);
+            // never below the fit's own residual level on unseen rows (module docs)
+            let var = (self.c0[j] + self.c1[j] * v2).max(k * (base0[j] + base1[j] * v2));
             self.sd[j] = var.max(0.0).sqrt();
         }
         remember(&mut self.prev, t, q);
@@ -383,6 +411,7 @@ mod tests {
             variance_at_rest: vec![0.01, 0.04],
             variance_per_speed2: vec![0.03, 0.0],
             by_cutoff: Vec::new(),
+            prediction_factor: 1.0,
         }
     }
 
@@ -430,9 +459,15 @@ mod tests {
             (at(&mut sd, 100.0) - (32.768f64).sqrt()).abs() < 1e-9,
             "clamped above"
         );
-        // joint b: the table's 0.02 is below the residual model's 0.04
+        // joint b: the table's 0.02 is below the residual model's 0.04, which unseen rows see
+        // larger by the prediction factor
         let b = sd.step(0.0, &[0.0; 2], Some(&[1.0, 1.0]), 8.0)[1];
         assert!((b - 0.2).abs() < 1e-12, "{b}");
+        let mut twice = m.clone();
+        twice.prediction_factor = prediction_factor(1, 3.0);
+        assert!((twice.prediction_factor - 2.0).abs() < 1e-12);
+        let b = TauExtSd::new(twice).step(0.0, &[0.0; 2], Some(&[1.0, 1.0]), 8.0)[1];
+        assert!((b - 0.08f64.sqrt()).abs() < 1e-12, "{b}");
         let (hz, ms) = m.free_motion_error();
         assert_eq!(hz, vec![2.0, 8.0, 32.0]);
         assert!((interpolate_in_log_cutoff(&hz, &ms, 16.0) - (4.096 + 0.02)).abs() < 0.1);

@@ -349,6 +349,10 @@ impl Fit {
                 variance_at_rest: self.residual_variance.iter().map(|c| c[0]).collect(),
                 variance_per_speed2: self.residual_variance.iter().map(|c| c[1]).collect(),
                 by_cutoff: Vec::new(),
+                prediction_factor: crate::observer::uncertainty::prediction_factor(
+                    self.names.len(),
+                    self.independent_samples(),
+                ),
             }),
             payload: self.payload.clone(),
         }
@@ -441,6 +445,12 @@ pub fn identify(
 }
 
 impl Fit {
+    /// The residual's independent samples over the window: `2·ENBW·T` of the low-pass it went
+    /// through (module docs, "Uncertainty").
+    pub fn independent_samples(&self) -> f64 {
+        2.0 * low_pass_enbw(self.filter_hz) * (self.window[1] - self.window[0])
+    }
+
     /// The model the fit's `params_full` belongs to: `model` with the fitted friction model.
     pub fn model(&self, model: &Model) -> Model {
         model.with_friction_model(self.friction, self.stribeck_velocity)
@@ -576,8 +586,8 @@ fn identify_model(
     let all = segs[0].plus(&segs[1]);
     let (z_ls, weights) = lsq.two_pass(&all, d_best);
     let (mut hm, mut gv, _) = lsq.weighted(&all, d_best, &weights);
-    // the residual is low-passed: about 2·ENBW·T independent samples, ENBW = (3π/8√2)·f_c
-    let enbw = 3.0 * std::f64::consts::PI / (8.0 * std::f64::consts::SQRT_2) * opts.filter_hz;
+    // the residual is low-passed: about 2·ENBW·T independent samples
+    let enbw = low_pass_enbw(opts.filter_hz);
     let correlation = (1.0 / (2.0 * enbw * h_med)).max(1.0);
     // the masses' prior (module docs, "Masses"): weighted rows have unit variance, and
     // `correlation` rows make one independent sample, so a prior of relative sd ρ on θ = z·m₀
@@ -685,6 +695,12 @@ fn identify_model(
         payload: None,
         contact_suspects,
     })
+}
+
+/// The equivalent noise bandwidth of the zero-phase low-pass at `filter_hz` (Hz):
+/// `(3π/8√2)·f_c`.
+fn low_pass_enbw(filter_hz: f64) -> f64 {
+    3.0 * std::f64::consts::PI / (8.0 * std::f64::consts::SQRT_2) * filter_hz
 }
 
 /// A stretch of the window where the fit's residual is far above its own level: most likely a
