@@ -7,8 +7,8 @@
 //! at 2 Hz and at 20 Hz. With friction fitted too, the sensor noise through the observer
 //! dominates and grows with the cutoff (τ̂_ext RMS 0.005 N m at 2 Hz, 0.092 at 20 Hz on
 //! shoulder_pan_joint), which a single model of the residual, seen through identify's 5 Hz
-//! filter, cannot follow: the same fit without its table was exceeded on 48.9 % of the rows of
-//! a joint at 20 Hz (measured; the test asserts > 5 %).
+//! filter, cannot follow: the same fit without its table (a fit file of before it) was exceeded
+//! on 48.9 % of the rows of a joint at 20 Hz (measured; the test asserts > 5 %).
 
 use crate::common::{path_str, run_bin, stderr_text};
 use crate::common_sim::*;
@@ -95,7 +95,7 @@ fn tau_ext_sd_is_calibrated_on_held_out_free_motion() {
                 );
                 // the sd is of the error's size, except where the fit's own residual floors
                 // it: with friction fitted, the 5 Hz residual is sensor noise, which the 2 Hz
-                // observer filters out (measured: median sd 0.024 against RMS 0.005 N m on
+                // observer filters out (measured: median sd 0.028 against RMS 0.005 N m on
                 // shoulder_pan_joint), so there it is conservative
                 let floored = params == "masses,friction" && cutoff == "2";
                 assert!(
@@ -105,15 +105,14 @@ fn tau_ext_sd_is_calibrated_on_held_out_free_motion() {
             }
         }
     }
-    // the same fit without its table (a fit file of before it): the residual's model seen
-    // through identify's 5 Hz filter, at every cutoff; at 20 Hz the noise passes it
+    // the same fit without its table and prediction factor (a fit file of before them): the
+    // residual's model seen through identify's 5 Hz filter, at every cutoff; at 20 Hz the noise
+    // passes it
     let mut v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("mf.json")).unwrap()).unwrap();
-    v["tau_ext_sd"]
-        .as_object_mut()
-        .unwrap()
-        .remove("by_cutoff")
-        .unwrap();
+    let sd = v["tau_ext_sd"].as_object_mut().unwrap();
+    sd.remove("by_cutoff").unwrap();
+    sd.remove("prediction_factor").unwrap();
     let old = dir.join("mf-without-table.json");
     std::fs::write(&old, serde_json::to_vec(&v).unwrap()).unwrap();
     let worst = held_out(wrong, path, &old, "20")
