@@ -28,7 +28,7 @@
 //! residual's independent samples, `2·ENBW·T` as identify counts them for its sds). At low
 //! cutoffs the estimator's in-sample error understates the model error of unseen motion: on the
 //! Panda (p = 64, N = 122, factor 3.20) the stop at the end of the log, which no training row
-//! shows, put 4.9 % of panda_joint2's held-out rows above the table's 3·sd at 2 Hz, 1.3 % above
+//! shows, put 4.2 % of panda_joint2's held-out rows above the table's 3·sd at 2 Hz, 1.3 % above
 //! the uncorrected floor at 2.32 Hz and 2.5 % at 3.3 Hz (0 % with the factor).
 //! `estimate` interpolates the table at its cutoff, linearly in
 //! log-cutoff and log-variance ([`ResidualModel::at_cutoff`]); the per-joint mean square of each
