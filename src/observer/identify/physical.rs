@@ -21,7 +21,9 @@
 //! toward the start `λ·‖z − z₀‖²/2`, `λ` from 1e-2 to 1e-7 of the normal matrix's mean diagonal
 //! ([`CONTINUATION_RIDGES`]), then none, each stage started from the last one's optimum; the
 //! early stages settle the well-determined combinations with the null directions held, the later
-//! ones release them (README, "A real robot").
+//! ones release them (README, "A real robot"). The ridge also holds the null directions at the
+//! start, which a start far from the data's optimum (a wrong URDF) has to leave: plain
+//! Levenberg–Marquardt from the start runs too, and the lower cost of the two is kept.
 
 use crate::dynamics::params::ThetaKind;
 use crate::spatial::PARAMS_PER_BODY;
@@ -267,14 +269,24 @@ pub(super) fn solve(
     let mut z = DVector::zeros(np);
     // continuation (module docs, "Convergence"): Levenberg–Marquardt on the cost plus a ridge
     // toward the start, the ridge shrunk stage by stage to none, each stage from the last one's
-    // optimum
+    // optimum; and, since the ridge holds the start's null directions, which a start far from
+    // the data's optimum (a wrong URDF) must leave, also plain LM from the start: the lower
+    // cost of the two is kept
+    let cost = |x: &[f64], z: &mut DVector<f64>| {
+        eval(x, z, None);
+        0.5 * z.dot(&(h * &*z)) - g.dot(z)
+    };
+    let mut direct = x.clone();
+    let mut iterations = levenberg_marquardt(&mut direct, h, g, &plain_bound, eval);
     let mean_diag = (0..np).map(|i| h[(i, i)]).sum::<f64>() / np.max(1) as f64;
-    let mut iterations = 0;
     for ridge in CONTINUATION_RIDGES.iter().chain(&[0.0]) {
         let lam = ridge * mean_diag;
         let h_stage = h + DMatrix::from_diagonal_element(np, np, lam);
         let g_stage = g + z0 * lam;
         iterations += levenberg_marquardt(&mut x, &h_stage, &g_stage, &plain_bound, eval);
+    }
+    if cost(&direct, &mut z) < cost(&x, &mut z) {
+        x = direct;
     }
     eval(&x, &mut z, None);
     let bound = (0..nx)
