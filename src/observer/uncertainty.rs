@@ -321,34 +321,46 @@ pub fn free_motion_levels(
     delay_s: f64,
     mut build: impl FnMut(f64) -> Result<Estimator, String>,
 ) -> Result<Vec<CutoffLevel>, String> {
-    let Some(first) = samples.first() else {
-        return Ok(Vec::new());
-    };
     let mut levels = Vec::new();
     for hz in calibration_cutoffs() {
-        let mut est = build(hz)?;
-        let n = est.model().dof();
-        let mut delay = ChannelDelay::new(delay_s);
-        let mut row = first.clone();
-        let mut prev = None;
-        let (mut taus, mut speeds) = (Vec::new(), Vec::new());
-        for s in samples {
-            row.clone_from(s);
-            delay.apply(&mut row);
-            let q = row.q.as_slice();
-            let dq = row.has_dq.then(|| row.dq.as_slice());
-            let e = est
-                .step(row.t, q, dq, row.tau.as_slice())
-                .map_err(|e| format!("t = {}: {e}", row.t))?;
-            taus.extend_from_slice(e.tau_ext.as_slice());
-            speeds.extend((0..n).map(|j| speed(j, row.t, q, dq, &prev)));
-            remember(&mut prev, row.t, q);
-        }
-        if taus.len() >= 100 * n {
-            levels.push(fit_level(hz, n, &taus, &speeds));
-        }
+        levels.extend(free_motion_level(samples, delay_s, hz, build(hz)?)?);
     }
     Ok(levels)
+}
+
+/// One level of [`free_motion_levels`]: `est` (built with `hz` forced) run over `samples`;
+/// `None` with fewer than 100 rows. Each cutoff is independent of the others, so a caller may
+/// run them in parallel (`identify` does, on rayon's pool).
+///
+/// # Errors
+/// What the estimator reports, naming the row's time.
+pub fn free_motion_level(
+    samples: &[Sample],
+    delay_s: f64,
+    hz: f64,
+    mut est: Estimator,
+) -> Result<Option<CutoffLevel>, String> {
+    let Some(first) = samples.first() else {
+        return Ok(None);
+    };
+    let n = est.model().dof();
+    let mut delay = ChannelDelay::new(delay_s);
+    let mut row = first.clone();
+    let mut prev = None;
+    let (mut taus, mut speeds) = (Vec::new(), Vec::new());
+    for s in samples {
+        row.clone_from(s);
+        delay.apply(&mut row);
+        let q = row.q.as_slice();
+        let dq = row.has_dq.then(|| row.dq.as_slice());
+        let e = est
+            .step(row.t, q, dq, row.tau.as_slice())
+            .map_err(|e| format!("t = {}: {e}", row.t))?;
+        taus.extend_from_slice(e.tau_ext.as_slice());
+        speeds.extend((0..n).map(|j| speed(j, row.t, q, dq, &prev)));
+        remember(&mut prev, row.t, q);
+    }
+    Ok((taus.len() >= 100 * n).then(|| fit_level(hz, n, &taus, &speeds)))
 }
 
 /// `σ_j(q̇)` at each estimator row: allocation-free once built.

@@ -35,7 +35,9 @@ pub(super) fn fit_uncertainty(
 
 /// The sd's table per cutoff for the fit `file` of `model` (`identify --json`): `estimate
 /// --fit`'s own estimator, at each cutoff of the calibration grid forced, run over `samples`
-/// (the fit's window) with the fit's delay ([`crate::observer::uncertainty::free_motion_levels`]).
+/// (the fit's window) with the fit's delay ([`crate::observer::uncertainty::free_motion_level`]),
+/// the cutoffs in parallel on rayon's pool (they are independent; the table is the same as
+/// one after the other).
 ///
 /// # Errors
 /// The fit cannot be applied, or the estimator refuses a row (a message).
@@ -44,15 +46,22 @@ pub(crate) fn free_motion_levels(
     file: &FitFile,
     samples: &[Sample],
 ) -> Result<Vec<CutoffLevel>, String> {
-    crate::observer::uncertainty::free_motion_levels(samples, file.delay_s, |hz| {
-        let mut cfg = EstimatorConfig {
-            cutoff_hz: Some(hz),
-            ..EstimatorConfig::default()
-        };
-        let fitted = super::apply_fit_file(model.clone(), &mut cfg, file, "the fit", false)
-            .map_err(|(CliError::Input(e) | CliError::Failure(e))| e)?;
-        Estimator::new(&fitted, &cfg).map_err(|e| e.to_string())
-    })
+    use rayon::prelude::*;
+    let cutoffs: Vec<f64> = crate::observer::uncertainty::calibration_cutoffs().collect();
+    let levels = cutoffs
+        .par_iter()
+        .map(|&hz| {
+            let mut cfg = EstimatorConfig {
+                cutoff_hz: Some(hz),
+                ..EstimatorConfig::default()
+            };
+            let fitted = super::apply_fit_file(model.clone(), &mut cfg, file, "the fit", false)
+                .map_err(|(CliError::Input(e) | CliError::Failure(e))| e)?;
+            let est = Estimator::new(&fitted, &cfg).map_err(|e| e.to_string())?;
+            crate::observer::uncertainty::free_motion_level(samples, file.delay_s, hz, est)
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(levels.into_iter().flatten().collect())
 }
 
 /// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's
