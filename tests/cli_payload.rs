@@ -57,6 +57,24 @@ fn panda_loaded() -> &'static PathBuf {
     })
 }
 
+/// `identify --payload-at panda_link8 --json` on `log`: its text and its JSON.
+fn identify_payload(urdf: &str, log: &std::path::Path) -> (String, serde_json::Value) {
+    let o = run(&[
+        "identify",
+        "--urdf",
+        urdf,
+        "--log",
+        s(log),
+        "--payload-at",
+        "panda_link8",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let json = serde_json::from_str(&text).unwrap();
+    (text, json)
+}
+
 /// RMS over rows ≥ 1.5 s and joints of `estimate`'s τ̂_ext (free motion: all of it is error).
 fn tau_ext_rms(args: &[&str]) -> f64 {
     let mut all = vec!["estimate"];
@@ -83,19 +101,7 @@ fn a_load_at_the_flange_is_recovered_and_estimate_fit_applies_it() {
     let dir = panda_loaded();
     let log = dir.join("log.csv");
     let urdf = panda_urdf();
-    let o = run(&[
-        "identify",
-        "--urdf",
-        &urdf,
-        "--log",
-        s(&log),
-        "--payload-at",
-        "panda_link8",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = String::from_utf8(o.stdout).unwrap();
-    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let (text, json) = identify_payload(&urdf, &log);
     let p = &json["payload"];
     let mass = p["mass"].as_f64().unwrap();
     let com: Vec<f64> = (0..3).map(|k| p["com"][k].as_f64().unwrap()).collect();
@@ -247,19 +253,7 @@ fn a_boxed_load_s_inertia_is_recovered_from_a_rich_log() {
     let dir = simulate_loaded("payload-box", &truth, wide_wrist_sines(), 10.0);
     let log = dir.join("log.csv");
     let urdf = panda_urdf();
-    let o = run(&[
-        "identify",
-        "--urdf",
-        &urdf,
-        "--log",
-        s(&log),
-        "--payload-at",
-        "panda_link8",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = String::from_utf8(o.stdout).unwrap();
-    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let (text, json) = identify_payload(&urdf, &log);
     let p = &json["payload"];
     // `auto` (the default) finds the inertia identified
     assert_eq!(p["shape"], "full", "{p}");

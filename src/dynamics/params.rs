@@ -238,6 +238,21 @@ impl ThetaKind {
 type Entry = (String, Vec<(usize, f64)>, ThetaKind);
 
 impl ParamMap {
+    /// The bodies that have inertial entries (`ThetaKind::Inertial`) in θ, ascending, each once.
+    pub fn bodies_with_inertial_entries(&self) -> Vec<usize> {
+        let mut bodies: Vec<usize> = self
+            .kind
+            .iter()
+            .filter_map(|k| match k {
+                ThetaKind::Inertial(b, _) => Some(*b),
+                _ => None,
+            })
+            .collect();
+        bodies.sort_unstable();
+        bodies.dedup();
+        bodies
+    }
+
     fn from_selection(model: &Model, entries: Vec<Entry>) -> ParamMap {
         let pi = model.params();
         let mut offset = pi.clone();

@@ -308,17 +308,7 @@ fn inertial_bodies(map: &ParamMap) -> Vec<(usize, f64)> {
             .position(|k| *k == ThetaKind::Inertial(body, 0));
         mass.map_or(1.0, |j| map.nominal[j].abs())
     };
-    let mut bodies: Vec<usize> = map
-        .kind
-        .iter()
-        .filter_map(|k| match k {
-            ThetaKind::Inertial(b, _) => Some(*b),
-            _ => None,
-        })
-        .collect();
-    bodies.sort_unstable();
-    bodies.dedup();
-    bodies
+    map.bodies_with_inertial_entries()
         .into_iter()
         .map(|b| (b, 1e-3 * nominal_mass(b).max(1e-3)))
         .collect()

@@ -788,17 +788,7 @@ fn project_inertial(
     pi: &mut DVector<f64>,
     constrained: &mut Vec<String>,
 ) {
-    let mut bodies: Vec<usize> = map
-        .kind
-        .iter()
-        .filter_map(|k| match k {
-            ThetaKind::Inertial(b, _) => Some(*b),
-            _ => None,
-        })
-        .collect();
-    bodies.sort_unstable();
-    bodies.dedup();
-    for b in bodies {
+    for b in map.bodies_with_inertial_entries() {
         let block = &mut pi.as_mut_slice()[PARAMS_PER_BODY * b..PARAMS_PER_BODY * (b + 1)];
         if project_physical(block, 1e-6) {
             for (c, k) in map.kind.iter().enumerate() {
