@@ -101,6 +101,19 @@ def test_identify_matches_the_cli(cli, ur5_log):
             got = np.array([x["value"] for x in fit[key]])
             want = np.array([x["value"] for x in value])
             np.testing.assert_allclose(got, want, rtol=TOL, atol=TOL)
+        elif key == "tau_ext_sd":
+            # the CLI also runs `estimate`'s estimator over the window to tabulate the sd per
+            # observer cutoff (`by_cutoff`); the package's identify fits the residual model only
+            cli_sd = dict(value)
+            table = cli_sd.pop("by_cutoff")
+            assert len(table) == 12 and all(level["cutoff_hz"] > 0 for level in table)
+            assert "by_cutoff" not in fit[key] or not fit[key]["by_cutoff"]
+            got = {k: v for k, v in fit[key].items() if k != "by_cutoff"}
+            assert got.keys() == cli_sd.keys()
+            assert got["joints"] == cli_sd["joints"]
+            for k in cli_sd:
+                if k != "joints":
+                    np.testing.assert_allclose(np.array(got[k], dtype=float), np.array(cli_sd[k], dtype=float), rtol=TOL, atol=TOL)
         elif isinstance(value, (float, list)) and key not in ("map", "constrained", "joints", "descriptions"):
             np.testing.assert_allclose(np.array(fit[key], dtype=float), np.array(value, dtype=float), rtol=TOL, atol=TOL)
         else:
