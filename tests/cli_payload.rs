@@ -57,9 +57,9 @@ fn panda_loaded() -> &'static PathBuf {
     })
 }
 
-/// `identify --payload-at panda_link8 --json` on `log`: its text and its JSON.
-fn identify_payload(urdf: &str, log: &std::path::Path) -> (String, serde_json::Value) {
-    let o = run(&[
+/// `identify --payload-at panda_link8 EXTRA...` on `log`: its standard output.
+fn identify_payload_text(urdf: &str, log: &std::path::Path, extra: &[&str]) -> String {
+    let mut args = vec![
         "identify",
         "--urdf",
         urdf,
@@ -67,10 +67,16 @@ fn identify_payload(urdf: &str, log: &std::path::Path) -> (String, serde_json::V
         s(log),
         "--payload-at",
         "panda_link8",
-        "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
     assert!(o.status.success(), "{}", stderr(&o));
-    let text = String::from_utf8(o.stdout).unwrap();
+    String::from_utf8(o.stdout).unwrap()
+}
+
+/// `identify --payload-at panda_link8 --json` on `log`: its text and its JSON.
+fn identify_payload(urdf: &str, log: &std::path::Path) -> (String, serde_json::Value) {
+    let text = identify_payload_text(urdf, log, &["--json"]);
     let json = serde_json::from_str(&text).unwrap();
     (text, json)
 }
@@ -141,17 +147,7 @@ fn a_load_at_the_flange_is_recovered_and_estimate_fit_applies_it() {
         s(&fit),
     ]);
     // and so do the `estimate --payload` flags the summary prints
-    let o = run(&[
-        "identify",
-        "--urdf",
-        &urdf,
-        "--log",
-        s(&log),
-        "--payload-at",
-        "panda_link8",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let summary = String::from_utf8(o.stdout).unwrap();
+    let summary = identify_payload_text(&urdf, &log, &[]);
     eprintln!("{summary}");
     let flags: Vec<&str> = summary
         .lines()
@@ -320,17 +316,7 @@ fn a_boxed_load_s_inertia_is_recovered_from_a_rich_log() {
     eprintln!("tau_ext RMS: {with_fit:.4} N m with --fit (inertia), {point:.4} as a point mass");
     assert!(with_fit < point, "{with_fit} vs {point}");
     // so the summary, whose `estimate --payload` flags are a point mass, says so
-    let o = run(&[
-        "identify",
-        "--urdf",
-        &urdf,
-        "--log",
-        s(&log),
-        "--payload-at",
-        "panda_link8",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let summary = String::from_utf8(o.stdout).unwrap();
+    let summary = identify_payload_text(&urdf, &log, &[]);
     let after_flags: Vec<&str> = summary
         .lines()
         .skip_while(|l| !l.trim().starts_with("estimate "))
