@@ -351,6 +351,35 @@ fn panda_link_3_push_near_joint_3_axis_stays_on_link_3() {
     }
 }
 
+/// Panda link 7, pick 207 of `isolation_over_many_pushes`: the push at about
+/// (0.009, 0.003, 0.173) m in link 7's frame presses along joint 7's axis, so joint 7 carries
+/// nothing beyond its noise (−0.0006 N m, against ~10 N m on joints 2 and 4): the isolation test
+/// says link 6, and a point of link 6 on the same line of action, with the same force, explains
+/// the torques as well as the true point. No torque-only method can tell the two links apart,
+/// and the parent is the better explanation of a τ₇ in the noise (a parent's point makes it
+/// zero wherever it is; a child's only when its line meets the axis): the pipeline may report
+/// link 6 but must then say that another link explains the torques as well. Every sample it
+/// puts on another link than 7 must be flagged (`contact_candidates` > 1), with both filters.
+/// Until this round it said `panda_link6`, 1 candidate, on every sample: the child's equally
+/// good point was compared with its prior penalty added. 160 ms of the push, q̇ noise 2e-3.
+#[test]
+fn panda_link_7_push_along_joint_7_axis_is_right_or_flagged() {
+    let (model, geo, surfaces, q0) = panda();
+    let push = push_at(&model, &geo, &q0, "panda_link7", 207, 20.0);
+    let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
+    for filter in [FilterKind::Particle, FilterKind::Descent] {
+        let sc = score(&model, &surfaces, &log, &push, filter);
+        eprintln!("{filter:?}: {sc:?}");
+        assert_eq!(sc.false_positives, 0, "{sc:?}");
+        assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
+        // right, or every wrong sample flagged ambiguous
+        assert!(
+            sc.isolation >= 0.95 || sc.wrong_flagged == 1.0,
+            "{filter:?}: {sc:?}"
+        );
+    }
+}
+
 /// The particle filter against the warm-started descent on the same pushes: four points per
 /// link on Panda links 3–7, 20 N, clean q̇ and q̇ noise 2e-3 rad/s; prints per link and filter
 /// the median detection delay, the isolation, the median point error, the median settled force
@@ -395,57 +424,72 @@ fn filters_compared_on_the_same_pushes() {
     }
 }
 
-/// Isolation over more pushes than the filters table's: 16 points per link on Panda links 3–7
-/// (picks 200–215), 20 N, q̇ noise 2e-3 rad/s, particle filter. Prints per link the pushes
-/// isolated on fewer than 95 % of their samples, the worst, and, on the wrong samples, how often
-/// the pipeline flagged its estimate as ambiguous (more than one candidate): a push whose line
-/// of action crosses the next joint's axis leaves that joint nothing, and no torque-only method
-/// can tell the two links apart. `cargo test --release --test integration
-/// contact_pipeline::isolation_over -- --ignored --nocapture`.
+/// Isolation and localization over more pushes than the filters table's: 16 points per link on
+/// Panda links 3–7 (picks 200–215), 20 N, particle filter, q̇ noise 2e-3 rad/s and clean.
+/// Prints per link the pushes isolated on fewer than 95 % of their samples, the worst, and, on
+/// the wrong samples, how often the pipeline flagged its estimate as ambiguous (more than one
+/// candidate): a push whose line of action crosses the next joint's axis leaves that joint
+/// nothing, and no torque-only method can tell the two links apart. Then the point error: the
+/// median over the pushes of each push's median ‖p̂ − p‖, and the worst push's. `cargo test
+/// --release --test integration contact_pipeline::isolation_over -- --ignored --nocapture`.
 #[test]
 #[ignore = "long measurement, see the README's collision section"]
 fn isolation_over_many_pushes() {
     let (model, geo, surfaces, q0) = panda();
-    eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous |");
-    eprintln!("|---|---|---|---|---|");
-    for link in [
-        "panda_link3",
-        "panda_link4",
-        "panda_link5",
-        "panda_link6",
-        "panda_link7",
-    ] {
-        let mut scores = Vec::new();
-        for pick in 200..216u64 {
-            let push = push_at(&model, &geo, &q0, link, pick, 20.0);
-            let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, 2e-3);
-            let sc = score(&model, &surfaces, &log, &push, FilterKind::Particle);
-            assert_eq!(sc.false_positives, 0, "{sc:?}");
-            if sc.isolation < 0.95 {
-                eprintln!("  pick {pick}: {sc:?}");
+    for noise in [2e-3, 0.0] {
+        eprintln!("q̇ noise {noise:.0e} rad/s");
+        eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous | point error (median) | worst push (median error) |");
+        eprintln!("|---|---|---|---|---|---|---|");
+        for link in [
+            "panda_link3",
+            "panda_link4",
+            "panda_link5",
+            "panda_link6",
+            "panda_link7",
+        ] {
+            let mut scores = Vec::new();
+            for pick in 200..216u64 {
+                let push = push_at(&model, &geo, &q0, link, pick, 20.0);
+                let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
+                let sc = score(&model, &surfaces, &log, &push, FilterKind::Particle);
+                assert_eq!(sc.false_positives, 0, "{sc:?}");
+                if sc.isolation < 0.95 || sc.median_error_m > 0.05 {
+                    eprintln!("  pick {pick}: {sc:?}");
+                }
+                scores.push((pick, sc));
             }
-            scores.push(sc);
+            let below: Vec<&PushScore> = scores
+                .iter()
+                .map(|(_, s)| s)
+                .filter(|s| s.isolation < 0.95)
+                .collect();
+            let worst = scores
+                .iter()
+                .map(|(_, s)| s.isolation)
+                .fold(f64::INFINITY, f64::min);
+            let flagged: Vec<String> = below
+                .iter()
+                .map(|s| format!("{:.0} %", s.wrong_flagged * 100.0))
+                .collect();
+            let mut errs: Vec<f64> = scores.iter().map(|(_, s)| s.median_error_m).collect();
+            let (worst_pick, worst_err) = scores
+                .iter()
+                .map(|(p, s)| (*p, s.median_error_m))
+                .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+            eprintln!(
+                "| {link} | {} | {} | {:.1} % | {} | {:.1} mm | {:.1} mm (pick {worst_pick}) |",
+                scores.len(),
+                below.len(),
+                worst * 100.0,
+                if flagged.is_empty() {
+                    "—".to_string()
+                } else {
+                    flagged.join(", ")
+                },
+                median(&mut errs) * 1e3,
+                worst_err * 1e3,
+            );
         }
-        let below: Vec<&PushScore> = scores.iter().filter(|s| s.isolation < 0.95).collect();
-        let worst = scores
-            .iter()
-            .map(|s| s.isolation)
-            .fold(f64::INFINITY, f64::min);
-        let flagged: Vec<String> = below
-            .iter()
-            .map(|s| format!("{:.0} %", s.wrong_flagged * 100.0))
-            .collect();
-        eprintln!(
-            "| {link} | {} | {} | {:.1} % | {} |",
-            scores.len(),
-            below.len(),
-            worst * 100.0,
-            if flagged.is_empty() {
-                "—".to_string()
-            } else {
-                flagged.join(", ")
-            }
-        );
     }
 }
 

@@ -508,6 +508,14 @@ impl Localizer {
         }
     }
 
+    /// The cost of `p` without its surface's prior penalty: how well the point explains the
+    /// torques. The penalty decides which body is reported; whether another body's point
+    /// explains the torques as well is a question of this cost alone.
+    #[inline]
+    fn raw_cost(&self, fits: &[WrenchFit], p: &Particle) -> f64 {
+        p.cost - fits[p.slot as usize].penalty * self.penalty_scale
+    }
+
     /// Keeps `p` among the `k` best of `self.particles` (sorted by cost, ascending).
     fn keep_best(&mut self, p: Particle, k: usize) {
         let v = &mut self.particles;
@@ -558,7 +566,7 @@ impl Localizer {
                     self.all.push(p);
                 }
             }
-            self.choose_witnesses(surfaces);
+            self.choose_witnesses(surfaces, fits);
         } else {
             match self.cfg.filter {
                 FilterKind::Particle => self.particle_step(surfaces, fits, slots, k),
@@ -571,25 +579,33 @@ impl Localizer {
         let best_raw = self
             .particles
             .iter()
-            .map(|p| p.cost - fits[p.slot as usize].penalty * self.penalty_scale)
+            .map(|p| self.raw_cost(fits, p))
             .fold(f64::INFINITY, f64::min);
         self.penalty_scale = self.penalty_factor(best_raw);
         Some(located)
     }
 
     /// The witnesses of a new contact: from the exhaustive pass, the best sample of each
-    /// cluster (2 cm) of the isolated body's samples within the ambiguity margin of the best.
-    fn choose_witnesses(&mut self, surfaces: &[LinkSurface]) {
+    /// cluster (2 cm, per body) of the candidates' samples whose cost without penalty is within
+    /// the ambiguity margin of the estimate's. On the children too: a child's points pay the
+    /// prior penalty in the filter's weights and drop out of the particles, yet one that
+    /// explains the torques as well (a push along the child's joint axis: Panda link 7, pick
+    /// 207 of `contact_pipeline::isolation_over_many_pushes`) must stay in view to be counted.
+    fn choose_witnesses(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit]) {
         self.witnesses.clear();
-        let Some(best) = self.particles.first().map(|p| p.cost) else {
+        let Some(best) = self.particles.first().copied() else {
             return;
         };
-        let limit = best + ambiguity_margin(best, self.residual_dof);
-        // on the isolated body only (the first candidate): which child, if any, is touched
-        // stays the particles' call, against the child's prior penalty
-        let home = self.active.first().copied().unwrap_or(u16::MAX);
-        self.all.retain(|p| p.cost <= limit && p.slot == home);
-        self.all.sort_unstable_by(|a, b| a.cost.total_cmp(&b.cost));
+        let best_raw = self.raw_cost(fits, &best);
+        let limit = best_raw + ambiguity_margin(best_raw, self.residual_dof);
+        let scale = self.penalty_scale;
+        self.all
+            .retain(|p| p.cost - fits[p.slot as usize].penalty * scale <= limit);
+        self.all.sort_unstable_by(|a, b| {
+            let ra = a.cost - fits[a.slot as usize].penalty * scale;
+            let rb = b.cost - fits[b.slot as usize].penalty * scale;
+            ra.total_cmp(&rb)
+        });
         for i in 0..self.all.len() {
             if self.witnesses.len() == WITNESSES {
                 break;
@@ -736,14 +752,21 @@ impl Localizer {
         }
     }
 
-    /// The best particle, its force, and the ambiguity of the kept set.
+    /// The best particle, its force, and the ambiguity of the kept set. "As well" compares
+    /// costs without the prior penalties: the penalty says which body to report among equally
+    /// good ones, not that a child's equally good point is worse (counted with its penalty, a
+    /// point of link 7 that explains the torques exactly as well as link 6's fell outside the
+    /// margin, and a push the torques cannot place was reported on link 6 as unambiguous).
     fn report(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit]) -> Located {
         let best = self.particles[0];
         let surf = &surfaces[best.slot as usize];
         let s = &surf.samples[best.sample as usize];
         let fit = &fits[best.slot as usize];
         let pf = fit.fit(&s.point, &s.normal, self.cfg.mu);
-        let delta = ambiguity_margin(best.cost, self.residual_dof);
+        let best_raw = self.raw_cost(fits, &best);
+        let delta = ambiguity_margin(best_raw, self.residual_dof);
+        let scale = self.penalty_scale;
+        let raw = |p: &Particle| p.cost - fits[p.slot as usize].penalty * scale;
         let mut amb = Ambiguity {
             clusters: &mut self.clusters,
             home: best.slot,
@@ -756,16 +779,15 @@ impl Localizer {
         // the particles, then the witnesses: other points that still explain the torques as
         // well, and how far their forces are from the estimate's
         for p in &self.particles {
-            if p.cost > best.cost + delta {
-                break;
+            if raw(p) <= best_raw + delta {
+                amb.note(surfaces, p);
             }
-            amb.note(surfaces, p);
         }
         let f_best = fit.rot * pf.force;
         // at the point itself: the forces within the margin along the fit's weakest direction
         let mut force_spread = fit.force_range(&s.point, &s.normal, self.cfg.mu, &pf, delta);
         for w in &self.witnesses {
-            if w.cost > best.cost + delta {
+            if raw(w) > best_raw + delta {
                 continue;
             }
             let fw = fits[w.slot as usize].rot * w.force;
