@@ -408,6 +408,21 @@ impl JointRotation {
         }
     }
 
+    /// `Rᵀ·v`: the inverse rotation (a planar rotation by the opposite angle).
+    #[inline(always)]
+    pub fn apply_transpose(&self, v: &[f64; 3]) -> [f64; 3] {
+        match *self {
+            JointRotation::Identity => *v,
+            JointRotation::X { c, s } => planar::<1, 2>(v, c, -s),
+            JointRotation::Y { c, s } => planar::<2, 0>(v, c, -s),
+            JointRotation::Z { c, s } => planar::<0, 1>(v, c, -s),
+            JointRotation::General(r) => {
+                let w = r.tr_mul(&Vector3::from(*v));
+                [w.x, w.y, w.z]
+            }
+        }
+    }
+
     /// `R·S·Rᵀ` for a symmetric `S` (an inertia seen in the rotated frame).
     #[inline(always)]
     pub fn conjugate_symmetric(&self, m: &Matrix3<f64>) -> Matrix3<f64> {
@@ -762,6 +777,8 @@ mod tests {
             assert!((rot.matrix() - r).amax() < 1e-15, "{rot:?}");
             let w = rot.apply(&v);
             assert!((Vector3::from(w) - r * Vector3::from(v)).amax() < 1e-15);
+            let back = rot.apply_transpose(&v);
+            assert!((Vector3::from(back) - r.transpose() * Vector3::from(v)).amax() < 1e-15);
             let expected = r * sym * r.transpose();
             assert!((rot.conjugate_symmetric(&sym) - expected).amax() < 1e-15);
             let w = sample_transform().rot;
@@ -774,6 +791,8 @@ mod tests {
         assert!(
             (general.matrix() * general.matrix().transpose() - Matrix3::identity()).amax() < 1e-15
         );
+        let back = general.apply_transpose(&general.apply(&v));
+        assert!((Vector3::from(back) - Vector3::from(v)).amax() < 1e-15);
         assert_eq!(JointRotation::Identity.apply(&v), v);
     }
 }

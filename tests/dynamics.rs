@@ -10,12 +10,12 @@
 use crate::common::*;
 use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 use sensorless::dynamics::{
-    coriolis_torques, forward_dynamics, frame_jdot_qd, frame_pose, frame_velocity,
+    coriolis_torques, forward_dynamics, frame_jacobian, frame_jdot_qd, frame_pose, frame_velocity,
     friction_torques, gravity_torques, inverse_dynamics, kinetic_energy, momentum_and_beta,
     potential_energy, Workspace,
 };
 use sensorless::model::{BuildOptions, Model};
-use sensorless::spatial::Force;
+use sensorless::spatial::{Force, Motion, SpatialInertia, Transform};
 
 /// Random states per model and identity.
 const STATES: usize = 8;
@@ -99,6 +99,63 @@ fn assert_mass_matrix_is_rnea_columns(
         );
     }
     m
+}
+
+/// `M = Σ_b J_bᵀ A_b J_b` (plus armature), `J_b` the world-aligned Jacobian of body `b`'s frame
+/// origin and `A_b` its spatial inertia about that origin in world axes: the kinetic energy
+/// summed body by body, a formula that shares no step with the CRBA's composite inertias and
+/// carried forces. Tight (1e-13 of the largest entry): both are exact up to rounding.
+#[test]
+fn mass_matrix_is_the_sum_of_body_jacobian_energies() {
+    for (name, model) in all_models()
+        .into_iter()
+        .chain([("armature".into(), armature_model(true))])
+    {
+        let n = model.dof();
+        let mut ws = Workspace::new(&model);
+        let mut rng = rng(29);
+        for s in 0..STATES {
+            let q = random_q(&model, &mut rng);
+            let m = mass(&model, &mut ws, &q);
+            let mut expected = DMatrix::<f64>::zeros(n, n);
+            for b in model.bodies() {
+                let frame = model.frame_id(&b.name).unwrap();
+                let mut j = DMatrix::zeros(6, n);
+                // the body's own link: its frame is the body frame
+                assert_eq!(model.frames()[frame].placement, Transform::IDENTITY);
+                let r = frame_jacobian(&model, &mut ws, &q, frame, &mut j).rot;
+                let world = SpatialInertia {
+                    mass: b.inertia.mass,
+                    h: r * b.inertia.h,
+                    inertia: r * b.inertia.inertia * r.transpose(),
+                };
+                // A_b column by column: the momentum of each unit twist
+                let mut a = DMatrix::<f64>::zeros(6, 6);
+                for k in 0..6 {
+                    let e = unit(6, k);
+                    let v = Motion::new(
+                        Vector3::new(e[0], e[1], e[2]),
+                        Vector3::new(e[3], e[4], e[5]),
+                    );
+                    let f = world.mul_motion(&v);
+                    for r in 0..3 {
+                        a[(r, k)] = f.lin[r];
+                        a[(r + 3, k)] = f.ang[r];
+                    }
+                }
+                expected += j.transpose() * a * &j;
+            }
+            for (k, c) in model.coords().iter().enumerate() {
+                expected[(k, k)] += c.armature.unwrap_or(0.0);
+            }
+            let scale = expected.amax();
+            assert!(
+                (&m - &expected).amax() <= 1e-13 * scale,
+                "{name} s{s}: M differs from Σ JᵀAJ by {:e} (largest entry {scale:e})",
+                (&m - &expected).amax()
+            );
+        }
+    }
 }
 
 #[test]

@@ -4,7 +4,7 @@ use super::{
     check_len, expand, update_local_poses, update_poses, velocity_step, AlignedPose, Workspace,
 };
 use crate::model::{AlignedBody, AxisKind, JointKind, Model};
-use crate::spatial::SpatialInertia;
+use crate::spatial::{Force, JointRotation, SpatialInertia};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 type V3 = [f64; 3];
@@ -44,21 +44,6 @@ fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &AlignedPos
     acc.inertia += Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz);
 }
 
-/// [`Transform::act_force`](crate::spatial::Transform::act_force) for an aligned pose, on plain
-/// arrays: `(R·f_lin, R·f_ang + p × R·f_lin)`.
-#[inline(always)]
-fn act_force(x: &AlignedPose, f: &(V3, V3)) -> (V3, V3) {
-    let p = &x.trans;
-    let lin = x.rot.apply(&f.0);
-    let ra = x.rot.apply(&f.1);
-    let ang = [
-        ra[0] + p[1] * lin[2] - p[2] * lin[1],
-        ra[1] + p[2] * lin[0] - p[0] * lin[2],
-        ra[2] + p[0] * lin[1] - p[1] * lin[0],
-    ];
-    (lin, ang)
-}
-
 /// `S·f` for the joint axis of an aligned body (one component for `±e_k`).
 #[inline(always)]
 fn s_dot(a: &AlignedBody, f: &(V3, V3)) -> f64 {
@@ -67,18 +52,6 @@ fn s_dot(a: &AlignedBody, f: &(V3, V3)) -> f64 {
         AxisKind::Y => a.axis.y * pick(a.kind, f, 1),
         AxisKind::Z => a.axis.z * pick(a.kind, f, 2),
         AxisKind::General => (0..3).map(|k| a.axis[k] * pick(a.kind, f, k)).sum(),
-    }
-}
-
-/// `s_dot(a, act_force(x, f))` with the axis dispatched first, so that each arm computes only
-/// the component of the transformed force it reads.
-#[inline(always)]
-fn s_dot_of_act(a: &AlignedBody, x: &AlignedPose, f: &(V3, V3)) -> f64 {
-    match a.axis_kind {
-        AxisKind::X => a.axis.x * pick(a.kind, &act_force(x, f), 0),
-        AxisKind::Y => a.axis.y * pick(a.kind, &act_force(x, f), 1),
-        AxisKind::Z => a.axis.z * pick(a.kind, &act_force(x, f), 2),
-        AxisKind::General => s_dot(a, &act_force(x, f)),
     }
 }
 
@@ -91,12 +64,126 @@ fn pick(kind: JointKind, f: &(V3, V3), k: usize) -> f64 {
     }
 }
 
-/// The joint-space mass matrix `M(q)` by the composite-rigid-body algorithm (Featherstone), both
-/// triangles filled, armature on the diagonal.
+/// The joint motion `S·x` of an aligned body as `(linear, angular)`.
+#[inline(always)]
+fn subspace(a: &AlignedBody, x: f64) -> (V3, V3) {
+    let s = v3(&(a.axis * x));
+    match a.kind {
+        JointKind::Revolute => ([0.0; 3], s),
+        JointKind::Prismatic => (s, [0.0; 3]),
+    }
+}
+
+#[inline(always)]
+fn dot3(a: &V3, b: &V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline(always)]
+fn cross3(a: &V3, b: &V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// One level of the CRBA's force pass: the columns of a subtree (body `i` and its descendants,
+/// their forces in `i`'s frame) and where their entries in the parent's row go.
+struct Columns<'a> {
+    /// The subtree's bodies (for their coordinates) and their column forces.
+    bodies: &'a [AlignedBody],
+    forces: &'a mut [Force],
+    /// `M` (column-major `n × n`) and the parent's coordinate.
+    m: &'a mut [f64],
+    n: usize,
+    parent_coord: usize,
+}
+
+impl Columns<'_> {
+    /// `M[p, k] = M[k, p] += v_k` for the subtree's columns `k`.
+    #[inline(always)]
+    fn add(&mut self, k: usize, v: f64) {
+        let (n, cp, ck) = (self.n, self.parent_coord, self.bodies[k].coord);
+        self.m[ck * n + cp] += v;
+        self.m[cp * n + ck] += v;
+    }
+
+    /// Carries every column force across the joint into the parent's frame,
+    /// `(R·f_lin, R·f_ang + t × R·f_lin)` ([`Transform::act_force`](crate::spatial::Transform::act_force)
+    /// with `rot` applying `R`), and adds its entry `S_p·f` of the parent `ap`'s row: one
+    /// component of the moment for a revolute `S_p = ±e_k`. `rot` and the pairing are closures
+    /// so that each kind of rotation and of parent axis gets its own loop, with no dispatch
+    /// inside.
+    #[inline(always)]
+    fn carry(&mut self, rot: impl Fn(&V3) -> V3, t: &V3, ap: &AlignedBody) {
+        let x = ap.multiplier;
+        match (ap.kind, ap.axis_kind) {
+            (JointKind::Revolute, AxisKind::X) => {
+                let xa = x * ap.axis.x;
+                self.carry_with(rot, t, |_, w| xa * w[0])
+            }
+            (JointKind::Revolute, AxisKind::Y) => {
+                let xa = x * ap.axis.y;
+                self.carry_with(rot, t, |_, w| xa * w[1])
+            }
+            (JointKind::Revolute, AxisKind::Z) => {
+                let xa = x * ap.axis.z;
+                self.carry_with(rot, t, |_, w| xa * w[2])
+            }
+            _ => {
+                let sp = subspace(ap, x);
+                self.carry_with(rot, t, |l, w| dot3(&sp.0, l) + dot3(&sp.1, w))
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn carry_with(&mut self, rot: impl Fn(&V3) -> V3, t: &V3, s_dot: impl Fn(&V3, &V3) -> f64) {
+        for k in 0..self.forces.len() {
+            let f = &self.forces[k];
+            let lin = rot(&v3(&f.lin));
+            let ra = rot(&v3(&f.ang));
+            let tl = cross3(t, &lin);
+            let ang = [ra[0] + tl[0], ra[1] + tl[1], ra[2] + tl[2]];
+            let v = s_dot(&lin, &ang);
+            self.forces[k] = Force::new(lin.into(), ang.into());
+            self.add(k, v);
+        }
+    }
+
+    /// The entries `S_p·(X f)` of a root parent's row, whose columns go no further: the
+    /// parent's joint motion is carried into the child's frame once (`X⁻¹ S_p`, power being
+    /// frame-independent) and paired with each force where it is.
+    #[inline(always)]
+    fn pair_with_root(&mut self, x: &AlignedPose, sp: &(V3, V3)) {
+        // X⁻¹ (v, ω) = (Rᵀ(v − t × ω), Rᵀ ω) (Transform::inv_act_motion)
+        let tw = cross3(&x.trans, &sp.1);
+        let lin = x
+            .rot
+            .apply_transpose(&[sp.0[0] - tw[0], sp.0[1] - tw[1], sp.0[2] - tw[2]]);
+        let ang = x.rot.apply_transpose(&sp.1);
+        for k in 0..self.forces.len() {
+            let f = &self.forces[k];
+            let v = dot3(&lin, &v3(&f.lin)) + dot3(&ang, &v3(&f.ang));
+            self.add(k, v);
+        }
+    }
+}
+
+/// The joint-space mass matrix `M(q)` by the composite-rigid-body algorithm (Featherstone,
+/// *Rigid Body Dynamics Algorithms*, §6.2), both triangles filled, armature on the diagonal.
 ///
 /// It runs in the zero-configuration-aligned body frames of `model/aligned.rs` (`M` does not
 /// depend on the body frames): there every joint transform of an arm with axis-aligned joints is
 /// a planar rotation.
+///
+/// One pass from the leaves to the root, as Pinocchio's `crba` is organised: at body `i`, whose
+/// composite inertia `I_i^c` is complete (every child has added to it), column `i` is the force
+/// `F_i = I_i^c S_i` (a column of `I_i^c` for `S_i = ±e_k`); then `I_i^c` is added to the parent's
+/// and the forces of `i`'s whole subtree are carried into the parent's frame together, so that
+/// the joint's rotation is dispatched once per body, not once per entry. The bodies are in
+/// depth-first pre-order (`model/mod.rs`): a subtree is a contiguous range.
 ///
 /// # Panics
 /// If `q.len() != dof` or `m` is not `dof × dof` (programming errors).
@@ -110,37 +197,45 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     let nb = model.nbodies();
     let aligned = &model.aligned[..nb];
     let ic = &mut ws.ic[..nb];
-    let xa = &mut ws.xa[..nb];
-    for ((x, c), a) in xa.iter_mut().zip(ic.iter_mut()).zip(aligned) {
-        *x = AlignedPose::at(a, a.multiplier * q[a.coord] + a.offset);
-        *c = a.inertia;
+    // subtree of body i: bodies i..end[i]
+    let end = &mut ws.mark[..nb];
+    for (i, (c, e)) in ic.iter_mut().zip(end.iter_mut()).enumerate() {
+        *c = aligned[i].inertia;
+        *e = i + 1;
     }
-    for i in (0..nb).rev() {
-        if let Some(p) = aligned[i].parent {
-            let (head, tail) = ic.split_at_mut(i); // p < i
-            add_transformed(&mut head[p], &tail[0], &xa[i]);
-        }
-    }
+    let forces = &mut ws.f[..nb];
     let ms = m.as_mut_slice();
     ms.fill(0.0);
-    for (i, ai) in aligned.iter().enumerate() {
-        let f0 = inertia_times_axis(&ic[i], ai, ai.multiplier);
-        let ci = ai.coord;
-        ms[ci * n + ci] += ai.multiplier * s_dot(ai, &f0);
-        let mut f = f0;
-        let mut j = i;
-        while let Some(pj) = aligned[j].parent {
-            let aj = &aligned[pj];
-            let val = if aj.parent.is_some() {
-                f = act_force(&xa[j], &f);
-                aj.multiplier * s_dot(aj, &f)
-            } else {
-                // a root: only S·(X f), one component of the force seen from it
-                aj.multiplier * s_dot_of_act(aj, &xa[j], &f)
-            };
-            j = pj;
-            ms[ci * n + aj.coord] += val;
-            ms[aj.coord * n + ci] += val;
+    for i in (0..nb).rev() {
+        let ai = &aligned[i];
+        let f = inertia_times_axis(&ic[i], ai, ai.multiplier);
+        ms[ai.coord * n + ai.coord] += ai.multiplier * s_dot(ai, &f);
+        forces[i] = Force::new(f.0.into(), f.1.into());
+        let Some(p) = ai.parent else { continue };
+        let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset);
+        let (head, tail) = ic.split_at_mut(i); // p < i
+        add_transformed(&mut head[p], &tail[0], &x);
+        let sub = i..end[i];
+        end[p] = end[p].max(sub.end);
+        let ap = &aligned[p];
+        let mut cols = Columns {
+            bodies: &aligned[sub.clone()],
+            forces: &mut forces[sub],
+            m: &mut *ms,
+            n,
+            parent_coord: ap.coord,
+        };
+        if ap.parent.is_none() {
+            cols.pair_with_root(&x, &subspace(ap, ap.multiplier));
+            continue;
+        }
+        let t = &x.trans;
+        match x.rot {
+            JointRotation::Identity => cols.carry(|v| *v, t, ap),
+            JointRotation::X { c, s } => cols.carry(|v| JointRotation::X { c, s }.apply(v), t, ap),
+            JointRotation::Y { c, s } => cols.carry(|v| JointRotation::Y { c, s }.apply(v), t, ap),
+            JointRotation::Z { c, s } => cols.carry(|v| JointRotation::Z { c, s }.apply(v), t, ap),
+            JointRotation::General(_) => cols.carry(|v| x.rot.apply(v), t, ap),
         }
     }
     for (k, c) in model.coords.iter().enumerate() {

@@ -66,13 +66,16 @@ pub fn frame_jacobian(
     for (i, a) in aligned.iter().enumerate() {
         let x = AlignedPose::at(a, a.multiplier * q[a.coord] + a.offset);
         let t = Vector3::from(x.trans);
-        xw[i] = match a.parent {
+        // fields written one by one: a whole `Transform` went through a stack copy
+        let (rot, trans) = match a.parent {
             Some(p) => {
                 let w = &xw[p];
-                Transform::new(x.rot.right_mul(&w.rot), w.rot * t + w.trans)
+                (x.rot.right_mul(&w.rot), w.rot * t + w.trans)
             }
-            None => Transform::new(x.rot.matrix(), t),
+            None => (x.rot.matrix(), t),
         };
+        xw[i].rot = rot;
+        xw[i].trans = trans;
     }
     // the URDF body frame of the tip from its aligned frame, then the frame's placement
     let xt = &xw[tip];

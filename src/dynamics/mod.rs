@@ -147,11 +147,6 @@ pub(crate) struct AlignedPose {
 }
 
 impl AlignedPose {
-    const IDENTITY: AlignedPose = AlignedPose {
-        rot: JointRotation::Identity,
-        trans: [0.0; 3],
-    };
-
     /// At joint value `q` of the aligned body `a`.
     #[inline]
     pub(crate) fn at(a: &AlignedBody, q: f64) -> AlignedPose {
@@ -189,9 +184,6 @@ pub struct Workspace {
     pub(crate) xp: Vec<Transform>,
     /// Per body: pose in the world (`world_from_body`).
     pub(crate) xw: Vec<Transform>,
-    /// Per body: pose of its aligned frame in its parent's (the mass matrix's frames, see
-    /// `model/aligned.rs`).
-    pub(crate) xa: Vec<AlignedPose>,
     /// Per body: pose of its aligned frame in the world (the frame Jacobian's).
     pub(crate) xwa: Vec<Transform>,
     pub(crate) v: Vec<Motion>,
@@ -231,7 +223,6 @@ impl Workspace {
         Self {
             xp: vec![Transform::IDENTITY; nb],
             xw: vec![Transform::IDENTITY; nb],
-            xa: vec![AlignedPose::IDENTITY; nb],
             xwa: vec![Transform::IDENTITY; nb],
             v: vec![Motion::ZERO; nb],
             a: vec![Motion::ZERO; nb],
