@@ -266,6 +266,53 @@ impl WrenchFit {
     }
 }
 
+impl WrenchFit {
+    /// What the surface sampling alone can cost: the cost increase of moving the point `p`
+    /// (outward normal `n`, best force `f`) by `h` along the surface in its worst direction,
+    /// the force re-fitted (Gauss–Newton: the Schur complement of the force block in the
+    /// Hessian over the two tangent coordinates and the force). A sample stands for the surface
+    /// within about half a spacing of it, so a point that explains the torques exactly shows,
+    /// at the sample nearest to it, a cost up to this much above the best sample's. Where the
+    /// torques fix the point only up to a curve (four joints upstream, five unknowns: Panda
+    /// link 4) the curve passes between samples, and on a clean log, whose per-joint σ are
+    /// tiny, a sample 3 mm off it costs hundreds in χ² units: a margin of the noise alone then
+    /// left the curve's other points out, and the pipeline reported one candidate and a force
+    /// 480 % off as determined (`contact_pipeline::isolation_over_many_pushes`, clean, link 4).
+    pub fn sampling_cost(
+        &self,
+        p: &Vector3<f64>,
+        n: &Vector3<f64>,
+        f: &Vector3<f64>,
+        h: f64,
+    ) -> f64 {
+        let s = skew(p);
+        let bs = self.b * s;
+        let m = self.a + bs + bs.transpose() + s.transpose() * self.c * s;
+        let ridge = 1e-12 * (m.trace().abs() + 1e-300);
+        let Some(ch) = (m + Matrix3::from_diagonal_element(ridge)).cholesky() else {
+            return 0.0;
+        };
+        // d(W f)/dp along t is (0, t × f): its rows of the Hessian, (t×f)ᵀ c and
+        // (t×f)ᵀ (bᵀ + c [p]×) against the force
+        let (t1, t2) = tangents(n);
+        let v = [t1.cross(f), t2.cross(f)];
+        let cross_f = self.b.transpose() + self.c * s;
+        let mut g = [[0.0; 2]; 2];
+        for i in 0..2 {
+            let ri = cross_f.tr_mul(&v[i]);
+            let mi = ch.solve(&ri);
+            for j in 0..2 {
+                let rj = cross_f.tr_mul(&v[j]);
+                g[i][j] = v[i].dot(&(self.c * v[j])) - rj.dot(&mi);
+            }
+        }
+        // largest eigenvalue of the symmetric 2×2
+        let (a, b, d) = (g[0][0], 0.5 * (g[0][1] + g[1][0]), g[1][1]);
+        let lmax = 0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt();
+        (h * h * lmax).max(0.0)
+    }
+}
+
 /// Whether `f` pushes into the surface (outward normal `n`) within the cone of coefficient `mu`.
 #[inline]
 fn in_cone(f: &Vector3<f64>, n: &Vector3<f64>, mu: f64) -> bool {
@@ -597,7 +644,15 @@ impl Localizer {
             return;
         };
         let best_raw = self.raw_cost(fits, &best);
-        let limit = best_raw + ambiguity_margin(best_raw, self.residual_dof);
+        let surf = &surfaces[best.slot as usize];
+        let sp = &surf.samples[best.sample as usize];
+        let sampling = fits[best.slot as usize].sampling_cost(
+            &sp.point,
+            &sp.normal,
+            &best.force,
+            0.5 * surf.spacing,
+        );
+        let limit = best_raw + ambiguity_margin(best_raw, self.residual_dof) + sampling;
         let scale = self.penalty_scale;
         self.all
             .retain(|p| p.cost - fits[p.slot as usize].penalty * scale <= limit);
@@ -765,6 +820,8 @@ impl Localizer {
         let pf = fit.fit(&s.point, &s.normal, self.cfg.mu);
         let best_raw = self.raw_cost(fits, &best);
         let delta = ambiguity_margin(best_raw, self.residual_dof);
+        // "as well" also within what the sampling alone costs ([`WrenchFit::sampling_cost`])
+        let as_well = delta + fit.sampling_cost(&s.point, &s.normal, &pf.force, 0.5 * surf.spacing);
         let scale = self.penalty_scale;
         let raw = |p: &Particle| p.cost - fits[p.slot as usize].penalty * scale;
         let mut amb = Ambiguity {
@@ -779,7 +836,7 @@ impl Localizer {
         // the particles, then the witnesses: other points that still explain the torques as
         // well, and how far their forces are from the estimate's
         for p in &self.particles {
-            if raw(p) <= best_raw + delta {
+            if raw(p) <= best_raw + as_well {
                 amb.note(surfaces, p);
             }
         }
@@ -787,7 +844,7 @@ impl Localizer {
         // at the point itself: the forces within the margin along the fit's weakest direction
         let mut force_spread = fit.force_range(&s.point, &s.normal, self.cfg.mu, &pf, delta);
         for w in &self.witnesses {
-            if raw(w) > best_raw + delta {
+            if raw(w) > best_raw + as_well {
                 continue;
             }
             let fw = fits[w.slot as usize].rot * w.force;
@@ -1010,6 +1067,77 @@ mod tests {
                 "seed {seed}: {} vs grid {grid_best}",
                 best.cost
             );
+        }
+    }
+
+    /// `sampling_cost` against its definition: at a point that explains the torques exactly,
+    /// the largest cost, over directions along the surface, of the point moved by `h` with the
+    /// force re-fitted (unconstrained: `τᵀΣ⁻¹τ − bᵀM⁻¹b`), by brute force over 360 directions.
+    #[test]
+    fn sampling_cost_is_the_worst_cost_of_a_point_moved_along_the_surface() {
+        let mut x = 4242u64;
+        let mut r = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % 10_000) as f64 / 5_000.0 - 1.0
+        };
+        for rows in [7usize, 4] {
+            let s = nalgebra::DMatrix::from_fn(rows, 6, |_, _| r());
+            let p = Vector3::new(0.05, 0.02, -0.1);
+            let n = Vector3::new(0.0, 0.6, 0.8);
+            let f = -n * 10.0 + Vector3::new(1.0, 0.0, 0.0);
+            let m = p.cross(&f);
+            let w6 = nalgebra::DVector::from_vec(vec![f.x, f.y, f.z, m.x, m.y, m.z]);
+            let tau = &s * w6;
+            let h6 = s.transpose() * &s;
+            let g6 = s.transpose() * &tau;
+            let fit = WrenchFit::from_blocks(
+                &Matrix6::from_iterator(h6.iter().cloned()),
+                &Vector6::from_iterator(g6.iter().cloned()),
+                tau.norm_squared(),
+            );
+            // small enough for the linearization (the moment p×f is bilinear in the point and
+            // the force: the re-fitted force's change enters at second order)
+            let h = 1e-6;
+            let got = fit.sampling_cost(&p, &n, &f, h);
+            // the re-fitted cost from the residual itself (a difference of costs would cancel)
+            let refit = |q: &Vector3<f64>| {
+                let sq = skew(q);
+                let w = nalgebra::DMatrix::from_fn(6, 3, |i, j| {
+                    if i < 3 {
+                        f64::from(u8::from(i == j))
+                    } else {
+                        sq[(i - 3, j)]
+                    }
+                });
+                let a = &s * w;
+                let fq = a.clone().svd(true, true).solve(&tau, 1e-14).unwrap();
+                (&tau - a * fq).norm_squared()
+            };
+            let (t1, t2) = tangents(&n);
+            let brute = (0..360)
+                .map(|k| {
+                    let th = (k as f64).to_radians();
+                    refit(&(p + (t1 * th.cos() + t2 * th.sin()) * h))
+                })
+                .fold(0.0f64, f64::max);
+            assert!(
+                (got - brute).abs() <= 1e-3 * brute,
+                "{rows} joints: {got} vs {brute}"
+            );
+            // the point exact: four joints fix it only up to a curve, seven do not
+            let least = (0..360)
+                .map(|k| {
+                    let th = (k as f64).to_radians();
+                    refit(&(p + (t1 * th.cos() + t2 * th.sin()) * h))
+                })
+                .fold(f64::INFINITY, f64::min);
+            if rows == 4 {
+                assert!(least < 1e-3 * brute, "{least} vs {brute}");
+            } else {
+                assert!(least > 1e-3 * brute, "{least} vs {brute}");
+            }
         }
     }
 
