@@ -24,6 +24,8 @@
 
 mod error;
 mod layout;
+#[cfg(test)]
+mod split_tests;
 mod write;
 
 pub use error::LogError;
@@ -90,36 +92,14 @@ impl Sample {
 #[derive(Debug)]
 pub struct JointLogReader<R: Read> {
     file: String,
-    reader: csv::Reader<LineEnd<R>>,
+    src: Records<R>,
     layout: LogLayout,
     /// Header names (cleaned as matched), for the column named in an error.
     header: Vec<String>,
-    record: csv::StringRecord,
     data_rows: u64,
     prev_t: Option<f64>,
     /// A stream: a last row without a line end is refused as cut.
     streamed: bool,
-}
-
-/// The csv reader's input, remembering its last byte and whether it has ended: the csv crate
-/// returns a last row without a line end as complete, so only here can a cut row be told apart.
-#[derive(Debug)]
-struct LineEnd<R> {
-    inner: R,
-    last: Option<u8>,
-    ended: bool,
-}
-
-impl<R: Read> Read for LineEnd<R> {
-    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        if n > 0 {
-            self.last = Some(buf[n - 1]);
-        } else if !buf.is_empty() {
-            self.ended = true;
-        }
-        Ok(n)
-    }
 }
 
 impl JointLogReader<File> {
@@ -146,23 +126,9 @@ impl<R: Read> JointLogReader<R> {
     /// [`LogError::Io`] / [`LogError::Malformed`] when the header cannot be read, and the header
     /// errors of [`LogLayout::from_header`].
     pub fn new<S: AsRef<str>>(file: &str, reader: R, joints: &[S]) -> Result<Self, LogError> {
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(true)
-            // Field counts are checked here, to name the row and column in the error.
-            .flexible(true)
-            // No csv-side trimming: it allocates a new record per row. Fields are trimmed where
-            // they are parsed instead.
-            .trim(csv::Trim::None)
-            // Records end at '\n' (a '\r' before it is trimmed away). With the default CRLF
-            // terminator the csv crate ends a record at '\r' and counts the '\n' into the next
-            // record, which shifts every row number of a CRLF file by one.
-            .terminator(csv::Terminator::Any(b'\n'))
-            .from_reader(LineEnd {
-                inner: reader,
-                last: None,
-                ended: false,
-            });
-        let raw = reader.headers().map_err(|e| LogError::from_csv(file, e))?;
+        let mut src = Records::new(reader);
+        src.header(file)?;
+        let raw = &src.record;
         let layout = LogLayout::from_header(file, raw, joints)?;
         let header = raw
             .iter()
@@ -171,10 +137,9 @@ impl<R: Read> JointLogReader<R> {
             .collect();
         Ok(Self {
             file: file.to_string(),
-            reader,
+            src,
             layout,
             header,
-            record: csv::StringRecord::new(),
             data_rows: 0,
             prev_t: None,
             streamed: false,
@@ -186,6 +151,14 @@ impl<R: Read> JointLogReader<R> {
     /// file's last line may lack its line end; a stream's row is complete only with it.)
     pub fn streamed(mut self) -> Self {
         self.streamed = true;
+        self
+    }
+
+    /// Every row through the csv crate, as if each held a quote: the reference the fast path
+    /// is tested against.
+    #[cfg(test)]
+    fn csv_only(mut self) -> Self {
+        self.src.csv_only = true;
         self
     }
 
@@ -207,7 +180,7 @@ impl<R: Read> JointLogReader<R> {
     /// Reads the next row into `sample`: `Ok(true)` with a row, `Ok(false)` at the end.
     ///
     /// `sample` is resized if its size is not the log's coordinate count (so pass one from
-    /// [`Sample::new`] to keep the loop free of allocation: the row buffer is reused, and grows
+    /// [`Sample::new`] to keep the loop free of allocation: the row buffers are reused, and grow
     /// only when a row is longer than every one before). `sample.has_dq` is set from the
     /// header. On an error the sample's contents are unspecified.
     ///
@@ -218,12 +191,8 @@ impl<R: Read> JointLogReader<R> {
     /// without its line end; [`LogError::Io`] / [`LogError::Malformed`]
     /// when the input fails.
     pub fn next_into(&mut self, sample: &mut Sample) -> Result<bool, LogError> {
-        loop {
-            let more = self
-                .reader
-                .read_record(&mut self.record)
-                .map_err(|e| LogError::from_csv(&self.file, e))?;
-            if !more {
+        let row = loop {
+            let Some(row) = self.src.next(&self.file)? else {
                 return if self.data_rows == 0 {
                     Err(LogError::NoDataRows {
                         file: self.file.clone(),
@@ -231,27 +200,32 @@ impl<R: Read> JointLogReader<R> {
                 } else {
                     Ok(false)
                 };
+            };
+            // a line of blanks (or a lone '\r') is one empty field: skipped as a blank line
+            if !row.blank {
+                break row;
             }
-            // The csv crate skips empty lines itself; a line of blanks (or a lone '\r') reaches
-            // here as one empty field and is skipped alike.
-            if !(self.record.len() == 1 && self.record[0].trim().is_empty()) {
-                break;
-            }
-        }
+        };
         self.data_rows += 1;
         let n = self.layout.dof();
         if sample.dof() != n || sample.dq.len() != n || sample.tau.len() != n {
             *sample = Sample::new(n);
         }
+        let fields = match &row.text {
+            Some(text) => Fields::Split {
+                text: &self.src.lines.buf[text.clone()],
+                ends: &self.src.ends,
+            },
+            None => Fields::Record(&self.src.record),
+        };
         let at = Place {
             file: &self.file,
-            start_line: self.record.position().map_or(0, |p| p.line()),
-            end_line: self.reader.position().line(),
+            row: row.line,
             data_row: self.data_rows,
             header: &self.header[..],
-            record: &self.record,
+            fields,
         };
-        let found = self.record.len();
+        let found = at.fields.len();
         if found != self.layout.ncols {
             let detail = if found < self.layout.ncols {
                 format!("first missing column: '{}'", &self.header[found])
@@ -263,20 +237,17 @@ impl<R: Read> JointLogReader<R> {
             };
             return Err(LogError::FieldCount {
                 file: self.file.clone(),
-                row: at.row(),
+                row: at.row,
                 data_row: at.data_row,
                 expected: self.layout.ncols,
                 found,
                 detail,
             });
         }
-        let input = self.reader.get_ref();
-        if self.streamed && input.ended && input.last != Some(b'\n') {
-            // the csv crate reads its input only once its buffer is used up, so a record
-            // returned after the end of input is the last one, and it had no line end
+        if self.streamed && !row.line_end {
             return Err(LogError::CutRow {
                 file: self.file.clone(),
-                row: at.row(),
+                row: at.row,
                 data_row: at.data_row,
             });
         }
@@ -285,7 +256,7 @@ impl<R: Read> JointLogReader<R> {
             if t <= previous {
                 return Err(LogError::TimeNotIncreasing {
                     file: self.file.clone(),
-                    row: at.row(),
+                    row: at.row,
                     data_row: at.data_row,
                     previous,
                     current: t,
@@ -324,62 +295,349 @@ impl<R: Read> JointLogReader<R> {
     }
 }
 
+/// Bytes asked of the input per read (the buffer grows only for a longer line).
+const CHUNK: usize = 1 << 16;
+
+/// The input as lines: a buffer, filled only when it holds no complete line (so a row is
+/// returned as soon as its line end arrives, on a pipe as on a file).
+#[derive(Debug)]
+struct Lines<R> {
+    inner: R,
+    buf: Vec<u8>,
+    /// The first unconsumed byte of `buf`, and the end of what was read into it.
+    start: usize,
+    filled: usize,
+    /// The input has ended.
+    eof: bool,
+    /// Offset in the input and line number (from 1) of `buf[start]`.
+    byte: u64,
+    line: u64,
+}
+
+impl<R: Read> Lines<R> {
+    /// The end (just past its '\n') of the first line end at or after `from` (offsets from
+    /// `start`), reading more input only while there is none; at the end of the input without
+    /// one, the end of what is left.
+    fn line_end(&mut self, mut from: usize) -> io::Result<usize> {
+        loop {
+            if let Some(i) = memchr::memchr(b'\n', &self.buf[self.start + from..self.filled]) {
+                return Ok(from + i + 1);
+            }
+            from = self.filled - self.start;
+            if self.eof {
+                return Ok(from);
+            }
+            self.fill()?;
+        }
+    }
+
+    /// One read into the buffer, after moving the unconsumed bytes to its front.
+    fn fill(&mut self) -> io::Result<()> {
+        if self.start > 0 {
+            self.buf.copy_within(self.start..self.filled, 0);
+            self.filled -= self.start;
+            self.start = 0;
+        }
+        if self.filled == self.buf.len() {
+            self.buf.resize(2 * self.buf.len(), 0);
+        }
+        loop {
+            match self.inner.read(&mut self.buf[self.filled..]) {
+                Ok(0) => self.eof = true,
+                Ok(n) => self.filled += n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+            return Ok(());
+        }
+    }
+
+    /// Consumes `len` bytes holding `lines` line ends.
+    fn consume(&mut self, len: usize, lines: u64) {
+        self.start += len;
+        self.byte += len as u64;
+        self.line += lines;
+    }
+}
+
+/// The records of a joint log as the csv crate (RFC 4180 quoting, `flexible`, records ending at
+/// '\n', no trimming) reads them. A line without a quote is split at its commas here, by
+/// `memchr` (what the csv crate's state machine would give, at a fraction of its instructions:
+/// without a quote, ',' and '\n' are its only special bytes); a line with a quote, or with bytes
+/// that are not UTF-8, goes through the csv crate itself, stamped with the position the crate
+/// would be at, so its fields and its errors are the crate's own.
+#[derive(Debug)]
+struct Records<R> {
+    lines: Lines<R>,
+    /// Field ends of a split line (offsets in its text).
+    ends: Vec<usize>,
+    /// The fields of the header, and of a row read by the csv crate.
+    record: csv::StringRecord,
+    /// The csv crate's reader for those, over a copy of their bytes (made at the header).
+    csv: Option<csv::Reader<io::Cursor<Vec<u8>>>>,
+    /// Where the csv crate would stand: past the last record (not past the empty lines after
+    /// it, which it skips only as it reads the next), with the records read so far. Its errors
+    /// are stamped with it.
+    pos: csv::Position,
+    /// Every record through the csv crate (tests).
+    #[cfg(test)]
+    csv_only: bool,
+}
+
+/// One record of [`Records::next`].
+struct Row {
+    /// Line of the file (header = 1) where it starts.
+    line: u64,
+    /// Split here: its text's range in the line buffer (fields in `ends`); else the csv
+    /// crate's, in `record`.
+    text: Option<std::ops::Range<usize>>,
+    /// One field of blanks only.
+    blank: bool,
+    /// It ended with '\n' (not at the end of the input).
+    line_end: bool,
+}
+
+impl<R: Read> Records<R> {
+    fn new(inner: R) -> Self {
+        Self {
+            lines: Lines {
+                inner,
+                buf: vec![0; CHUNK],
+                start: 0,
+                filled: 0,
+                eof: false,
+                byte: 0,
+                line: 1,
+            },
+            ends: Vec::new(),
+            record: csv::StringRecord::new(),
+            csv: None,
+            pos: csv::Position::new(),
+            #[cfg(test)]
+            csv_only: false,
+        }
+    }
+
+    /// Skips empty lines (the csv crate skips them before a record); the first line's end, or
+    /// `None` at the end of the input.
+    fn skip_empty(&mut self) -> io::Result<Option<usize>> {
+        loop {
+            let end = self.lines.line_end(0)?;
+            if end == 0 {
+                return Ok(None);
+            }
+            if end > 1 {
+                return Ok(Some(end));
+            }
+            if self.lines.buf[self.lines.start] != b'\n' {
+                return Ok(Some(end)); // a one-byte last line
+            }
+            self.lines.consume(1, 1);
+        }
+    }
+
+    /// Reads the header into `record` (as `csv::Reader::headers`: empty for an empty input).
+    fn header(&mut self, file: &str) -> Result<(), LogError> {
+        let io = |source| LogError::Io {
+            file: file.to_string(),
+            source,
+        };
+        self.record.clear();
+        if let Some(end) = self.skip_empty().map_err(io)? {
+            self.through_csv(file, end)?;
+        }
+        Ok(())
+    }
+
+    /// The next record, or `None` at the end of the input.
+    fn next(&mut self, file: &str) -> Result<Option<Row>, LogError> {
+        let io = |source| LogError::Io {
+            file: file.to_string(),
+            source,
+        };
+        let Some(end) = self.skip_empty().map_err(io)? else {
+            return Ok(None);
+        };
+        let line = self.lines.line;
+        let at = self.lines.start;
+        let line_end = self.lines.buf[at + end - 1] == b'\n';
+        let body = &self.lines.buf[at..at + end - usize::from(line_end)];
+        let quoted = memchr::memchr(b'"', body).is_some();
+        #[cfg(test)]
+        let quoted = quoted || self.csv_only;
+        let text = match std::str::from_utf8(body) {
+            Ok(text) if !quoted => text,
+            _ => {
+                let line_end = self.through_csv(file, end)?;
+                let blank = self.record.len() == 1 && self.record[0].trim().is_empty();
+                return Ok(Some(Row {
+                    line,
+                    text: None,
+                    blank,
+                    line_end,
+                }));
+            }
+        };
+        split_commas(body, &mut self.ends);
+        let blank = self.ends.len() == 1 && text.trim().is_empty();
+        let text = at..at + body.len();
+        self.lines.consume(end, u64::from(line_end));
+        self.pos.set_record(self.pos.record() + 1);
+        self.pos.set_byte(self.lines.byte).set_line(self.lines.line);
+        Ok(Some(Row {
+            line,
+            text: Some(text),
+            blank,
+            line_end,
+        }))
+    }
+
+    /// Reads the record that starts at the first unconsumed byte (`end` the end of its first
+    /// line) through the csv crate into `record`, and consumes it; whether it ended with '\n'.
+    ///
+    /// The crate is given the record's lines and, unless the input has ended there, one more
+    /// byte: a record that takes that byte goes on past those lines (a quoted line end), and is
+    /// read again with one more line.
+    fn through_csv(&mut self, file: &str, mut end: usize) -> Result<bool, LogError> {
+        let rdr = self.csv.get_or_insert_with(|| {
+            csv::ReaderBuilder::new()
+                .has_headers(false)
+                // Field counts are checked by the caller, to name the row and column.
+                .flexible(true)
+                // No csv-side trimming: fields are trimmed where they are parsed.
+                .trim(csv::Trim::None)
+                // Records end at '\n' (a '\r' before it is trimmed with the field). With the
+                // default CRLF terminator the csv crate ends a record at '\r' and counts the
+                // '\n' into the next record, which shifts every row number of a CRLF file by one.
+                .terminator(csv::Terminator::Any(b'\n'))
+                .from_reader(io::Cursor::new(Vec::new()))
+        });
+        let lines = &mut self.lines;
+        loop {
+            let last = lines.eof && lines.start + end == lines.filled;
+            let bytes = rdr.get_mut().get_mut();
+            bytes.clear();
+            bytes.extend_from_slice(&lines.buf[lines.start..lines.start + end]);
+            if !last {
+                bytes.push(b'x');
+            }
+            rdr.seek_raw(io::SeekFrom::Start(0), self.pos.clone())
+                .map_err(|e| LogError::from_csv(file, e))?;
+            rdr.read_record(&mut self.record)
+                .map_err(|e| LogError::from_csv(file, e))?;
+            let taken = (rdr.position().byte() - self.pos.byte()) as usize;
+            if last || taken <= end {
+                let newlines = rdr.position().line() - self.pos.line();
+                let line_end = lines.buf[lines.start + taken - 1] == b'\n';
+                lines.consume(taken, newlines);
+                self.pos.set_record(self.pos.record() + 1);
+                self.pos.set_byte(lines.byte).set_line(lines.line);
+                return Ok(line_end);
+            }
+            end = lines.line_end(end).map_err(|source| LogError::Io {
+                file: file.to_string(),
+                source,
+            })?;
+        }
+    }
+}
+
+/// The field ends of a line without quotes into `ends`: the offset of each comma, then the
+/// line's length. Eight bytes a step: the bytes of a word that equal ',' are its zero bytes
+/// after an xor, found exactly (no carry from one byte into the next) by the high bit of
+/// `!(((x & 0x7f…) + 0x7f…) | x | 0x7f…)` (Warren, "Hacker's Delight", 2nd ed., §6-1).
+/// (`memchr`'s iterator took more instructions here: its vector search pays its setup at every
+/// comma, about every 20 bytes in a log.)
+fn split_commas(body: &[u8], ends: &mut Vec<usize>) {
+    const LOW7: u64 = u64::from_le_bytes([0x7f; 8]);
+    const COMMAS: u64 = u64::from_le_bytes([b','; 8]);
+    ends.clear();
+    let (words, rest) = body.as_chunks::<8>();
+    for (k, w) in words.iter().enumerate() {
+        let x = u64::from_le_bytes(*w) ^ COMMAS;
+        let mut hits = !(((x & LOW7) + LOW7) | x | LOW7);
+        while hits != 0 {
+            ends.push(8 * k + (hits.trailing_zeros() / 8) as usize);
+            hits &= hits - 1;
+        }
+    }
+    let base = 8 * words.len();
+    ends.extend(
+        rest.iter()
+            .enumerate()
+            .filter(|&(_, &b)| b == b',')
+            .map(|(i, _)| base + i),
+    );
+    ends.push(body.len());
+}
+
+/// A row's fields: split here, or read by the csv crate.
+enum Fields<'a> {
+    /// The text of a line without quotes, and where each field ends in it.
+    Split {
+        text: &'a [u8],
+        ends: &'a [usize],
+    },
+    Record(&'a csv::StringRecord),
+}
+
+impl Fields<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Fields::Split { ends, .. } => ends.len(),
+            Fields::Record(r) => r.len(),
+        }
+    }
+
+    /// Field `i` (`i < len()`).
+    fn get(&self, i: usize) -> &[u8] {
+        match self {
+            Fields::Split { text, ends } => {
+                let from = if i == 0 { 0 } else { ends[i - 1] + 1 };
+                &text[from..ends[i]]
+            }
+            Fields::Record(r) => r[i].as_bytes(),
+        }
+    }
+}
+
 /// The row being parsed, for error messages.
 struct Place<'a> {
     file: &'a str,
-    /// Line where the csv reader started reading the record: before any blank lines it skipped.
-    start_line: u64,
-    /// Line where it stopped: after the record's '\n', if it had one.
-    end_line: u64,
+    /// The row's line in the file (header = 1).
+    row: u64,
     data_row: u64,
     header: &'a [String],
-    record: &'a csv::StringRecord,
+    fields: Fields<'a>,
 }
 
 impl Place<'_> {
-    /// The record's line in the file (header = 1), computed only for an error message.
-    ///
-    /// The csv crate stamps a record with the line where its read began, before the blank
-    /// lines it skips; the line where the read ended is one past the record's last line when
-    /// it ends with '\n'. So the record started at `end − 1 − (newlines inside quoted fields)`,
-    /// and never before `start`. (One corner stays one line early: blank lines right before a
-    /// last row that has no final newline.)
-    fn row(&self) -> u64 {
-        let embedded: u64 = self
-            .record
-            .iter()
-            .map(|f| f.bytes().filter(|&b| b == b'\n').count() as u64)
-            .sum();
-        self.start_line
-            .max(self.end_line.saturating_sub(1 + embedded))
-    }
-
     /// Field `i` as a finite number.
     fn number(&self, i: usize) -> Result<f64, LogError> {
-        let raw = &self.record[i];
+        let raw = self.fields.get(i);
         // `trim` (Unicode whitespace) only where an end is not a visible ASCII character: the
-        // same text, without the scan for the usual field
+        // same text, without the scan for the usual field (a split line is UTF-8: checked whole)
         let bare = |b: Option<&u8>| b.is_some_and(u8::is_ascii_graphic);
-        let text = if bare(raw.as_bytes().first()) && bare(raw.as_bytes().last()) {
+        let text = if bare(raw.first()) && bare(raw.last()) {
             raw
         } else {
-            raw.trim()
+            std::str::from_utf8(raw).map_or(raw, |s| s.trim().as_bytes())
         };
         match parse_f64(text) {
             Ok(v) if v.is_finite() => Ok(v),
             Ok(_) => Err(LogError::NonFinite {
                 file: self.file.to_string(),
-                row: self.row(),
+                row: self.row,
                 data_row: self.data_row,
                 column: self.header[i].to_string(),
-                value: text.to_string(),
+                value: String::from_utf8_lossy(text).into_owned(),
             }),
             Err(_) => Err(LogError::NotANumber {
                 file: self.file.to_string(),
-                row: self.row(),
+                row: self.row,
                 data_row: self.data_row,
                 column: self.header[i].to_string(),
-                value: text.to_string(),
+                value: String::from_utf8_lossy(text).into_owned(),
             }),
         }
     }
@@ -389,7 +647,7 @@ impl Place<'_> {
 /// the tests compare them), by the `fast-float2` crate (Lemire's algorithm) in about half the
 /// instructions per field (callgrind, `estimate`).
 #[inline]
-fn parse_f64(text: &str) -> Result<f64, ()> {
+fn parse_f64(text: &[u8]) -> Result<f64, ()> {
     fast_float2::parse::<f64, _>(text).map_err(|_| ())
 }
 
@@ -476,7 +734,7 @@ mod tests {
     fn numbers_parse_as_std_parses_them() {
         let same = |t: &str| {
             let std = t.parse::<f64>().map_err(|_| ());
-            let ours = parse_f64(t);
+            let ours = parse_f64(t.as_bytes());
             assert_eq!(
                 ours.map(f64::to_bits).map_err(|_| ()),
                 std.map(f64::to_bits),
