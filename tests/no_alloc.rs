@@ -646,3 +646,46 @@ fn simulate_outputs_record_allocates_nothing() {
     );
     std::fs::remove_dir(&dir).unwrap();
 }
+
+/// The joint log's reading and writing, row by row, once the row buffers have grown: lines
+/// split at their commas (LF and CRLF, an extra column, input longer than the reader's
+/// buffer), lines with a quote read by the csv crate, and `write_row` into a grown buffer.
+#[test]
+fn joint_log_rows_allocate_nothing() {
+    use sensorless::io::joint_log::{write_row, JointLogReader, Sample};
+    let joints = ["a".to_string(), "b".to_string()];
+    let mut text = String::from("t,q.a,q.b,dq.a,dq.b,tau.a,tau.b,note\n");
+    for k in 0..20_000 {
+        let x = k as f64 * 1e-3;
+        // the first quoted note the longest: the csv crate's buffers grow there
+        let note = match k {
+            0 => format!("\"a, b{}\"", "-".repeat(300)),
+            _ if k % 7 == 0 => "\"a, b\"".to_string(),
+            _ => "x".to_string(),
+        };
+        let end = if k % 2 == 0 { "\n" } else { "\r\n" };
+        text.push_str(&format!(
+            "{x},{},{},-{},{:e},{},{},{note}{end}",
+            x.sin(),
+            x.cos(),
+            x / 3.0,
+            x * 1e-9,
+            1.0 / (1.0 + x),
+            x * 7.0
+        ));
+    }
+    let mut log = JointLogReader::new("log.csv", text.as_bytes(), &joints).unwrap();
+    let mut s = Sample::new(2);
+    let mut out = Vec::with_capacity(1 << 22);
+    // the first rows grow the field buffers and the csv crate's record and copy
+    for _ in 0..8 {
+        assert!(log.next_into(&mut s).unwrap());
+        write_row(&mut out, &s).unwrap();
+    }
+    assert_no_alloc("JointLogReader::next_into and write_row", || {
+        while log.next_into(&mut s).unwrap() {
+            write_row(&mut out, &s).unwrap();
+        }
+    });
+    assert_eq!(log.rows_read(), 20_000);
+}
