@@ -350,6 +350,9 @@ pub struct MappedMomentumRegressors {
     /// Per part: momentum and gravity wrenches at the current state.
     h: Vec<Force>,
     g: Vec<Force>,
+    /// The entries of the `dof × len` outputs (column-major indices) that can be non-zero: the
+    /// row sparsity [`MappedMomentumRegressors::compute_sparse`] zeroes instead of the whole.
+    touched: Vec<usize>,
 }
 
 impl MappedMomentumRegressors {
@@ -426,6 +429,25 @@ impl MappedMomentumRegressors {
             ranges.push((start, parts.len()));
         }
         let np_parts = parts.len();
+        // body k's parts reach the rows of the joints that support it (k and its ancestors,
+        // the pairs of for_each_support_pair); a joint parameter only its own row
+        let n = model.dof();
+        let mut touched = Vec::new();
+        for (k, &(s, e)) in ranges.iter().enumerate() {
+            let mut j = Some(k);
+            while let Some(b) = j {
+                let r = model.bodies[b].coord;
+                touched.extend(parts[s..e].iter().filter_map(|p| p.0.map(|t| t * n + r)));
+                j = model.bodies[b].parent;
+            }
+        }
+        touched.extend(
+            joints
+                .iter()
+                .filter_map(|&(t, k, _, _)| t.map(|t| t * n + k)),
+        );
+        touched.sort_unstable();
+        touched.dedup();
         Self {
             ntheta: map.len(),
             nparams: np,
@@ -437,6 +459,7 @@ impl MappedMomentumRegressors {
             joints,
             h: vec![Force::ZERO; np_parts],
             g: vec![Force::ZERO; np_parts],
+            touched,
         }
     }
 
@@ -467,6 +490,51 @@ impl MappedMomentumRegressors {
         yp_offset: &mut [f64],
         yb_theta: &mut DMatrix<f64>,
         yb_offset: &mut [f64],
+    ) {
+        self.compute_into(
+            model, ws, q, qd, yp_theta, yp_offset, yb_theta, yb_offset, false,
+        );
+    }
+
+    /// [`Self::compute`] for outputs whose entries outside the row sparsity are already zero
+    /// (matrices that start zero and are written by nothing else, such as a row-by-row caller's
+    /// reused buffers): only the entries that can be non-zero (joint j's row over the θ
+    /// entries of the bodies j supports, and j's own joint parameters) are reset and
+    /// accumulated, not the whole `dof × len` (on a 30-joint tree with every inertial
+    /// parameter, 1 710 of 10 800 entries per output). The same values as [`Self::compute`],
+    /// bit for bit. No allocation.
+    ///
+    /// # Panics
+    /// As [`Self::compute`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn compute_sparse(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        yp_theta: &mut DMatrix<f64>,
+        yp_offset: &mut [f64],
+        yb_theta: &mut DMatrix<f64>,
+        yb_offset: &mut [f64],
+    ) {
+        self.compute_into(
+            model, ws, q, qd, yp_theta, yp_offset, yb_theta, yb_offset, true,
+        );
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn compute_into(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        yp_theta: &mut DMatrix<f64>,
+        yp_offset: &mut [f64],
+        yb_theta: &mut DMatrix<f64>,
+        yb_offset: &mut [f64],
+        sparse: bool,
     ) {
         let n = model.dof();
         check_len(model, q, "MappedMomentumRegressors q");
@@ -500,8 +568,15 @@ impl MappedMomentumRegressors {
             }
         }
         let (ypt, ybt) = (yp_theta.as_mut_slice(), yb_theta.as_mut_slice());
-        ypt.fill(0.0);
-        ybt.fill(0.0);
+        if sparse {
+            for &i in &self.touched {
+                ypt[i] = 0.0;
+                ybt[i] = 0.0;
+            }
+        } else {
+            ypt.fill(0.0);
+            ybt.fill(0.0);
+        }
         yp_offset.fill(0.0);
         yb_offset.fill(0.0);
         let (parts, ranges, h, g) = (&self.parts, &self.ranges, &self.h, &self.g);
@@ -654,6 +729,62 @@ mod tests {
                         "{} / {name}: mapped regressors differ by {err:e}",
                         model.name
                     );
+                }
+            }
+        }
+    }
+
+    /// The row-sparse form resets only the entries that can be non-zero: on buffers reused from
+    /// state to state (zero at first, written by nothing else) it gives what the dense form
+    /// gives, bit for bit, on every model and map (a mimic follower's rows and joint
+    /// parameters included); an entry it does not list stays zero in the dense form.
+    #[test]
+    fn sparse_mapped_regressors_are_the_dense_ones_bit_for_bit() {
+        for model in models() {
+            let n = model.dof();
+            let mut ws = Workspace::new(&model);
+            for (name, map) in maps(&model) {
+                let p = map.len();
+                let mut mapped = MappedMomentumRegressors::new(&model, &map);
+                let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+                let (mut sp, mut sb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+                let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+                let (mut sp0, mut sb0) = (vec![1.0; n], vec![-1.0; n]);
+                for s in 0..5 {
+                    let q: Vec<f64> = (0..n).map(|i| 0.4 * ((i + s) as f64 * 1.3).sin()).collect();
+                    let qd: Vec<f64> = (0..n)
+                        .map(|i| 0.7 * ((i * 2 + s) as f64 * 0.9).cos())
+                        .collect();
+                    mapped.compute(
+                        &model, &mut ws, &q, &qd, &mut yp, &mut yp0, &mut yb, &mut yb0,
+                    );
+                    mapped.compute_sparse(
+                        &model, &mut ws, &q, &qd, &mut sp, &mut sp0, &mut sb, &mut sb0,
+                    );
+                    let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(yp.as_slice()),
+                        bits(sp.as_slice()),
+                        "{}/{name} Y_p",
+                        model.name
+                    );
+                    assert_eq!(
+                        bits(yb.as_slice()),
+                        bits(sb.as_slice()),
+                        "{}/{name} Y_β",
+                        model.name
+                    );
+                    assert_eq!(bits(&yp0), bits(&sp0), "{}/{name} Y_p·b", model.name);
+                    assert_eq!(bits(&yb0), bits(&sb0), "{}/{name} Y_β·b", model.name);
+                }
+                for (i, v) in yp.iter().chain(yb.iter()).enumerate() {
+                    if *v != 0.0 {
+                        assert!(
+                            mapped.touched.binary_search(&(i % (n * p))).is_ok(),
+                            "{}/{name}: entry {i} not listed",
+                            model.name
+                        );
+                    }
                 }
             }
         }

@@ -17,36 +17,78 @@ pub fn zero_phase_lowpass(x: &mut [f64], cutoff_hz: f64, dt: f64) {
 /// [`zero_phase_lowpass`] of every row of the column-major `w`-row matrix `data` (each row one
 /// signal over the columns, in time order), all rows at once: the recursion runs across a
 /// column's contiguous entries, so the rows' independent filters vectorise instead of waiting on
-/// one another.
+/// one another. (The reference of [`zero_phase_lowpass_columns_kept`], which the sums use.)
+#[cfg(test)]
 pub fn zero_phase_lowpass_columns(data: &mut [f64], w: usize, cutoff_hz: f64, dt: f64) {
     let len = data.len() / w.max(1);
+    zero_phase_lowpass_columns_kept(data, w, cutoff_hz, dt, 0..len, None);
+}
+
+/// [`zero_phase_lowpass_columns`] when only the columns `keep` are wanted, each row `r` of them
+/// then multiplied by `scale[r]` (when given): the backward pass stops at `keep.start` (the
+/// columns before it are left forward-filtered only, the ones after it filtered and unscaled),
+/// and scales the kept columns as it writes them instead of in another pass over the memory.
+/// The kept columns are bit for bit those of the whole filter followed by the products (the
+/// same operations, the backward recursion of a column needing only the columns after it).
+pub fn zero_phase_lowpass_columns_kept(
+    data: &mut [f64],
+    w: usize,
+    cutoff_hz: f64,
+    dt: f64,
+    keep: std::ops::Range<usize>,
+    scale: Option<&[f64]>,
+) {
+    let len = data.len() / w.max(1);
+    let keep = keep.start.min(len)..keep.end.min(len);
     if w == 0 || len < 2 || !(cutoff_hz > 0.0 && dt > 0.0) || cutoff_hz * dt >= 0.45 {
+        // no filter: only the products
+        if let Some(f) = scale {
+            for col in data[w * keep.start..w * keep.end].chunks_exact_mut(w.max(1)) {
+                for (v, f) in col.iter_mut().zip(f) {
+                    *v *= f;
+                }
+            }
+        }
         return;
     }
     let c = Biquad::butterworth(cutoff_hz, dt);
     let (mut z1, mut z2) = (vec![0.0; w], vec![0.0; w]);
-    let mut pass = |cols: &mut dyn Iterator<Item = &mut [f64]>| {
-        let mut first = true;
-        for col in cols {
-            if first {
-                // steady state of a constant input (unity DC gain)
-                for ((a, b), &x0) in z1.iter_mut().zip(z2.iter_mut()).zip(col.iter()) {
-                    *b = (c.b2 - c.a2) * x0;
-                    *a = (c.b1 - c.a1) * x0 + *b;
-                }
-                first = false;
-            }
-            for ((v, a), b) in col.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()) {
-                let x = *v;
-                let y = c.b0 * x + *a;
-                *a = c.b1 * x - c.a1 * y + *b;
-                *b = c.b2 * x - c.a2 * y;
-                *v = y;
-            }
+    // steady state of a constant input (unity DC gain)
+    let start = |z1: &mut [f64], z2: &mut [f64], col: &[f64]| {
+        for ((a, b), &x0) in z1.iter_mut().zip(z2.iter_mut()).zip(col) {
+            *b = (c.b2 - c.a2) * x0;
+            *a = (c.b1 - c.a1) * x0 + *b;
         }
     };
-    pass(&mut data.chunks_exact_mut(w));
-    pass(&mut data.chunks_exact_mut(w).rev());
+    let step = |col: &mut [f64], z1: &mut [f64], z2: &mut [f64]| {
+        for ((v, a), b) in col.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()) {
+            let x = *v;
+            let y = c.b0 * x + *a;
+            *a = c.b1 * x - c.a1 * y + *b;
+            *b = c.b2 * x - c.a2 * y;
+            *v = y;
+        }
+    };
+    let step_scaled = |col: &mut [f64], z1: &mut [f64], z2: &mut [f64], f: &[f64]| {
+        for (((v, a), b), f) in col.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()).zip(f) {
+            let x = *v;
+            let y = c.b0 * x + *a;
+            *a = c.b1 * x - c.a1 * y + *b;
+            *b = c.b2 * x - c.a2 * y;
+            *v = y * f;
+        }
+    };
+    start(&mut z1, &mut z2, &data[..w]);
+    for col in data.chunks_exact_mut(w) {
+        step(col, &mut z1, &mut z2);
+    }
+    start(&mut z1, &mut z2, &data[w * (len - 1)..]);
+    for (k, col) in data.chunks_exact_mut(w).enumerate().skip(keep.start).rev() {
+        match scale {
+            Some(f) if k < keep.end => step_scaled(col, &mut z1, &mut z2, f),
+            _ => step(col, &mut z1, &mut z2),
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -131,6 +173,51 @@ mod tests {
             zero_phase_lowpass(&mut one, 7.0, 1e-3);
             for k in 0..len {
                 assert!((one[k] - all[(r, k)]).abs() < 1e-12, "row {r}, column {k}");
+            }
+        }
+    }
+
+    /// The kept columns of the shortened, scaling backward pass are bit for bit the whole
+    /// filter's, multiplied afterwards (kept ranges inside, at the ends and empty; the filter
+    /// off as well).
+    #[test]
+    fn kept_columns_are_the_whole_filter_then_scaled_bit_for_bit() {
+        let (w, len) = (6, 900);
+        let x = nalgebra::DMatrix::from_fn(w, len, |r, k| {
+            ((r + 2) as f64 * 0.011 * k as f64).cos() * (1.0 + r as f64)
+        });
+        let f: Vec<f64> = (0..w).map(|r| 0.3 + r as f64 * 1.7).collect();
+        for (cutoff, keep) in [
+            (6.0, 100..700),
+            (6.0, 0..len),
+            (6.0, 850..len),
+            (6.0, 300..300),
+            (600.0, 100..700),
+        ] {
+            let mut whole = x.clone();
+            zero_phase_lowpass_columns(whole.as_mut_slice(), w, cutoff, 1e-3);
+            let mut kept = x.clone();
+            zero_phase_lowpass_columns_kept(
+                kept.as_mut_slice(),
+                w,
+                cutoff,
+                1e-3,
+                keep.clone(),
+                Some(&f),
+            );
+            for k in keep.clone() {
+                for r in 0..w {
+                    let want = whole[(r, k)] * f[r];
+                    assert_eq!(
+                        want.to_bits(),
+                        kept[(r, k)].to_bits(),
+                        "{cutoff} Hz ({r}, {k})"
+                    );
+                }
+            }
+            // after the kept columns: filtered, unscaled
+            for k in keep.end..len {
+                assert_eq!(whole[(0, k)].to_bits(), kept[(0, k)].to_bits());
             }
         }
     }

@@ -17,12 +17,12 @@
 //! A channel delay only moves the torque: the right-hand side is formed for every candidate delay
 //! at once while the regressor columns (the expensive part) are formed once.
 
-use super::filter::zero_phase_lowpass_columns;
+use super::filter::zero_phase_lowpass_columns_kept;
 use crate::dynamics::params::{random_state, SplitMix};
 use crate::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
 use crate::io::joint_log::Sample;
 use crate::model::{Model, Slot};
-use nalgebra::{DMatrix, DMatrixView, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Dyn};
 
 /// The normal equations of one segment of the window (the fit part, or the held-out part).
 /// Joint j's sums are over its pattern only (the θ columns its rows can touch,
@@ -329,6 +329,13 @@ pub(super) fn accumulate(
         }
     };
 
+    // per θ column: the joints whose pattern holds it, and its place there
+    let mut by_col: Vec<Vec<(usize, usize)>> = vec![Vec::new(); np];
+    for (j, pat) in pattern.iter().enumerate() {
+        for (a, &c) in pat.iter().enumerate() {
+            by_col[c].push((j, a));
+        }
+    }
     let mut ws = Workspace::new(model);
     // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A
     let mut mapped = MappedMomentumRegressors::new(model, setup.map);
@@ -366,7 +373,7 @@ pub(super) fn accumulate(
     // scratch of the sums: a joint's core rows weighted by speed, and one right-hand side
     let max_np = pattern.iter().map(Vec::len).max().unwrap_or(0);
     let mut aw_buf = vec![0.0; max_np * core.min(m)];
-    let mut y_buf = DVector::zeros(core.min(m));
+    let mut y_buf = vec![0.0; core.min(m) * nd];
     let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
     let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
     // the last sample whose regressors are in `prev_*`, and the equation rows held in `carry`
@@ -402,7 +409,7 @@ pub(super) fn accumulate(
         for r in from..=e1 {
             let s = &win[r];
             velocity(i0 + r, &mut qd);
-            mapped.compute(
+            mapped.compute_sparse(
                 model,
                 &mut ws,
                 s.q.as_slice(),
@@ -417,14 +424,20 @@ pub(super) fn accumulate(
                 let h = s.t - win[k].t;
                 let (cp, cb) = (ypa.as_slice(), yba.as_slice());
                 let (pp, pb) = (prev_p.as_slice(), prev_b.as_slice());
+                // θ column by θ column: the regressors' entries of a column are contiguous
+                // (column-major `dof × np`), a joint's row is not
+                for (c, list) in by_col.iter().enumerate() {
+                    for &(j, a) in list {
+                        let i = c * n + j;
+                        let rows = chans[j].nrows();
+                        chans[j].as_mut_slice()[rows * (k - e0) + a] =
+                            (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
+                    }
+                }
                 for j in 0..n {
                     let pat = &pattern[j];
                     let mut col = chans[j].column_mut(k - e0);
                     let col = col.as_mut_slice();
-                    for (dst, &c) in col.iter_mut().zip(pat) {
-                        let i = c * n + j;
-                        *dst = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
-                    }
                     col[pat.len()] = (ypb[j] - prev_pb[j]) - 0.5 * h * (prev_bb[j] + ybb[j]);
                     for (d, &delay) in setup.delays.iter().enumerate() {
                         let tau = if delay == 0.0 {
@@ -458,18 +471,15 @@ pub(super) fn accumulate(
             let np_j = pattern[j].len();
             let rows = np_j + 1 + nd;
             let ch = &mut chans[j];
-            zero_phase_lowpass_columns(
+            // filtered, and the core columns multiplied by their factors in the same pass
+            zero_phase_lowpass_columns_kept(
                 &mut ch.as_mut_slice()[..rows * len],
                 rows,
                 setup.filter_hz,
                 h_med,
+                k0..k0 + kl,
+                Some(&factors[j]),
             );
-            let core_cols = &mut ch.as_mut_slice()[rows * k0..rows * (k0 + kl)];
-            for col in core_cols.chunks_exact_mut(rows) {
-                for (v, f) in col.iter_mut().zip(&factors[j]) {
-                    *v *= f;
-                }
-            }
             let core_cols = &ch.as_slice()[rows * k0..rows * (k0 + kl)];
             // a (np_j × kl) and aᵀ as strided views of the same columns, no copy
             let a = DMatrixView::from_slice_with_strides(core_cols, np_j, kl, 1, rows);
@@ -483,21 +493,22 @@ pub(super) fn accumulate(
                 }
             }
             let aw = DMatrixView::from_slice_with_strides(aw, np_j, kl, 1, np_j);
-            sg.nj[j].gemm(1.0, &a, &at, 1.0);
+            gemm_upper(&mut sg.nj[j], &a, &at);
+            // Σ (w a) aᵀ in full: its two triangles differ by rounding (gemm_upper's docs), and
+            // the residual's speed model of a noise-free log is rounding-sized itself
             sg.nw[j].gemm(1.0, &aw, &at, 1.0);
             sg.w1[j] += w.sum();
             sg.w2[j] += w.norm_squared();
             let core = DMatrixView::from_slice_with_strides(core_cols, rows, kl, 1, rows);
             let off = core.row(np_j);
-            let y = &mut y_buf.rows_mut(0, kl);
-            for d in 0..nd {
+            // every delay's right-hand side `y_d` (a column of `ys`, kl × nd), and its sums
+            let ys = &mut y_buf[..kl * nd];
+            for (d, y) in ys.chunks_exact_mut(kl.max(1)).enumerate() {
                 let rhs = core.row(np_j + 1 + d);
                 for (k, yk) in y.iter_mut().enumerate() {
                     *yk = rhs[k] - off[k];
                 }
-                sg.rj[d][j].gemv(1.0, &a, &*y, 1.0);
-                sg.rw[d][j].gemv(1.0, &aw, &*y, 1.0);
-                sg.ej[d][j] += y.norm_squared();
+                sg.ej[d][j] += DVectorView::from_slice(y, kl).norm_squared();
                 sg.ew[d][j] += y
                     .iter()
                     .zip(w.iter())
@@ -505,6 +516,15 @@ pub(super) fn accumulate(
                     .sum::<f64>();
                 sg.tj[d][j] += rhs.norm_squared();
             }
+            rhs_products(
+                core_cols,
+                rows,
+                &aw_buf[..np_j * kl],
+                ys,
+                &mut sg.rj,
+                &mut sg.rw,
+                j,
+            );
         }
         segs[seg].add(&chunk);
         if keep_chunks {
@@ -516,4 +536,197 @@ pub(super) fn accumulate(
         c0 = c1;
     }
     (segs, h_med, chunks)
+}
+
+/// Columns of `a` taken at a time by [`rhs_products`]: a block of them (and of `a·w`) stays in
+/// L1 while every delay's sums are updated from it.
+const RHS_BLOCK: usize = 16;
+
+/// `r_d += a·y_d` and `w_d += (a·w)·y_d` for every delay `d` (`rj[d][j]`, `rw[d][j]`), where
+/// `a` is the first `np_j` entries of each `rows`-long column of `cols`, `aw` the `np_j × kl`
+/// speed-weighted copy, and `ys` the `kl × nd` right-hand sides (column-major).
+///
+/// The same sums as one `gemv` per delay (`r += a·y` as a sequence of column axpys, nalgebra's
+/// `gemv`), in the same order per entry (columns `k = 0, 1, …` in turn, each product added
+/// as it is formed), so bit for bit: only the loops are reordered, a block of [`RHS_BLOCK`]
+/// columns serving all `nd` delays before the next block is read, instead of `2·nd` passes over
+/// the whole of `a` (which on a 30-joint tree is megabytes per joint, read from memory each time).
+fn rhs_products(
+    cols: &[f64],
+    rows: usize,
+    aw: &[f64],
+    ys: &[f64],
+    rj: &mut [Vec<DVector<f64>>],
+    rw: &mut [Vec<DVector<f64>>],
+    j: usize,
+) {
+    let np_j = rj.first().map_or(0, |r| r[j].len());
+    let nd = rj.len();
+    if np_j == 0 || nd == 0 {
+        return;
+    }
+    let kl = ys.len() / nd;
+    let mut k0 = 0;
+    while k0 < kl {
+        let k1 = (k0 + RHS_BLOCK).min(kl);
+        for d in 0..nd {
+            let y = &ys[d * kl + k0..d * kl + k1];
+            let r = rj[d][j].as_mut_slice();
+            for (t, &yk) in y.iter().enumerate() {
+                let k = k0 + t;
+                for (ri, &x) in r.iter_mut().zip(&cols[rows * k..rows * k + np_j]) {
+                    *ri += x * yk;
+                }
+            }
+            let r = rw[d][j].as_mut_slice();
+            for (t, &yk) in y.iter().enumerate() {
+                let k = k0 + t;
+                for (ri, &x) in r.iter_mut().zip(&aw[np_j * k..np_j * (k + 1)]) {
+                    *ri += x * yk;
+                }
+            }
+        }
+        k0 = k1;
+    }
+}
+
+/// Rows per strip of [`gemm_upper`].
+const UPPER_STRIP: usize = 16;
+
+/// `c += a·bᵀ` (`a` is `p × k`, `bt` = `bᵀ` is `k × p`) for a product known to be symmetric in
+/// exact arithmetic, `Σ a aᵀ` or `Σ w a aᵀ`: only the strips of [`UPPER_STRIP`] rows from the
+/// diagonal rightwards are multiplied (about 0.6 of the full product's work on the 102 × 102
+/// sums of a 30-joint tree's root joints), and the lower triangle is then copied from the upper.
+///
+/// Each entry is the one the full `gemm` gives: matrixmultiply accumulates every entry over `k`
+/// in the same blocks and order whatever the shape of the call (its kernels are the same for
+/// every tile, an edge tile computed in a buffer with the same kernel), the strips are kept
+/// above nalgebra's small-matrix threshold of 5 (under it, nalgebra multiplies without
+/// matrixmultiply: a product that small is done in one call, as before), and for `a = b` the
+/// mirrored entry `Σ_k fma(a_pk, a_qk)` is the lower one bit for bit. For `Σ (w a) aᵀ` the
+/// lower triangle of a full product differs from the upper by rounding (`(w·a_p)·a_q` against
+/// `(w·a_q)·a_p`), so [`accumulate`] keeps the full product there (bit for bit as before).
+fn gemm_upper(
+    c: &mut DMatrix<f64>,
+    a: &DMatrixView<'_, f64, Dyn, Dyn>,
+    bt: &DMatrixView<'_, f64, Dyn, Dyn>,
+) {
+    let p = c.nrows();
+    if p < 2 * UPPER_STRIP {
+        c.gemm(1.0, a, bt, 1.0);
+        return;
+    }
+    let mut i0 = 0;
+    while i0 < p {
+        // the last strip takes the rest (UPPER_STRIP to 2·UPPER_STRIP − 1 rows)
+        let len = if p - i0 >= 2 * UPPER_STRIP {
+            UPPER_STRIP
+        } else {
+            p - i0
+        };
+        c.view_mut((i0, i0), (len, p - i0)).gemm(
+            1.0,
+            &a.rows(i0, len),
+            &bt.columns(i0, p - i0),
+            1.0,
+        );
+        i0 += len;
+    }
+    // the lower part: entries below the strips' diagonal blocks
+    for q in 0..p {
+        for r in (q + 1)..p {
+            c[(r, q)] = c[(q, r)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `rows × cols` column-major values in [-1, 1) (a fixed SplitMix stream).
+    fn noise(rows: usize, cols: usize, seed: u64) -> Vec<f64> {
+        let mut rng = SplitMix(seed);
+        (0..rows * cols).map(|_| rng.uniform(-1.0, 1.0)).collect()
+    }
+
+    /// The strips give every entry of `Σ a aᵀ` bit for bit as one full `gemm`, on shapes
+    /// below, at and past the strip threshold, with a column count past matrixmultiply's `k`
+    /// block, `a` a strided view of longer columns as in [`accumulate`]; `Σ (w a) aᵀ` is exactly
+    /// symmetric, its upper triangle the full product's.
+    #[test]
+    fn upper_strips_are_the_full_product_bit_for_bit() {
+        for (p, k) in [(6, 50), (31, 700), (32, 300), (47, 1100), (102, 2_500)] {
+            let rows = p + 3;
+            let cols = noise(rows, k, 7 + p as u64);
+            let w: Vec<f64> = noise(1, k, 99).iter().map(|v| v * v).collect();
+            let a = DMatrixView::from_slice_with_strides(&cols, p, k, 1, rows);
+            let at = DMatrixView::from_slice_with_strides(&cols, k, p, rows, 1);
+            let aw_buf: Vec<f64> = (0..k)
+                .flat_map(|c| (0..p).map(move |r| (r, c)))
+                .map(|(r, c)| cols[rows * c + r] * w[c])
+                .collect();
+            let aw = DMatrixView::from_slice_with_strides(&aw_buf, p, k, 1, p);
+            let start = DMatrix::from_fn(p, p, |r, c| ((r * p + c) as f64).sin());
+            let start = &start + start.transpose();
+            let (mut full, mut strips) = (start.clone(), start.clone());
+            full.gemm(1.0, &a, &at, 1.0);
+            gemm_upper(&mut strips, &a, &at);
+            for r in 0..p {
+                for c in 0..p {
+                    assert_eq!(
+                        full[(r, c)].to_bits(),
+                        strips[(r, c)].to_bits(),
+                        "{p} × {k}: ({r}, {c})"
+                    );
+                }
+            }
+            let (mut full, mut strips) = (start.clone(), start.clone());
+            full.gemm(1.0, &aw, &at, 1.0);
+            gemm_upper(&mut strips, &aw, &at);
+            for r in 0..p {
+                for c in r..p {
+                    assert_eq!(
+                        full[(r, c)].to_bits(),
+                        strips[(r, c)].to_bits(),
+                        "{p}: ({r}, {c})"
+                    );
+                    if p >= 2 * UPPER_STRIP {
+                        assert_eq!(strips[(c, r)].to_bits(), strips[(r, c)].to_bits());
+                    }
+                }
+            }
+        }
+    }
+
+    /// The delays' right-hand-side sums in one blocked pass are one `gemv` per delay, bit for
+    /// bit (column counts on and off the block size).
+    #[test]
+    fn blocked_rhs_sums_are_one_gemv_per_delay_bit_for_bit() {
+        for (np_j, nd, kl) in [(5, 1, 40), (40, 3, 35), (102, 41, 1_000)] {
+            let rows = np_j + 1 + nd;
+            let cols = noise(rows, kl, 3);
+            let aw = noise(np_j, kl, 4);
+            let ys = noise(kl, nd, 5);
+            let init = |d: usize| DVector::from_fn(np_j, |i, _| (i + d) as f64 * 0.1);
+            // per delay, per joint (as accumulate keeps them): joint 1's sums updated
+            let mut rj: Vec<Vec<DVector<f64>>> = (0..nd).map(|d| vec![init(d), init(d)]).collect();
+            let mut rw = rj.clone();
+            rhs_products(&cols, rows, &aw, &ys, &mut rj, &mut rw, 1);
+            let a = DMatrixView::from_slice_with_strides(&cols, np_j, kl, 1, rows);
+            let awm = DMatrixView::from_slice_with_strides(&aw, np_j, kl, 1, np_j);
+            for d in 0..nd {
+                let y = DVectorView::from_slice(&ys[d * kl..(d + 1) * kl], kl);
+                let (mut want_j, mut want_w) = (init(d), init(d));
+                want_j.gemv(1.0, &a, &y, 1.0);
+                want_w.gemv(1.0, &awm, &y, 1.0);
+                for i in 0..np_j {
+                    let what = format!("{np_j} × {kl}, delay {d} of {nd}, entry {i}");
+                    assert_eq!(want_j[i].to_bits(), rj[d][1][i].to_bits(), "a·y, {what}");
+                    assert_eq!(want_w[i].to_bits(), rw[d][1][i].to_bits(), "aw·y, {what}");
+                    assert_eq!(init(d)[i].to_bits(), rj[d][0][i].to_bits(), "joint 0");
+                }
+            }
+        }
+    }
 }
