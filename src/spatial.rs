@@ -641,6 +641,16 @@ fn physical_violation(mass: f64, i_com: &Matrix3<f64>, tol: f64) -> Option<Viola
     }
     let sym = (i_com + i_com.transpose()) * 0.5;
     let [a, b, c] = symmetric_eigenvalues_3(&sym);
+    moments_violation(a, b, c, tol)?;
+    // the closed form's error grows to ~√ε of the largest moment near a double eigenvalue (a
+    // rod-like body on the triangle inequality's boundary fails by 1e-10 of its moments): a
+    // violation found with it is confirmed by the iterative solver
+    let e = sym.symmetric_eigenvalues();
+    moments_violation(e[0], e[1], e[2], tol)
+}
+
+/// [`physical_violation`]'s test of the principal moments.
+fn moments_violation(a: f64, b: f64, c: f64, tol: f64) -> Option<Violation> {
     let scale = a.abs().max(b.abs()).max(c.abs()).max(1e-12);
     if a.min(b).min(c) < -tol * scale {
         return Some(Violation::NotPsd(a, b, c));
@@ -746,6 +756,21 @@ mod tests {
             for (x, y) in e.iter().zip(&f) {
                 assert!((x - y).abs() <= 1e-13 * scale, "{m}: {e:?} vs {f:?}");
             }
+        }
+    }
+
+    #[test]
+    fn a_rod_on_the_triangle_boundary_is_physical() {
+        // principal moments (a, a, ~0), rotated: a thin rod, the triangle inequality tight; the
+        // closed-form eigenvalues split the double moment by ~1e-10 of it
+        let (a, eps) = (0.025287159623, 1.2e-12);
+        for k in 0..20 {
+            let r = Transform::from_xyz_rpy([0.0; 3], [0.3 * k as f64, -0.2 * k as f64, 0.7]).rot;
+            let i = r * Matrix3::from_diagonal(&Vector3::new(a, a, eps)) * r.transpose();
+            assert!(physical_check_com(1.7, &i, 1e-9).is_ok(), "{k}: {i}");
+            // and a rod beyond the boundary is still caught
+            let bad = r * Matrix3::from_diagonal(&Vector3::new(a, 0.9 * a, eps)) * r.transpose();
+            assert!(physical_check_com(1.7, &bad, 1e-9).is_err(), "{k}");
         }
     }
 

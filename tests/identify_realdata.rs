@@ -181,11 +181,11 @@ fn panda_friction_models_physical_fits_and_calibrated_sd() {
     for row in &table[1..5] {
         assert!(row.3 < table[0].3, "{} vs {}", row.3, table[0].3);
     }
-    // physically consistent bodies: below the 0.13 N m target (the force target is missed:
-    // README), and no fitted mass on a bound
-    let (.., tau_p, _, _, v) = &table[5];
+    // physically consistent bodies (the interior-point solver): both targets, and no fitted
+    // mass on a bound
+    let (.., tau_p, force_p, _, v) = &table[5];
     assert_eq!(v["physical"], true);
-    assert!(*tau_p <= 0.13, "{tau_p}");
+    assert!(*tau_p <= 0.13 && *force_p <= 0.75, "{tau_p} N m, {force_p} N");
     let (.., v) = &table[6];
     let constrained: Vec<&str> = v["constrained"]
         .as_array()

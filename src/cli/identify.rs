@@ -341,12 +341,8 @@ fn summary(fit: &Fit) -> String {
             grid.join(", ")
         );
     }
-    if fit.physical {
-        let _ = writeln!(
-            s,
-            "every body physically consistent (log-Cholesky, {} Levenberg-Marquardt iterations)",
-            fit.lm_iterations.unwrap_or(0)
-        );
+    if let Some(solve) = fit.physical_solver {
+        let _ = writeln!(s, "every body physically consistent ({solve})");
     }
     if !fit.delay_scores.is_empty() {
         let best = fit

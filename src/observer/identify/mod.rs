@@ -50,6 +50,7 @@
 //! [`crate::observer::uncertainty`]) goes into `--json` for `estimate`'s `tau_ext_sd`.
 
 mod filter;
+mod interior;
 mod normal;
 mod payload;
 mod physical;
@@ -57,6 +58,7 @@ mod solve;
 
 pub use filter::zero_phase_lowpass;
 pub use payload::{PayloadEstimate, PayloadInertia, PayloadOptions, PAYLOAD_INERTIA_SD_RATIO};
+pub use physical::{Method as PhysicalMethod, PhysicalSolve};
 
 use crate::dynamics::params::build_param_map;
 use crate::dynamics::params::{project_physical, ParamMap, PayloadShape, ThetaKind};
@@ -82,7 +84,8 @@ pub struct IdentifyOptions {
     /// Relative regularisation toward the URDF's values (`λ = regularization · trace(N)/p`).
     /// Default 1e-6.
     pub regularization: f64,
-    /// Keep every fitted body physically consistent (`--physical`: log-Cholesky parametrisation, Levenberg–Marquardt).
+    /// Keep every fitted body physically consistent (`--physical`: a log-det barrier
+    /// interior-point method, [`PhysicalSolve`]).
     pub physical: bool,
     /// The delay of τ behind q, q̇ (`--delay`).
     pub delay: Delay,
@@ -206,8 +209,8 @@ pub struct Fit {
     pub delay_s: f64,
     /// With `--delay auto`: `[delay s, held-out residual RMS N m]` per candidate.
     pub delay_scores: Vec<[f64; 2]>,
-    /// Levenberg–Marquardt iterations of the physical fit.
-    pub lm_iterations: Option<usize>,
+    /// With `--physical`: how the fit was solved (method, iterations, duality gap).
+    pub physical_solver: Option<PhysicalSolve>,
     /// The low-pass cutoff the equations went through (Hz).
     pub filter_hz: f64,
     /// The friction model fitted.
@@ -606,9 +609,9 @@ fn identify_model(
             }
         }
     }
-    let (z, bound, lm_iterations) = if opts.physical {
+    let (z, bound, physical_solver) = if opts.physical {
         let sol = physical::solve(&hm, &gv, &map.kind, &scale, &z_nom, &lower);
-        (sol.z, sol.bound, Some(sol.iterations))
+        (sol.z, sol.bound, Some(sol.solve))
     } else {
         let (z, bound) = lsq.active_set(&hm, &gv);
         let _ = z_ls;
@@ -685,7 +688,7 @@ fn identify_model(
         physical: opts.physical,
         delay_s: delays[d_best],
         delay_scores,
-        lm_iterations,
+        physical_solver,
         filter_hz: opts.filter_hz,
         friction: model.friction_model(),
         stribeck_velocity: None,

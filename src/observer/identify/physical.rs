@@ -1,36 +1,37 @@
 //! Physically consistent identification (`identify --physical`): every fitted body's
 //! pseudo-inertia `J = [[Σ, h], [hᵀ, m]]` (`Σ = ½ tr(I)·1 − I`, `I` about the body origin) kept
-//! positive definite — the LMI of Wensing, Kim & Slotine (RA-L 2017), which implies m > 0, a
-//! positive-definite rotational inertia and the triangle inequalities — by the log-Cholesky
-//! parametrisation of Rucker & Wensing (2022): `J = U·Uᵀ`, `U` upper triangular with diagonal
-//! `exp(ξ_0..3)` and off-diagonal `ξ_4..9`, every ξ ∈ R¹⁰ a physical body and every physical body
-//! reachable. The quadratic cost of the least squares (in the scaled parameters z)
-//! `f = ½ zᵀ H z − gᵀ z` is then minimised over ξ by Levenberg–Marquardt (Gauss–Newton on the
-//! exact quadratic, the model's nonlinearity being only the parametrisation).
+//! positive semi-definite — the LMI of Wensing, Kim & Slotine (RA-L 2017), which implies m ≥ 0,
+//! a positive semi-definite rotational inertia and the triangle inequalities. The least squares'
+//! quadratic cost (in the scaled parameters z) `f = ½ zᵀ H z − gᵀ z` under these LMIs is a convex
+//! problem (a semi-definite program), solved by [`solve`]: the unconstrained optimum when it is
+//! strictly feasible, else the log-det barrier interior-point method of [`super::interior`],
+//! which reaches optima on the cone's boundary (rank-deficient pseudo-inertias).
 //!
-//! A fitted mass (the `masses` map) is kept positive as `θ = exp(s)`; other parameters with a lower
-//! bound (friction, armature) are projected onto it and held there while the gradient pushes out.
+//! A fitted mass (the `masses` map) is kept positive (a scaled body is physical exactly then);
+//! other parameters with a lower bound (friction, armature) keep it.
 //!
-//! # Convergence
-//! Where the data want a body on the boundary of the cone (a singular pseudo-inertia: on the real
-//! Panda log every one of the seven links, smallest eigenvalue ≈ 1e-17 of the trace), ξ heads to
-//! −∞ and the Jacobian vanishes with `exp(ξ)`: Levenberg–Marquardt's damping climbs (μ to
-//! 1e8–1e11) and it stops far from the optimum, wherever the ill-conditioned null directions of
-//! the inertial regressor left it (the held-out force ranged 0.78–1.06 N with `--regularization`
-//! from 1e-6 to 1e-3, not monotonically). So the cost is approached by continuation: a ridge
-//! toward the start `λ·‖z − z₀‖²/2`, `λ` from 1e-2 to 1e-7 of the normal matrix's mean diagonal
-//! ([`CONTINUATION_RIDGES`]), then none, each stage started from the last one's optimum; the
-//! early stages settle the well-determined combinations with the null directions held, the later
-//! ones release them (README, "A real robot"). The ridge also holds the null directions at the
-//! start, which a start far from the data's optimum (a wrong URDF) has to leave: plain
-//! Levenberg–Marquardt from the start runs too, and the lower cost of the two is kept.
+//! # Why not log-Cholesky alone
+//! The log-Cholesky parametrisation of Rucker & Wensing (2022), `J = U·Uᵀ` with U upper
+//! triangular, diagonal `exp(ξ_0..3)` and off-diagonal `ξ_4..9`, makes every ξ ∈ R¹⁰ a physical
+//! body, and [`solve_lm`] minimises f over ξ by Levenberg–Marquardt. But where the data want a
+//! body on the boundary of the cone (on the real Panda log every one of the seven links), ξ heads
+//! to −∞ and the Jacobian vanishes with `exp(ξ)`: the damping climbs (μ to 1e8–1e11) and it stops
+//! far from the optimum, wherever the ill-conditioned null directions of the inertial regressor
+//! left it. It approaches the cost by continuation, a ridge toward the start
+//! `λ·‖z − z₀‖²/2`, `λ` from 1e-2 to 1e-7 of the normal matrix's mean diagonal
+//! ([`CONTINUATION_RIDGES`]), then none, each stage from the last one's optimum (and plain
+//! Levenberg–Marquardt from the start, the lower cost of the two kept), and still stopped 2.6e-3
+//! of the start's excess cost short on a point-mass body seen through a rank-6 regressor
+//! (README, "Friction models, physical fits, uncertainty"). It is kept as the fallback should
+//! the interior-point method fail numerically.
 
+use super::interior::{self, Constraint};
 use crate::dynamics::params::ThetaKind;
 use crate::spatial::PARAMS_PER_BODY;
 use nalgebra::{DMatrix, DVector, Matrix4};
 
 /// The 10-vector `[m, hx, hy, hz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]` of a pseudo-inertia.
-fn params_of(j: &Matrix4<f64>) -> [f64; PARAMS_PER_BODY] {
+pub(super) fn params_of(j: &Matrix4<f64>) -> [f64; PARAMS_PER_BODY] {
     let tr = j[(0, 0)] + j[(1, 1)] + j[(2, 2)];
     [
         j[(3, 3)],
@@ -148,6 +149,53 @@ enum Block {
     Plain(usize, Option<f64>),
 }
 
+/// How [`solve`] reached its result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The unconstrained least squares was strictly feasible: it is the optimum.
+    Unconstrained,
+    /// The log-det barrier interior-point method ([`super::interior`]).
+    InteriorPoint,
+    /// Log-Cholesky + Levenberg–Marquardt with continuation (the fallback when the
+    /// interior-point method fails numerically).
+    LevenbergMarquardt,
+}
+
+/// How the physical fit was solved (what `identify` prints).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhysicalSolve {
+    /// The method that gave the result.
+    pub method: Method,
+    /// Its iterations: Newton steps of the interior-point method, Levenberg–Marquardt
+    /// iterations, 0 for the unconstrained optimum.
+    pub iterations: usize,
+    /// The interior-point method's centerings (values of its barrier parameter t).
+    pub centerings: usize,
+    /// The interior-point method's final duality gap relative to the start's excess cost over
+    /// the unconstrained minimum: a bound on how far the cost is from the optimum.
+    pub relative_gap: Option<f64>,
+}
+
+impl std::fmt::Display for PhysicalSolve {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.method {
+            Method::Unconstrained => write!(f, "the unconstrained optimum is physical"),
+            Method::InteriorPoint => write!(
+                f,
+                "log-det barrier interior point, {} Newton steps over {} centerings, duality gap {:.1e} of the start's excess cost",
+                self.iterations,
+                self.centerings,
+                self.relative_gap.unwrap_or(f64::NAN)
+            ),
+            Method::LevenbergMarquardt => write!(
+                f,
+                "log-Cholesky, {} Levenberg-Marquardt iterations",
+                self.iterations
+            ),
+        }
+    }
+}
+
 /// The outcome of [`solve`].
 #[derive(Clone, Debug)]
 pub(super) struct Solution {
@@ -155,22 +203,13 @@ pub(super) struct Solution {
     pub z: DVector<f64>,
     /// Indices held on their lower bound.
     pub bound: Vec<usize>,
-    /// Levenberg–Marquardt iterations.
-    pub iterations: usize,
+    /// How it was reached (method, iterations, gap).
+    pub solve: PhysicalSolve,
 }
 
-/// Minimises `½ zᵀHz − gᵀz` over the physical set. `kinds` and `scale` describe z; `z0` is the
-/// starting point (the URDF's values); `lower` the scaled lower bounds of plain parameters.
-pub(super) fn solve(
-    h: &DMatrix<f64>,
-    g: &DVector<f64>,
-    kinds: &[ThetaKind],
-    scale: &[f64],
-    z0: &DVector<f64>,
-    lower: &[Option<f64>],
-) -> Solution {
-    let np = z0.len();
-    // group the parameters
+/// Groups the parameters: full bodies (all 10 inertial entries fitted), masses, the rest.
+fn blocks_of(kinds: &[ThetaKind], lower: &[Option<f64>]) -> Vec<Block> {
+    let np = kinds.len();
     let mut blocks = Vec::new();
     let mut body_cols: std::collections::BTreeMap<usize, [Option<usize>; PARAMS_PER_BODY]> =
         Default::default();
@@ -196,6 +235,156 @@ pub(super) fn solve(
             _ => Block::Plain(c, lower[c]),
         });
     }
+    blocks
+}
+
+/// Minimises `½ zᵀHz − gᵀz` over the physical set: every full body's pseudo-inertia positive
+/// semi-definite, masses positive, the lower bounds of plain parameters. `kinds` and `scale`
+/// describe z; `z0` is the starting point (the URDF's values); `lower` the scaled lower bounds
+/// of plain parameters.
+///
+/// The unconstrained optimum when it is strictly feasible (then it is the optimum), else the
+/// interior-point method of [`super::interior`] from z0 made strictly feasible; bounds whose
+/// slack ends below [`BOUND_SNAP`] are then set onto their bound (the cost changes by about the
+/// final duality gap) and reported. Log-Cholesky + Levenberg–Marquardt ([`solve_lm`]) only if
+/// the interior-point method fails numerically.
+pub(super) fn solve(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinds: &[ThetaKind],
+    scale: &[f64],
+    z0: &DVector<f64>,
+    lower: &[Option<f64>],
+) -> Solution {
+    let blocks = blocks_of(kinds, lower);
+    let constraints: Vec<Constraint> = blocks
+        .iter()
+        .filter_map(|b| match b {
+            Block::Body(idx) => Some(Constraint::Body {
+                cols: *idx,
+                scale: idx.map(|c| scale[c]),
+            }),
+            Block::Mass(c) => Some(Constraint::Lower {
+                col: *c,
+                lower: 0.0,
+            }),
+            Block::Plain(c, lb) => lb.map(|l| Constraint::Lower { col: *c, lower: l }),
+        })
+        .collect();
+    let (f_unc, z_unc) = interior::unconstrained(h, g);
+    if let Some(z) = z_unc.filter(|z| interior::strictly_feasible(z, &constraints)) {
+        return Solution {
+            z,
+            bound: Vec::new(),
+            solve: PhysicalSolve {
+                method: Method::Unconstrained,
+                iterations: 0,
+                centerings: 0,
+                relative_gap: None,
+            },
+        };
+    }
+    let start = strictly_feasible_start(z0, &constraints);
+    match interior::minimise(h, g, &constraints, &start, f_unc) {
+        Ok(out) => {
+            let mut z = out.z;
+            let mut bound = Vec::new();
+            for c in &constraints {
+                match c {
+                    Constraint::Lower { col, lower } => {
+                        let is_mass = matches!(kinds[*col], ThetaKind::Mass(_));
+                        if !is_mass && z[*col] - lower <= BOUND_SNAP * lower.abs().max(1.0) {
+                            z[*col] = *lower;
+                            bound.push(*col);
+                        }
+                    }
+                    Constraint::Body { cols, scale } => {
+                        // inside the cone by the line search; the last guard against rounding
+                        let j = interior::body_matrix(&z, cols, scale);
+                        if j.symmetric_eigenvalues().min() < 0.0 {
+                            let p = params_of(&clamp_psd(&j));
+                            for (k, &c) in cols.iter().enumerate() {
+                                z[c] = p[k] / scale[k];
+                            }
+                        }
+                    }
+                }
+            }
+            bound.sort_unstable();
+            Solution {
+                z,
+                bound,
+                solve: PhysicalSolve {
+                    method: Method::InteriorPoint,
+                    iterations: out.newton_steps,
+                    centerings: out.centerings,
+                    relative_gap: Some(out.relative_gap),
+                },
+            }
+        }
+        Err(_) => solve_lm(h, g, kinds, scale, z0, lower),
+    }
+}
+
+/// Slack (scaled, relative to max(1, |bound|)) below which an interior-point result is set onto
+/// its lower bound.
+const BOUND_SNAP: f64 = 1e-8;
+
+/// A symmetric matrix with its negative eigenvalues set to zero: the nearest PSD matrix in the
+/// Frobenius norm (Higham 1988).
+fn clamp_psd(j: &Matrix4<f64>) -> Matrix4<f64> {
+    let e = j.symmetric_eigen();
+    e.eigenvectors
+        * Matrix4::from_diagonal(&e.eigenvalues.map(|x| x.max(0.0)))
+        * e.eigenvectors.transpose()
+}
+
+/// z0 moved strictly inside every constraint: each body's pseudo-inertia lifted to a smallest
+/// eigenvalue of 1e-3 of its trace (a body without mass and trace given 1 kg's worth of the
+/// default below), each bound's slack to at least 1e-2 (scaled units).
+fn strictly_feasible_start(z0: &DVector<f64>, constraints: &[Constraint]) -> DVector<f64> {
+    let mut z = z0.clone();
+    for c in constraints {
+        match c {
+            Constraint::Body { cols, scale } => {
+                let mut j = interior::body_matrix(&z, cols, scale);
+                if j.trace() <= 0.0 || !j.trace().is_finite() {
+                    // a unit mass at the origin with a small inertia
+                    j = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-3, 1e-3, 1e-3, 1.0));
+                }
+                let floor = 1e-3 * j.trace();
+                let lmin = j.symmetric_eigenvalues().min();
+                if lmin < floor {
+                    j += Matrix4::identity() * (floor - lmin);
+                }
+                let p = params_of(&j);
+                for (k, &col) in cols.iter().enumerate() {
+                    z[col] = p[k] / scale[k];
+                }
+            }
+            Constraint::Lower { col, lower } => {
+                let min = lower + 1e-2 * lower.abs().max(1.0);
+                if z[*col] < min || z[*col].is_nan() {
+                    z[*col] = min;
+                }
+            }
+        }
+    }
+    z
+}
+
+/// Log-Cholesky + Levenberg–Marquardt with continuation (module docs, "Convergence"): what
+/// `--physical` ran before the interior-point method, kept as its fallback.
+fn solve_lm(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinds: &[ThetaKind],
+    scale: &[f64],
+    z0: &DVector<f64>,
+    lower: &[Option<f64>],
+) -> Solution {
+    let np = z0.len();
+    let blocks = blocks_of(kinds, lower);
     // the variables x and their starting values
     let mut x = Vec::new();
     for b in &blocks {
@@ -310,7 +499,12 @@ pub(super) fn solve(
     Solution {
         z,
         bound: bound_z,
-        iterations,
+        solve: PhysicalSolve {
+            method: Method::LevenbergMarquardt,
+            iterations,
+            centerings: 0,
+            relative_gap: None,
+        },
     }
 }
 
@@ -462,7 +656,13 @@ mod tests {
         let z0 = DVector::from_row_slice(&body());
         let sol = solve(&h, &g, &kinds, &[1.0; 10], &z0, &[None; 10]);
         let b = SpatialInertia::from_params(sol.z.as_slice());
-        assert!(b.is_physical(1e-9));
+        assert!(
+            b.is_physical(1e-9),
+            "{:?}: J's eigenvalues {}, {:?}",
+            b.physical_check(1e-9),
+            pseudo_inertia(sol.z.as_slice()).symmetric_eigenvalues(),
+            sol.solve
+        );
         let cost = |z: &DVector<f64>| 0.5 * z.dot(z) - g.dot(z);
         assert!(cost(&sol.z) < cost(&z0));
         // a physical target is reached exactly
@@ -471,7 +671,89 @@ mod tests {
         assert!(
             (&sol2.z - &g2).norm() < 1e-6 * g2.norm(),
             "{}",
-            sol2.iterations
+            sol2.solve.iterations
         );
+    }
+
+    /// Two bodies and three friction-like parameters ≥ 0 seen through a random full-rank
+    /// regressor, the data from `p` (bodies) and `f` (friction).
+    fn two_bodies_and_friction(
+        p: [[f64; PARAMS_PER_BODY]; 2],
+        f: [f64; 3],
+    ) -> (DMatrix<f64>, DVector<f64>, Vec<ThetaKind>, Vec<Option<f64>>) {
+        let np = 2 * PARAMS_PER_BODY + 3;
+        let mut rng = crate::dynamics::params::SplitMix(17);
+        let w = DMatrix::from_fn(4 * np, np, |_, _| rng.uniform(-1.0, 1.0));
+        let mut truth: Vec<f64> = p.iter().flatten().copied().collect();
+        truth.extend_from_slice(&f);
+        let y = &w * DVector::from_vec(truth);
+        let kinds: Vec<ThetaKind> = (0..np)
+            .map(|c| {
+                if c < 2 * PARAMS_PER_BODY {
+                    ThetaKind::Inertial(c / PARAMS_PER_BODY, c % PARAMS_PER_BODY)
+                } else {
+                    ThetaKind::Viscous
+                }
+            })
+            .collect();
+        let lower = (0..np)
+            .map(|c| (c >= 2 * PARAMS_PER_BODY).then_some(0.0))
+            .collect();
+        (w.transpose() * &w, w.transpose() * y, kinds, lower)
+    }
+
+    #[test]
+    fn a_strictly_physical_optimum_is_the_unconstrained_least_squares_exactly() {
+        let (h, g, kinds, lower) = two_bodies_and_friction([body(), body()], [0.3, 0.1, 0.2]);
+        let np = g.len();
+        let z0 = DVector::from_element(np, 0.5);
+        let sol = solve(&h, &g, &kinds, &[1.0; 23], &z0, &lower);
+        assert_eq!(sol.solve.method, Method::Unconstrained);
+        // the non-physical fit's own solver (active set, nothing active) gives the same bits
+        let lsq = super::super::solve::LeastSquares {
+            z_nom: &z0,
+            lower: &lower,
+            regularization: 0.0,
+        };
+        let (z_ls, bound) = lsq.active_set(&h, &g);
+        assert!(bound.is_empty());
+        assert_eq!(sol.z, z_ls);
+    }
+
+    #[test]
+    fn bodies_and_bounds_end_on_the_boundary_at_a_lower_cost_than_log_cholesky() {
+        // one body pulled to a non-physical 10-vector, one physical, a friction term pulled
+        // negative: the body ends with a singular pseudo-inertia, the friction on its bound
+        let mut bad = body();
+        bad[9] = -0.05;
+        let (h, g, kinds, lower) = two_bodies_and_friction([bad, body()], [0.3, -0.4, 0.2]);
+        let scale = [1.0; 23];
+        let mut z0: Vec<f64> = [body(), body()].iter().flatten().copied().collect();
+        z0.extend_from_slice(&[0.1, 0.1, 0.1]);
+        let z0 = DVector::from_vec(z0);
+        let sol = solve(&h, &g, &kinds, &scale, &z0, &lower);
+        assert_eq!(sol.solve.method, Method::InteriorPoint);
+        let bodies: Vec<Matrix4<f64>> = (0..2)
+            .map(|b| pseudo_inertia(&sol.z.as_slice()[10 * b..10 * b + 10]))
+            .collect();
+        let lmin = |j: &Matrix4<f64>| j.symmetric_eigenvalues().min();
+        assert!(lmin(&bodies[0]) >= 0.0 && lmin(&bodies[0]) <= 1e-8 * bodies[0].trace());
+        assert!(SpatialInertia::from_params(&sol.z.as_slice()[..10]).is_physical(1e-9));
+        assert!(lmin(&bodies[1]) >= 0.0);
+        assert_eq!(sol.bound, vec![21]);
+        assert_eq!(sol.z[21], 0.0);
+        assert!(sol.z[20] > 0.0 && sol.z[22] > 0.0);
+        // the fallback, log-Cholesky + LM, ends no lower
+        let cost = |z: &DVector<f64>| 0.5 * z.dot(&(&h * z)) - g.dot(z);
+        let lm = solve_lm(&h, &g, &kinds, &scale, &z0, &lower);
+        let f_unc = super::interior::unconstrained(&h, &g).0;
+        eprintln!(
+            "excess over the unconstrained minimum: interior point {:.6e} ({} Newton steps), LM {:.6e} ({} iterations)",
+            cost(&sol.z) - f_unc,
+            sol.solve.iterations,
+            cost(&lm.z) - f_unc,
+            lm.solve.iterations
+        );
+        assert!(cost(&sol.z) <= cost(&lm.z) + 1e-12 * cost(&z0).abs());
     }
 }
