@@ -185,7 +185,10 @@ fn panda_friction_models_physical_fits_and_calibrated_sd() {
     // mass on a bound
     let (.., tau_p, force_p, _, v) = &table[5];
     assert_eq!(v["physical"], true);
-    assert!(*tau_p <= 0.13 && *force_p <= 0.75, "{tau_p} N m, {force_p} N");
+    assert!(
+        *tau_p <= 0.13 && *force_p <= 0.75,
+        "{tau_p} N m, {force_p} N"
+    );
     let (.., v) = &table[6];
     let constrained: Vec<&str> = v["constrained"]
         .as_array()

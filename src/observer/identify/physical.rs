@@ -149,12 +149,12 @@ enum Block {
     Plain(usize, Option<f64>),
 }
 
-/// How [`solve`] reached its result.
+/// How the physical fit reached its result.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
     /// The unconstrained least squares was strictly feasible: it is the optimum.
     Unconstrained,
-    /// The log-det barrier interior-point method ([`super::interior`]).
+    /// The log-det barrier interior-point method (`src/observer/identify/interior.rs`).
     InteriorPoint,
     /// Log-Cholesky + Levenberg–Marquardt with continuation (the fallback when the
     /// interior-point method fails numerically).
