@@ -14,7 +14,7 @@ use nalgebra::{DMatrix, DVector};
 
 /// `out = A·x` for a column-major `A` (`out.len()` rows, `x.len()` columns), as a sum of scaled
 /// columns.
-#[inline]
+#[inline(always)]
 fn axpy_columns(a: &[f64], x: &[f64], out: &mut [f64]) {
     out.fill(0.0);
     for (col, xj) in a.chunks_exact(out.len()).zip(x) {
@@ -24,6 +24,138 @@ fn axpy_columns(a: &[f64], x: &[f64], out: &mut [f64]) {
         }
         for (o, c) in out.iter_mut().zip(col) {
             *o += c * xj;
+        }
+    }
+}
+
+/// `Σ x_i²` summed as nalgebra's `norm_squared` sums it (so the gradient law's numbers are the
+/// ones it gave through nalgebra): eight interleaved partial sums over the blocks of eight,
+/// added as `(s0 + s4) + (s1 + s5) + (s2 + s6) + (s3 + s7)` into the running total, then the
+/// remaining entries one by one (nalgebra 0.35, `base/blas.rs`, `dotx`).
+#[inline]
+fn norm_squared(x: &[f64]) -> f64 {
+    let blocks = x.chunks_exact(8);
+    let rest = blocks.remainder();
+    let mut acc = [0.0; 8];
+    for b in blocks {
+        for t in 0..8 {
+            acc[t] += b[t] * b[t];
+        }
+    }
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for v in rest {
+        res += v * v;
+    }
+    res
+}
+
+/// The state and scratch one RLS step works on, borrowed from the [`Adapter`].
+struct RlsRows<'a> {
+    /// `Y_f` (n × p, column-major).
+    yf: &'a [f64],
+    /// The covariance (p × p, column-major, symmetric).
+    p: &'a mut [f64],
+    theta: &'a mut [f64],
+    /// A row of Y_f, its `Pφ`, the covariance's update vector, `Y_f·Pφ`.
+    phi: &'a mut [f64],
+    pphi: &'a mut [f64],
+    w: &'a mut [f64],
+    row_change: &'a mut [f64],
+}
+
+impl RlsRows<'_> {
+    /// The `n` rows of `Y_f` one after the other (recursive least squares, one scalar measurement
+    /// at a time), `resid` the errors at θ, updated as θ moves; `noise(r)` is row `r`'s variance.
+    ///
+    /// On an x86-64 CPU with AVX2 (detected at run time) the same loops are compiled for it: four
+    /// entries per instruction instead of two, each entry's multiplications and additions the
+    /// same and in the same order (element-wise; no fused multiply–add, no reassociation), so the
+    /// same numbers bit for bit.
+    fn run(self, n: usize, resid: &mut [f64], noise: impl Fn(usize) -> f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            unsafe { self.run_avx2(n, resid, noise) };
+            return;
+        }
+        self.run_portable(n, resid, noise);
+    }
+
+    /// [`run`](Self::run) compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(self, n: usize, resid: &mut [f64], noise: impl Fn(usize) -> f64) {
+        self.run_portable(n, resid, noise);
+    }
+
+    /// [`run`](Self::run) for any CPU (inlined into [`run_avx2`](Self::run_avx2), which
+    /// compiles it for AVX2).
+    #[inline(always)]
+    fn run_portable(self, n: usize, resid: &mut [f64], noise: impl Fn(usize) -> f64) {
+        let Self {
+            yf: yfs,
+            p,
+            theta,
+            phi,
+            pphi,
+            w,
+            row_change,
+        } = self;
+        let np = theta.len();
+        let load_row = |r: usize, phi: &mut [f64]| {
+            for (k, x) in phi.iter_mut().enumerate() {
+                *x = yfs[r + k * n];
+            }
+        };
+        // φ = row 0 of Y_f, Pφ; each later row's Pφ is formed in the pass that updates P
+        load_row(0, phi);
+        axpy_columns(p, phi, pphi);
+        for r in 0..n {
+            // k = Pφ/(σ² + φᵀPφ)
+            let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
+            let inv = 1.0 / (noise(r) + quad);
+            let gain = resid[r] * inv;
+            for (t, k) in theta.iter_mut().zip(pphi.iter()) {
+                *t += k * gain;
+            }
+            // the error of every row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
+            axpy_columns(yfs, pphi, row_change);
+            for (res, d) in resid.iter_mut().zip(row_change.iter()) {
+                *res -= d * gain;
+            }
+            // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
+            // w_i·w_j, so P stays exactly symmetric. In the same pass over P, the next
+            // row's Pφ from the updated columns (the sum `axpy_columns` forms, in its
+            // order: the same numbers with half the passes over P)
+            let scale = inv.sqrt();
+            for (wi, k) in w.iter_mut().zip(pphi.iter()) {
+                *wi = k * scale;
+            }
+            if r + 1 < n {
+                load_row(r + 1, phi);
+            } else {
+                phi.fill(0.0);
+            }
+            pphi.fill(0.0);
+            for ((col, wj), xj) in p.chunks_exact_mut(np).zip(w.iter()).zip(phi.iter()) {
+                if *xj == 0.0 {
+                    for (c, wi) in col.iter_mut().zip(w.iter()) {
+                        *c -= wi * wj;
+                    }
+                } else {
+                    for ((c, wi), o) in col.iter_mut().zip(w.iter()).zip(pphi.iter_mut()) {
+                        *c -= wi * wj;
+                        *o += *c * xj;
+                    }
+                }
+            }
         }
     }
 }
@@ -144,10 +276,10 @@ impl Adapter {
     /// `τ̃` at the current θ (updated in place as θ moves, RLS row by row). No allocation.
     pub fn step(&mut self, h: f64, yf: &DMatrix<f64>, resid: &mut [f64]) {
         let np = self.theta.len();
-        if np == 0 {
+        let n = yf.nrows();
+        if np == 0 || n == 0 {
             return;
         }
-        let n = yf.nrows();
         match self.method {
             Method::Gradient => {
                 // Γ per parameter: γ over a running mean of ‖Y_f,j‖² (Jacobi-preconditioned
@@ -155,22 +287,25 @@ impl Adapter {
                 // units or how weakly the motion excites it.
                 let a = (-h / 0.5).exp();
                 let mut dmax: f64 = 0.0;
-                for j in 0..np {
-                    let c2 = yf.column(j).norm_squared();
-                    self.excitation[j] = if self.excitation[j] == 0.0 {
+                // Y_f column by column (contiguous: column-major)
+                let cols = yf.as_slice().chunks_exact(n);
+                for (e, col) in self.excitation.iter_mut().zip(cols.clone()) {
+                    let c2 = norm_squared(col);
+                    *e = if *e == 0.0 {
                         c2
                     } else {
-                        a * self.excitation[j] + (1.0 - a) * c2
+                        a * *e + (1.0 - a) * c2
                     };
-                    dmax = dmax.max(self.excitation[j]);
+                    dmax = dmax.max(*e);
                 }
-                for j in 0..np {
-                    let g: f64 = (0..n).map(|r| yf[(r, j)] * resid[r]).sum();
-                    let step = h * self.gamma * g / (self.excitation[j] + 1e-6 * dmax + 1e-300);
-                    self.pphi[j] = step.clamp(-0.02 * self.scale[j], 0.02 * self.scale[j]);
+                let steps = self.pphi.iter_mut().zip(&self.excitation).zip(&self.scale);
+                for (((step, e), s), col) in steps.zip(cols) {
+                    let g: f64 = col.iter().zip(resid.iter()).map(|(y, r)| y * r).sum();
+                    let d = h * self.gamma * g / (e + 1e-6 * dmax + 1e-300);
+                    *step = d.clamp(-0.02 * s, 0.02 * s);
                 }
-                for j in 0..np {
-                    self.theta[j] += self.pphi[j];
+                for (t, d) in self.theta.iter_mut().zip(self.pphi.iter()) {
+                    *t += d;
                 }
             }
             Method::Rls => {
@@ -192,62 +327,18 @@ impl Adapter {
                 }
                 // one joint row at a time, as column operations on contiguous slices (that the
                 // compiler vectorises), one division per row
-                let yfs = yf.as_slice();
-                let p = self.p.as_mut_slice();
-                let (phi, pphi, w) = (
-                    self.phi.as_mut_slice(),
-                    self.pphi.as_mut_slice(),
-                    self.w.as_mut_slice(),
-                );
-                let row_change = self.row_change.as_mut_slice();
-                let load_row = |r: usize, phi: &mut [f64]| {
-                    for (k, x) in phi.iter_mut().enumerate() {
-                        *x = yfs[r + k * n];
-                    }
+                let noise = self.rls_noise;
+                let denoms = self.resid_var.as_slice();
+                let rows = RlsRows {
+                    yf: yf.as_slice(),
+                    p: self.p.as_mut_slice(),
+                    theta: self.theta.as_mut_slice(),
+                    phi: self.phi.as_mut_slice(),
+                    pphi: self.pphi.as_mut_slice(),
+                    w: self.w.as_mut_slice(),
+                    row_change: self.row_change.as_mut_slice(),
                 };
-                // φ = row 0 of Y_f, Pφ; each later row's Pφ is formed in the pass that updates P
-                load_row(0, phi);
-                axpy_columns(p, phi, pphi);
-                for r in 0..n {
-                    // k = Pφ/(σ² + φᵀPφ)
-                    let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
-                    let inv = 1.0 / (self.rls_noise.max(self.resid_var[r]) + quad);
-                    let gain = resid[r] * inv;
-                    for (t, k) in self.theta.iter_mut().zip(pphi.iter()) {
-                        *t += k * gain;
-                    }
-                    // the error of every row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
-                    axpy_columns(yfs, pphi, row_change);
-                    for (res, d) in resid.iter_mut().zip(row_change.iter()) {
-                        *res -= d * gain;
-                    }
-                    // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
-                    // w_i·w_j, so P stays exactly symmetric. In the same pass over P, the next
-                    // row's Pφ from the updated columns (the sum `axpy_columns` forms, in its
-                    // order: the same numbers with half the passes over P)
-                    let scale = inv.sqrt();
-                    for (wi, k) in w.iter_mut().zip(pphi.iter()) {
-                        *wi = k * scale;
-                    }
-                    if r + 1 < n {
-                        load_row(r + 1, phi);
-                    } else {
-                        phi.fill(0.0);
-                    }
-                    pphi.fill(0.0);
-                    for ((col, wj), xj) in p.chunks_exact_mut(np).zip(w.iter()).zip(phi.iter()) {
-                        if *xj == 0.0 {
-                            for (c, wi) in col.iter_mut().zip(w.iter()) {
-                                *c -= wi * wj;
-                            }
-                        } else {
-                            for ((c, wi), o) in col.iter_mut().zip(w.iter()).zip(pphi.iter_mut()) {
-                                *c -= wi * wj;
-                                *o += *c * xj;
-                            }
-                        }
-                    }
-                }
+                rows.run(n, resid, |r| noise.max(denoms[r]));
             }
         }
         self.project();
@@ -470,5 +561,147 @@ impl AdaptationGuard {
     /// The two running mean squares `(θ̂, θ₀)` ((N m)²).
     pub fn levels(&self) -> (f64, f64) {
         (self.adapted, self.nominal)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (xorshift64*): uniform in [−1, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            let x = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
+            (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// The textbook row-by-row RLS with whole matrices (Ljung & Söderström 1983, §2.2: one
+    /// scalar measurement at a time), for comparison.
+    fn reference(
+        p: &mut DMatrix<f64>,
+        yf: &DMatrix<f64>,
+        noise: &[f64],
+        theta: &mut DVector<f64>,
+        resid: &mut DVector<f64>,
+    ) {
+        for r in 0..yf.nrows() {
+            let phi = yf.row(r).transpose();
+            let pphi = &*p * &phi;
+            let denom = noise[r] + phi.dot(&pphi);
+            let gain = &pphi / denom;
+            let e = resid[r];
+            *theta += &gain * e;
+            *resid -= yf * &gain * e;
+            *p -= &pphi * pphi.transpose() / denom;
+        }
+    }
+
+    /// Buffers of one RLS state: P, θ, and the scratch.
+    struct State {
+        p: DMatrix<f64>,
+        theta: DVector<f64>,
+        scratch: [Vec<f64>; 4],
+    }
+
+    impl State {
+        fn new(p: DMatrix<f64>, theta: DVector<f64>, n: usize) -> Self {
+            let np = theta.len();
+            let scratch = [vec![0.0; np], vec![0.0; np], vec![0.0; np], vec![0.0; n]];
+            Self { p, theta, scratch }
+        }
+
+        fn rows<'a>(&'a mut self, yf: &'a DMatrix<f64>) -> RlsRows<'a> {
+            let [phi, pphi, w, row_change] = &mut self.scratch;
+            RlsRows {
+                yf: yf.as_slice(),
+                p: self.p.as_mut_slice(),
+                theta: self.theta.as_mut_slice(),
+                phi,
+                pphi,
+                w,
+                row_change,
+            }
+        }
+    }
+
+    /// Over 300 random steps of regressors shaped like a chain's (row r zero on the parameters of
+    /// the bodies before joint r, and some entries zero), the adapter's RLS pass keeps θ, P and
+    /// the errors within 1e-12 (relative to the largest entry of each) of the textbook form and P
+    /// exactly symmetric, and its AVX2 build (where the CPU has it) gives the portable build's
+    /// numbers bit for bit.
+    #[test]
+    fn rls_rows_equal_the_textbook_form_and_the_portable_build() {
+        let (n, np) = (7, 30);
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let p0 = DMatrix::from_fn(np, np, |i, j| if i == j { 1.0 + i as f64 } else { 0.0 });
+        let theta0 = DVector::from_fn(np, |_, _| rng.next());
+        let truth = DVector::from_fn(np, |_, _| rng.next());
+        let mut p_ref = p0.clone();
+        let mut th_ref = theta0.clone();
+        let mut fast = State::new(p0.clone(), theta0.clone(), n);
+        let mut portable = State::new(p0, theta0, n);
+        let noise: Vec<f64> = (0..n).map(|r| 0.5 * (1.0 + r as f64)).collect();
+        let mut worst: f64 = 0.0;
+        for k in 0..300 {
+            let yf = DMatrix::from_fn(n, np, |r, j| {
+                if j * n / np < r || (k + j) % 11 == 0 {
+                    0.0
+                } else {
+                    rng.next() * (1.0 + j as f64 * 0.1)
+                }
+            });
+            let meas = &yf * &truth + DVector::from_fn(n, |_, _| 0.5 * rng.next());
+            let mut e_ref = &meas - &yf * &th_ref;
+            let e_before = e_ref.amax();
+            let mut e_fast = e_ref.as_slice().to_vec();
+            let mut e_port = e_fast.clone();
+            reference(&mut p_ref, &yf, &noise, &mut th_ref, &mut e_ref);
+            fast.rows(&yf).run(n, &mut e_fast, |r| noise[r]);
+            portable
+                .rows(&yf)
+                .run_portable(n, &mut e_port, |r| noise[r]);
+            assert_eq!(fast.p, portable.p, "step {k}: P of the two builds");
+            assert_eq!(fast.theta, portable.theta, "step {k}: θ of the two builds");
+            assert_eq!(e_fast, e_port, "step {k}: errors of the two builds");
+            let rel = |a: f64, b: f64, size: f64| (a - b).abs() / size;
+            let (th_size, p_size) = (th_ref.amax(), p_ref.amax());
+            // the errors after the step are differences of numbers of their size before it
+            let e_size = e_ref.amax().max(e_before);
+            for j in 0..np {
+                worst = worst.max(rel(fast.theta[j], th_ref[j], th_size));
+                for i in 0..np {
+                    worst = worst.max(rel(fast.p[(i, j)], p_ref[(i, j)], p_size));
+                    assert_eq!(fast.p[(i, j)], fast.p[(j, i)], "P symmetric");
+                }
+            }
+            for r in 0..n {
+                worst = worst.max(rel(e_fast[r], e_ref[r], e_size));
+            }
+            assert!(worst < 1e-12, "step {k}: relative difference {worst:e}");
+        }
+        // the steps did learn: θ near the truth the noise allows
+        let err = (&fast.theta - &truth).amax();
+        assert!(err < 0.05, "θ error {err}");
+    }
+
+    /// `norm_squared` sums as nalgebra does, bit for bit, at every length around its blocks of
+    /// eight.
+    #[test]
+    fn norm_squared_is_nalgebras() {
+        let mut rng = Rng(7);
+        for len in 0..40 {
+            let x: Vec<f64> = (0..len).map(|_| rng.next() * 1e3).collect();
+            let v = DVector::from_column_slice(&x);
+            assert_eq!(
+                norm_squared(&x).to_bits(),
+                v.norm_squared().to_bits(),
+                "{len}"
+            );
+        }
     }
 }

@@ -285,14 +285,7 @@ impl LowPass {
                     *y1 = c.a * *y1 + c.b1 * x0 + c.r1 * (x1 - x0);
                 }
             }
-            FilterOrder::Second => {
-                let states = self.y1.iter_mut().zip(self.y2.iter_mut());
-                for ((y1, y2), (&x0, &x1)) in states.zip(x_prev.iter().zip(x_next)) {
-                    let d = x1 - x0;
-                    *y2 = c.a * *y2 + c.c2 * *y1 + c.b2 * x0 + c.r2 * d;
-                    *y1 = c.a * *y1 + c.b1 * x0 + c.r1 * d;
-                }
-            }
+            FilterOrder::Second => foh_second(&c, &mut self.y1, &mut self.y2, x_prev, x_next),
         }
     }
 
@@ -332,6 +325,55 @@ impl LowPass {
     }
 }
 
+/// The second-order first-order-hold step of [`LowPass::step_foh`] over every channel (the
+/// observer estimator's regressor banks: hundreds of channels a tick).
+///
+/// On an x86-64 CPU with AVX2 (detected at run time) the loop is compiled for it: four channels
+/// per instruction instead of two, each channel's arithmetic the same and in the same order
+/// (no fused multiply–add), so the same states bit for bit.
+fn foh_second(c: &Coefficients, y1: &mut [f64], y2: &mut [f64], x0: &[f64], x1: &[f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked on the line above.
+        unsafe { foh_second_avx2(c, y1, y2, x0, x1) };
+        return;
+    }
+    foh_second_portable(c, y1, y2, x0, x1);
+}
+
+/// [`foh_second`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn foh_second_avx2(
+    c: &Coefficients,
+    y1: &mut [f64],
+    y2: &mut [f64],
+    x0: &[f64],
+    x1: &[f64],
+) {
+    foh_second_portable(c, y1, y2, x0, x1);
+}
+
+/// [`foh_second`] for any CPU (inlined into [`foh_second_avx2`], which compiles it for AVX2).
+#[inline(always)]
+fn foh_second_portable(
+    c: &Coefficients,
+    y1: &mut [f64],
+    y2: &mut [f64],
+    x_prev: &[f64],
+    x_next: &[f64],
+) {
+    let states = y1.iter_mut().zip(y2.iter_mut());
+    for ((y1, y2), (&x0, &x1)) in states.zip(x_prev.iter().zip(x_next)) {
+        let d = x1 - x0;
+        *y2 = c.a * *y2 + c.c2 * *y1 + c.b2 * x0 + c.r2 * d;
+        *y1 = c.a * *y1 + c.b1 * x0 + c.r1 * d;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -339,6 +381,26 @@ mod tests {
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol
+    }
+
+    /// The second-order FOH step gives the portable build's states bit for bit on the AVX2 path
+    /// (where the CPU has it), over channel counts around the vector widths.
+    #[test]
+    fn foh_step_of_both_builds_is_the_same() {
+        let c = Coefficients::new(0.3);
+        for len in 0..19 {
+            let v = |k: usize, s: f64| {
+                (0..len)
+                    .map(|i| (s * (i + k) as f64).sin())
+                    .collect::<Vec<_>>()
+            };
+            let (x0, x1) = (v(0, 0.7), v(3, 1.3));
+            let (mut a1, mut a2) = (v(1, 0.4), v(2, 0.9));
+            let (mut b1, mut b2) = (a1.clone(), a2.clone());
+            foh_second(&c, &mut a1, &mut a2, &x0, &x1);
+            foh_second_portable(&c, &mut b1, &mut b2, &x0, &x1);
+            assert_eq!((a1, a2), (b1, b2), "{len} channels");
+        }
     }
 
     #[test]
