@@ -339,15 +339,22 @@ fn primitive_arm_pushes_are_isolated_and_located() {
 /// detection it said `panda_link2`).
 #[test]
 fn panda_link_3_push_near_joint_3_axis_stays_on_link_3() {
+    replay_short_noisy_push("panda_link3", 103, |sc| sc.isolation >= 0.95);
+}
+
+/// One 20 N push on the Panda, on from 1.5 s to 1.65 s of a 1.66 s log (q̇ noise 2e-3 rad/s),
+/// through both filters: no false positive, detection within 25 ms, and `isolated_enough` of
+/// each filter's score.
+fn replay_short_noisy_push(link: &str, pick: u64, isolated_enough: impl Fn(&PushScore) -> bool) {
     let (model, geo, surfaces, q0) = panda();
-    let push = push_at(&model, &geo, &q0, "panda_link3", 103, 20.0);
+    let push = push_at(&model, &geo, &q0, link, pick, 20.0);
     let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
     for filter in [FilterKind::Particle, FilterKind::Descent] {
         let sc = score(&model, &surfaces, &log, &push, filter);
         eprintln!("{filter:?}: {sc:?}");
         assert_eq!(sc.false_positives, 0, "{sc:?}");
         assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
-        assert!(sc.isolation >= 0.95, "{filter:?}: {sc:?}");
+        assert!(isolated_enough(&sc), "{filter:?}: {sc:?}");
     }
 }
 
@@ -364,20 +371,10 @@ fn panda_link_3_push_near_joint_3_axis_stays_on_link_3() {
 /// good point was compared with its prior penalty added. 160 ms of the push, q̇ noise 2e-3.
 #[test]
 fn panda_link_7_push_along_joint_7_axis_is_right_or_flagged() {
-    let (model, geo, surfaces, q0) = panda();
-    let push = push_at(&model, &geo, &q0, "panda_link7", 207, 20.0);
-    let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
-    for filter in [FilterKind::Particle, FilterKind::Descent] {
-        let sc = score(&model, &surfaces, &log, &push, filter);
-        eprintln!("{filter:?}: {sc:?}");
-        assert_eq!(sc.false_positives, 0, "{sc:?}");
-        assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
-        // right, or every wrong sample flagged ambiguous
-        assert!(
-            sc.isolation >= 0.95 || sc.wrong_flagged == 1.0,
-            "{filter:?}: {sc:?}"
-        );
-    }
+    // right, or every wrong sample flagged ambiguous
+    replay_short_noisy_push("panda_link7", 207, |sc| {
+        sc.isolation >= 0.95 || sc.wrong_flagged == 1.0
+    });
 }
 
 /// The particle filter against the warm-started descent on the same pushes: four points per

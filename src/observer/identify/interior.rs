@@ -450,15 +450,9 @@ pub(super) fn unconstrained(h: &DMatrix<f64>, g: &DVector<f64>) -> (f64, Option<
 mod tests {
     use super::*;
     use crate::dynamics::params::SplitMix;
+    use crate::observer::identify::physical::tests::body;
     use crate::spatial::SpatialInertia;
     use nalgebra::{Matrix3, SymmetricEigen, Vector3, Vector4};
-
-    fn body() -> [f64; PARAMS_PER_BODY] {
-        let i = Matrix3::new(
-            0.03, 0.002, -0.001, 0.002, 0.02, 0.0015, -0.001, 0.0015, 0.025,
-        );
-        SpatialInertia::from_com(1.7, &Vector3::new(0.05, -0.02, 0.11), &i).to_params()
-    }
 
     fn one_body() -> Vec<Constraint> {
         vec![Constraint::Body {

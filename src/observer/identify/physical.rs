@@ -589,12 +589,14 @@ fn levenberg_marquardt(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::spatial::SpatialInertia;
     use nalgebra::{Matrix3, Vector3};
 
-    fn body() -> [f64; PARAMS_PER_BODY] {
+    /// A physically consistent body off every principal axis (the tests' reference body; the
+    /// interior-point solver's tests use it too).
+    pub(in crate::observer::identify) fn body() -> [f64; PARAMS_PER_BODY] {
         let i = Matrix3::new(
             0.03, 0.002, -0.001, 0.002, 0.02, 0.0015, -0.001, 0.0015, 0.025,
         );
