@@ -201,6 +201,25 @@ fn identify_labels_an_ill_conditioned_fit() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(!out.contains("ill-conditioned"), "{out}");
+    // with --physical, `base` is fitted as every body's inertial parameters: the advice names
+    // what holds the unexcited ones instead of sending the user back to `--params base`
+    let o = run(&[
+        "identify",
+        "--urdf",
+        URDF,
+        "--log",
+        &log,
+        "--params",
+        "base",
+        "--physical",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    for text in [out.as_ref(), stderr(&o).as_str()] {
+        assert!(text.contains("ill-conditioned"), "{text}");
+        assert!(text.contains("held by the physical constraint"), "{text}");
+        assert!(!text.contains("fit `--params base` (only"), "{text}");
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -19,6 +19,14 @@ pub(super) fn conditioning_advice(fit: &Fit) -> Option<String> {
     } else {
         "infinite".to_string()
     };
+    if fit.physical {
+        // `--physical` fits every body's ten parameters (`base` becomes `inertial`: a base
+        // combination alone has no physical meaning), so the unexcited combinations are there
+        // by construction; advising `--params base` would repeat what the user asked for
+        return Some(format!(
+            "the fit is ill-conditioned (condition number {what}): with --physical every fitted body's 10 inertial parameters are fitted, and the combinations this window's motion does not excite are held by the physical constraint and --regularization (toward the URDF's values), not by the data; the identifiable combinations are what `--params base` without --physical fits, and a richer motion (`sensorless excite`) excites more of them"
+        ));
+    }
     Some(format!(
         "the fit is ill-conditioned (condition number {what}): some parameter combinations are barely excited by this window's motion and their fitted values are unreliable; fit `--params base` (only the identifiable combinations), use a longer or richer motion (`sensorless excite`), or raise --regularization to hold them near the URDF's values"
     ))
