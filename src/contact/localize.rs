@@ -1011,23 +1011,56 @@ impl JointRows {
 mod tests {
     use super::*;
 
-    fn random_fit(seed: u64) -> WrenchFit {
+    use nalgebra::{DMatrix, DVector};
+
+    /// Seeded uniform numbers in [−1, 1) (xorshift64).
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
         let mut x = seed;
-        let mut r = || {
+        move || {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
             (x % 10_000) as f64 / 5_000.0 - 1.0
-        };
-        let s = nalgebra::DMatrix::from_fn(7, 6, |_, _| r());
-        let tau = nalgebra::DVector::from_fn(7, |_, _| r());
-        let h = s.transpose() * &s;
-        let g = s.transpose() * &tau;
+        }
+    }
+
+    /// The fit of torques `tau` seen through the joint map `s` (`τ = S·w`, unit weights).
+    fn fit_of(s: &DMatrix<f64>, tau: &DVector<f64>) -> WrenchFit {
+        let h = s.transpose() * s;
+        let g = s.transpose() * tau;
         WrenchFit::from_blocks(
             &Matrix6::from_iterator(h.iter().cloned()),
             &Vector6::from_iterator(g.iter().cloned()),
             tau.norm_squared(),
         )
+    }
+
+    fn random_fit(seed: u64) -> WrenchFit {
+        let mut r = uniform(seed);
+        let s = DMatrix::from_fn(7, 6, |_, _| r());
+        let tau = DVector::from_fn(7, |_, _| r());
+        fit_of(&s, &tau)
+    }
+
+    /// A point force at `p`, pushing into a surface of normal `n` inside a 0.5 cone, seen
+    /// through a random `rows × 6` joint map: `τ = S·[f; p × f]` exactly.
+    struct PointForce {
+        s: DMatrix<f64>,
+        p: Vector3<f64>,
+        n: Vector3<f64>,
+        f: Vector3<f64>,
+        tau: DVector<f64>,
+    }
+
+    fn point_force(rows: usize, seed: u64) -> PointForce {
+        let mut r = uniform(seed);
+        let s = DMatrix::from_fn(rows, 6, |_, _| r());
+        let p = Vector3::new(0.05, 0.02, -0.1);
+        let n = Vector3::new(0.0, 0.6, 0.8);
+        let f = -n * 10.0 + Vector3::new(1.0, 0.0, 0.0);
+        let m = p.cross(&f);
+        let tau = &s * DVector::from_vec(vec![f.x, f.y, f.z, m.x, m.y, m.z]);
+        PointForce { s, p, n, f, tau }
     }
 
     #[test]
@@ -1075,28 +1108,9 @@ mod tests {
     /// force re-fitted (unconstrained: `τᵀΣ⁻¹τ − bᵀM⁻¹b`), by brute force over 360 directions.
     #[test]
     fn sampling_cost_is_the_worst_cost_of_a_point_moved_along_the_surface() {
-        let mut x = 4242u64;
-        let mut r = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x % 10_000) as f64 / 5_000.0 - 1.0
-        };
-        for rows in [7usize, 4] {
-            let s = nalgebra::DMatrix::from_fn(rows, 6, |_, _| r());
-            let p = Vector3::new(0.05, 0.02, -0.1);
-            let n = Vector3::new(0.0, 0.6, 0.8);
-            let f = -n * 10.0 + Vector3::new(1.0, 0.0, 0.0);
-            let m = p.cross(&f);
-            let w6 = nalgebra::DVector::from_vec(vec![f.x, f.y, f.z, m.x, m.y, m.z]);
-            let tau = &s * w6;
-            let h6 = s.transpose() * &s;
-            let g6 = s.transpose() * &tau;
-            let fit = WrenchFit::from_blocks(
-                &Matrix6::from_iterator(h6.iter().cloned()),
-                &Vector6::from_iterator(g6.iter().cloned()),
-                tau.norm_squared(),
-            );
+        for (rows, seed) in [(7usize, 4242u64), (4, 4243)] {
+            let PointForce { s, p, n, f, tau } = point_force(rows, seed);
+            let fit = fit_of(&s, &tau);
             // small enough for the linearization (the moment p×f is bilinear in the point and
             // the force: the re-fitted force's change enters at second order)
             let h = 1e-6;
@@ -1104,7 +1118,7 @@ mod tests {
             // the re-fitted cost from the residual itself (a difference of costs would cancel)
             let refit = |q: &Vector3<f64>| {
                 let sq = skew(q);
-                let w = nalgebra::DMatrix::from_fn(6, 3, |i, j| {
+                let w = DMatrix::from_fn(6, 3, |i, j| {
                     if i < 3 {
                         f64::from(u8::from(i == j))
                     } else {
@@ -1116,23 +1130,19 @@ mod tests {
                 (&tau - a * fq).norm_squared()
             };
             let (t1, t2) = tangents(&n);
-            let brute = (0..360)
+            let moved: Vec<f64> = (0..360)
                 .map(|k| {
                     let th = (k as f64).to_radians();
                     refit(&(p + (t1 * th.cos() + t2 * th.sin()) * h))
                 })
-                .fold(0.0f64, f64::max);
+                .collect();
+            let brute = moved.iter().copied().fold(0.0f64, f64::max);
             assert!(
                 (got - brute).abs() <= 1e-3 * brute,
                 "{rows} joints: {got} vs {brute}"
             );
             // the point exact: four joints fix it only up to a curve, seven do not
-            let least = (0..360)
-                .map(|k| {
-                    let th = (k as f64).to_radians();
-                    refit(&(p + (t1 * th.cos() + t2 * th.sin()) * h))
-                })
-                .fold(f64::INFINITY, f64::min);
+            let least = moved.iter().copied().fold(f64::INFINITY, f64::min);
             if rows == 4 {
                 assert!(least < 1e-3 * brute, "{least} vs {brute}");
             } else {
@@ -1144,29 +1154,8 @@ mod tests {
     #[test]
     fn exact_force_inside_the_cone_is_recovered() {
         // S of a generic 7-joint arm: a point force at p gives τ = S W(p) f; the fit at p finds f.
-        let w0 = random_fit(99);
-        let _ = w0;
-        let mut x = 12345u64;
-        let mut r = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x % 10_000) as f64 / 5_000.0 - 1.0
-        };
-        let s = nalgebra::DMatrix::from_fn(7, 6, |_, _| r());
-        let p = Vector3::new(0.05, 0.02, -0.1);
-        let n = Vector3::new(0.0, 0.6, 0.8);
-        let f = -n * 10.0 + Vector3::new(1.0, 0.0, 0.0);
-        let m = p.cross(&f);
-        let w6 = nalgebra::DVector::from_vec(vec![f.x, f.y, f.z, m.x, m.y, m.z]);
-        let tau = &s * w6;
-        let h = s.transpose() * &s;
-        let g = s.transpose() * &tau;
-        let fit = WrenchFit::from_blocks(
-            &Matrix6::from_iterator(h.iter().cloned()),
-            &Vector6::from_iterator(g.iter().cloned()),
-            tau.norm_squared(),
-        );
+        let PointForce { s, p, n, f, tau } = point_force(7, 12345);
+        let fit = fit_of(&s, &tau);
         let got = fit.fit(&p, &n, 0.5);
         assert!((got.force - f).norm() < 1e-8, "{:?} vs {f:?}", got.force);
         assert!(got.cost.abs() < 1e-8);

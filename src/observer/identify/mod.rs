@@ -587,7 +587,7 @@ fn identify_model(
         0
     };
     let all = segs[0].plus(&segs[1]);
-    let (z_ls, weights) = lsq.two_pass(&all, d_best);
+    let (_, weights) = lsq.two_pass(&all, d_best);
     let (mut hm, mut gv, _) = lsq.weighted(&all, d_best, &weights);
     // the residual is low-passed: about 2·ENBW·T independent samples
     let enbw = low_pass_enbw(opts.filter_hz);
@@ -614,7 +614,6 @@ fn identify_model(
         (sol.z, sol.bound, Some(sol.solve))
     } else {
         let (z, bound) = lsq.active_set(&hm, &gv);
-        let _ = z_ls;
         (z, bound, None)
     };
     // condition of the scaled, weighted normal matrix (weights normalised to a max of 1), and
