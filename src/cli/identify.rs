@@ -68,7 +68,9 @@ pub struct IdentifyArgs {
     /// (`.fc`), `offset` (`.fo`, a constant torque: the sensor's bias), `asymmetric` (`.fcd`:
     /// Coulomb level fc + fcd moving forward, fc − fcd backward), `stribeck` (`.fs`, the
     /// static-friction excess fs·tanh(q̇/ε)·exp(−(q̇/v_s)²), v_s searched on a grid); `all`
-    /// for every term. Default `viscous,coulomb`. `--json` carries it to `estimate --fit`.
+    /// for every term; terms joined by `,` or `+`, and `viscous-coulomb` for the default pair
+    /// (`viscous-coulomb+offset` = `viscous,coulomb,offset`). Default `viscous,coulomb`.
+    /// `--json` carries it to `estimate --fit`.
     #[arg(long, value_name = "TERM[,TERM]")]
     pub friction: Option<String>,
     /// Relative standard deviation of a prior of each fitted mass around its URDF value

@@ -102,19 +102,29 @@ impl FrictionModel {
         }
     }
 
-    /// Parses a comma list of keywords ([`FrictionTerm::keyword`]; `none` for no friction,
-    /// `all` for every term), e.g. `viscous,coulomb,offset`.
+    /// Parses a list of keywords ([`FrictionTerm::keyword`]; `none` for no friction, `all`
+    /// for every term), e.g. `viscous,coulomb,offset`. Terms are separated by `,` or `+`, and
+    /// `viscous-coulomb` names the default pair: the spelling of the interface specification
+    /// (`viscous-coulomb+offset`) reads the same as the comma list.
     ///
     /// # Errors
     /// The unknown keyword and the accepted ones.
     pub fn parse(text: &str) -> Result<Self, String> {
         let mut bits = 0;
-        for word in text.split(',').map(str::trim).filter(|w| !w.is_empty()) {
+        for word in text
+            .split([',', '+'])
+            .map(str::trim)
+            .filter(|w| !w.is_empty())
+        {
             if word.eq_ignore_ascii_case("none") {
                 continue;
             }
             if word.eq_ignore_ascii_case("all") {
                 bits |= FrictionTerm::ALL.iter().fold(0, |b, t| b | t.bit());
+                continue;
+            }
+            if word.eq_ignore_ascii_case("viscous-coulomb") {
+                bits |= Self::VISCOUS_COULOMB.bits;
                 continue;
             }
             let t = FrictionTerm::ALL
@@ -391,6 +401,19 @@ mod tests {
         );
         assert_eq!(FrictionModel::parse(&fm.keywords()).unwrap(), fm);
         assert_eq!(FrictionModel::parse("none").unwrap(), FrictionModel::NONE);
+        // interfaces.md's spelling: `viscous-coulomb` (the default pair) and `+` between terms
+        assert_eq!(
+            FrictionModel::parse("viscous-coulomb+offset").unwrap(),
+            FrictionModel::parse("viscous,coulomb,offset").unwrap()
+        );
+        assert_eq!(
+            FrictionModel::parse("viscous-coulomb").unwrap(),
+            FrictionModel::VISCOUS_COULOMB
+        );
+        assert_eq!(
+            FrictionModel::parse("viscous+coulomb").unwrap(),
+            FrictionModel::of(&[FrictionTerm::Viscous, FrictionTerm::Coulomb])
+        );
         assert_eq!(FrictionModel::parse("all").unwrap().terms().len(), 5);
         assert!(FrictionModel::parse("viscous,sticky")
             .unwrap_err()
