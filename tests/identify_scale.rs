@@ -165,3 +165,44 @@ fn chunked_sums_on_a_tree_give_the_one_chunk_fit() {
         );
     }
 }
+
+/// The streamed sums are spread over rayon's threads in a fixed order: `identify --json` (the
+/// fit, the delay search and `tau_ext_sd`'s calibration) writes the same bytes on one thread as
+/// on three.
+#[test]
+fn identify_json_is_the_same_bytes_on_one_thread_and_on_three() {
+    let dir = temp_dir("identify-threads");
+    let urdf = dir.join("tree6.urdf");
+    std::fs::write(&urdf, tree_urdf(2, 3)).unwrap();
+    let model = load(urdf.to_str().unwrap());
+    let log = dir.join("tree6.csv");
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
+    write_header(&mut out, &model.coord_names(), true).unwrap();
+    for s in tree_samples(&model, 3_000) {
+        write_row(&mut out, &s).unwrap();
+    }
+    out.flush().unwrap();
+    drop(out);
+    let run = |threads: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_sensorless"))
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["identify", "--urdf", urdf.to_str().unwrap()])
+            .args([
+                "--log",
+                log.to_str().unwrap(),
+                "--params",
+                "inertial,friction",
+            ])
+            .args(["--delay", "auto", "--json"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o.stdout
+    };
+    let one = run("1");
+    let fit: serde_json::Value = serde_json::from_slice(&one).unwrap();
+    assert!(fit["tau_ext_sd"]["by_cutoff"]
+        .as_array()
+        .is_some_and(|t| !t.is_empty()));
+    assert!(one == run("3"), "the JSON differs between 1 and 3 threads");
+}

@@ -16,6 +16,9 @@
 //!
 //! A channel delay only moves the torque: the right-hand side is formed for every candidate delay
 //! at once while the regressor columns (the expensive part) are formed once.
+//!
+//! A chunk's rows are formed, and its joints' sums multiplied, on rayon's threads (issue 17's
+//! 2 s target); every sum is bit for bit the one a single thread gives ([`accumulate`]).
 
 use super::filter::zero_phase_lowpass_columns_kept;
 use crate::dynamics::params::{random_state, SplitMix};
@@ -100,26 +103,6 @@ impl Segment {
                 self.tj[d][j] += other.tj[d][j];
                 self.rw[d][j] += &other.rw[d][j];
                 self.ew[d][j] += other.ew[d][j];
-            }
-        }
-    }
-
-    /// Sets every sum to zero (the buffers kept).
-    fn clear(&mut self) {
-        self.m = 0;
-        for j in 0..self.nj.len() {
-            self.nj[j].fill(0.0);
-            self.nw[j].fill(0.0);
-            self.w1[j] = 0.0;
-            self.w2[j] = 0.0;
-        }
-        for d in 0..self.rj.len() {
-            for j in 0..self.nj.len() {
-                self.rj[d][j].fill(0.0);
-                self.rw[d][j].fill(0.0);
-                self.ej[d][j] = 0.0;
-                self.tj[d][j] = 0.0;
-                self.ew[d][j] = 0.0;
             }
         }
     }
@@ -281,10 +264,303 @@ fn tau_at(samples: &[Sample], t: f64, j: usize) -> f64 {
     a.tau[j] + u * (b.tau[j] - a.tau[j])
 }
 
+/// The rayon pool's threads (1 without the `cli` feature, which brings rayon: the library alone
+/// sums serially, the same numbers).
+fn threads() -> usize {
+    #[cfg(feature = "cli")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "cli"))]
+    {
+        1
+    }
+}
+
+/// The index of the pool thread running this (0 outside the pool, or without `cli`).
+fn thread_index() -> usize {
+    #[cfg(feature = "cli")]
+    {
+        rayon::current_thread_index().unwrap_or(0)
+    }
+    #[cfg(not(feature = "cli"))]
+    {
+        0
+    }
+}
+
+/// `f` on every item, on rayon's pool (with `cli`; one after the other without).
+fn for_each_parallel<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
+    #[cfg(feature = "cli")]
+    {
+        use rayon::prelude::*;
+        items.into_par_iter().for_each(f);
+    }
+    #[cfg(not(feature = "cli"))]
+    {
+        items.into_iter().for_each(f);
+    }
+}
+
+/// The velocity of sample `k`: measured, or the central difference of q over the whole log.
+fn velocity(samples: &[Sample], k: usize, out: &mut [f64]) {
+    let s = &samples[k];
+    if s.has_dq {
+        out.copy_from_slice(s.dq.as_slice());
+    } else {
+        let (a, b) = (k.saturating_sub(1), (k + 1).min(samples.len() - 1));
+        let dt = samples[b].t - samples[a].t;
+        for (j, v) in out.iter_mut().enumerate() {
+            *v = if dt > 0.0 {
+                (samples[b].q[j] - samples[a].q[j]) / dt
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
+/// What every thread of [`accumulate`] reads.
+struct Ctx<'a> {
+    model: &'a Model,
+    samples: &'a [Sample],
+    i0: usize,
+    setup: &'a Setup<'a>,
+    pattern: &'a [Vec<usize>],
+    /// Per θ column: the joints whose pattern holds it, and its place there.
+    by_col: &'a [Vec<(usize, usize)>],
+}
+
+/// One thread's buffers for forming equation rows: the regressors of the sample before the
+/// rows it forms are kept (`last`), so that a thread continuing where it stopped forms each
+/// row's regressors once.
+struct RowFormer {
+    ws: Workspace,
+    // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A
+    mapped: MappedMomentumRegressors,
+    ypa: DMatrix<f64>,
+    yba: DMatrix<f64>,
+    ypb: Vec<f64>,
+    ybb: Vec<f64>,
+    prev_p: DMatrix<f64>,
+    prev_b: DMatrix<f64>,
+    prev_pb: Vec<f64>,
+    prev_bb: Vec<f64>,
+    qd: Vec<f64>,
+    /// The sample whose regressors are in `prev_*`.
+    last: Option<usize>,
+}
+
+impl RowFormer {
+    fn new(model: &Model, map: &ParamMap) -> Self {
+        let (n, np) = (model.dof(), map.len());
+        Self {
+            ws: Workspace::new(model),
+            mapped: MappedMomentumRegressors::new(model, map),
+            ypa: DMatrix::zeros(n, np),
+            yba: DMatrix::zeros(n, np),
+            ypb: vec![0.0; n],
+            ybb: vec![0.0; n],
+            prev_p: DMatrix::zeros(n, np),
+            prev_b: DMatrix::zeros(n, np),
+            prev_pb: vec![0.0; n],
+            prev_bb: vec![0.0; n],
+            qd: vec![0.0; n],
+            last: None,
+        }
+    }
+
+    /// Forms the equation rows `a..b` of the window (row k from samples k and k + 1) into
+    /// `cols` (per joint, the rows' channel columns, row `a` first): the pattern's θ entries,
+    /// the fixed part, then h·τ per delay.
+    fn form(&mut self, cx: &Ctx, a: usize, b: usize, cols: &mut [&mut [f64]]) {
+        if a == b {
+            return;
+        }
+        let (win, setup) = (&cx.samples[cx.i0..], cx.setup);
+        let n = cx.pattern.len();
+        let from = if self.last == Some(a) { a + 1 } else { a };
+        for r in from..=b {
+            let s = &win[r];
+            velocity(cx.samples, cx.i0 + r, &mut self.qd);
+            self.mapped.compute_sparse(
+                cx.model,
+                &mut self.ws,
+                s.q.as_slice(),
+                &self.qd,
+                &mut self.ypa,
+                &mut self.ypb,
+                &mut self.yba,
+                &mut self.ybb,
+            );
+            if r > a {
+                let k = r - 1;
+                let h = s.t - win[k].t;
+                let (cp, cb) = (self.ypa.as_slice(), self.yba.as_slice());
+                let (pp, pb) = (self.prev_p.as_slice(), self.prev_b.as_slice());
+                // θ column by θ column: the regressors' entries of a column are contiguous
+                // (column-major `dof × np`), a joint's row is not
+                for (c, list) in cx.by_col.iter().enumerate() {
+                    for &(j, e) in list {
+                        let i = c * n + j;
+                        let rows = cx.pattern[j].len() + 1 + setup.delays.len();
+                        cols[j][rows * (k - a) + e] = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
+                    }
+                }
+                for (j, pat) in cx.pattern.iter().enumerate() {
+                    let rows = pat.len() + 1 + setup.delays.len();
+                    let col = &mut cols[j][rows * (k - a)..rows * (k - a + 1)];
+                    col[pat.len()] =
+                        (self.ypb[j] - self.prev_pb[j]) - 0.5 * h * (self.prev_bb[j] + self.ybb[j]);
+                    for (d, &delay) in setup.delays.iter().enumerate() {
+                        let tau = if delay == 0.0 {
+                            win[k].tau[j]
+                        } else {
+                            tau_at(cx.samples, win[k].t + delay, j)
+                        };
+                        col[pat.len() + 1 + d] = h * tau;
+                    }
+                }
+            }
+            std::mem::swap(&mut self.prev_p, &mut self.ypa);
+            std::mem::swap(&mut self.prev_b, &mut self.yba);
+            std::mem::swap(&mut self.prev_pb, &mut self.ypb);
+            std::mem::swap(&mut self.prev_bb, &mut self.ybb);
+        }
+        self.last = Some(b);
+    }
+}
+
+/// One joint's sums over one chunk (a [`Segment`]'s entries of that joint).
+struct JointSums {
+    nj: DMatrix<f64>,
+    nw: DMatrix<f64>,
+    rj: Vec<DVector<f64>>,
+    rw: Vec<DVector<f64>>,
+    ej: Vec<f64>,
+    tj: Vec<f64>,
+    ew: Vec<f64>,
+    w1: f64,
+    w2: f64,
+}
+
+impl JointSums {
+    fn new(np_j: usize, nd: usize) -> Self {
+        Self {
+            nj: DMatrix::zeros(np_j, np_j),
+            nw: DMatrix::zeros(np_j, np_j),
+            rj: vec![DVector::zeros(np_j); nd],
+            rw: vec![DVector::zeros(np_j); nd],
+            ej: vec![0.0; nd],
+            tj: vec![0.0; nd],
+            ew: vec![0.0; nd],
+            w1: 0.0,
+            w2: 0.0,
+        }
+    }
+
+    /// Sets every sum to zero.
+    fn clear(&mut self) {
+        self.nj.fill(0.0);
+        self.nw.fill(0.0);
+        self.rj.iter_mut().for_each(|v| v.fill(0.0));
+        self.rw.iter_mut().for_each(|v| v.fill(0.0));
+        self.ej.fill(0.0);
+        self.tj.fill(0.0);
+        self.ew.fill(0.0);
+        (self.w1, self.w2) = (0.0, 0.0);
+    }
+
+    /// Writes these sums as joint `j`'s of `sg`.
+    fn store(&self, sg: &mut Segment, j: usize) {
+        sg.nj[j].copy_from(&self.nj);
+        sg.nw[j].copy_from(&self.nw);
+        (sg.w1[j], sg.w2[j]) = (self.w1, self.w2);
+        for d in 0..self.rj.len() {
+            sg.rj[d][j].copy_from(&self.rj[d]);
+            sg.rw[d][j].copy_from(&self.rw[d]);
+            (sg.ej[d][j], sg.tj[d][j], sg.ew[d][j]) = (self.ej[d], self.tj[d], self.ew[d]);
+        }
+    }
+
+    /// Folds the `kl` core columns `k0..k0 + kl` of joint `j`'s channels `ch` (`rows` per
+    /// equation row, `len` of them filled) into these sums: filtered, the core multiplied by
+    /// `factors`, then `Σ a aᵀ`, `Σ w a aᵀ` (`w` the speed weights of the core rows) and every
+    /// delay's right-hand-side sums. `aw_buf`, `y_buf`: scratch.
+    #[allow(clippy::too_many_arguments)]
+    fn fold(
+        &mut self,
+        ch: &mut [f64],
+        rows: usize,
+        (k0, kl): (usize, usize),
+        factors: &[f64],
+        w: DMatrixView<'_, f64>,
+        (filter_hz, h_med): (f64, f64),
+        aw_buf: &mut [f64],
+        y_buf: &mut [f64],
+    ) {
+        let nd = self.rj.len();
+        let np_j = rows - 1 - nd;
+        // filtered, and the core columns multiplied by their factors in the same pass
+        zero_phase_lowpass_columns_kept(ch, rows, filter_hz, h_med, k0..k0 + kl, Some(factors));
+        let core_cols = &ch[rows * k0..rows * (k0 + kl)];
+        // a (np_j × kl) and aᵀ as strided views of the same columns, no copy
+        let a = DMatrixView::from_slice_with_strides(core_cols, np_j, kl, 1, rows);
+        let at = DMatrixView::from_slice_with_strides(core_cols, kl, np_j, rows, 1);
+        let aw = &mut aw_buf[..np_j * kl];
+        for (k, col) in aw.chunks_exact_mut(np_j.max(1)).enumerate() {
+            let wk = w[k];
+            for (v, &x) in col.iter_mut().zip(&core_cols[rows * k..rows * k + np_j]) {
+                *v = x * wk;
+            }
+        }
+        let aw = DMatrixView::from_slice_with_strides(aw, np_j, kl, 1, np_j);
+        gemm_upper(&mut self.nj, &a, &at);
+        // Σ (w a) aᵀ in full: its two triangles differ by rounding (gemm_upper's docs), and
+        // the residual's speed model of a noise-free log is rounding-sized itself
+        self.nw.gemm(1.0, &aw, &at, 1.0);
+        self.w1 += w.sum();
+        self.w2 += w.norm_squared();
+        let core = DMatrixView::from_slice_with_strides(core_cols, rows, kl, 1, rows);
+        let off = core.row(np_j);
+        // every delay's right-hand side `y_d` (a column of `ys`, kl × nd), and its sums
+        let ys = &mut y_buf[..kl * nd];
+        for (d, y) in ys.chunks_exact_mut(kl.max(1)).enumerate() {
+            let rhs = core.row(np_j + 1 + d);
+            for (k, yk) in y.iter_mut().enumerate() {
+                *yk = rhs[k] - off[k];
+            }
+            self.ej[d] += DVectorView::from_slice(y, kl).norm_squared();
+            self.ew[d] += y
+                .iter()
+                .zip(w.iter())
+                .map(|(v, wk)| v * v * wk)
+                .sum::<f64>();
+            self.tj[d] += rhs.norm_squared();
+        }
+        rhs_products(
+            core_cols,
+            rows,
+            &aw_buf[..np_j * kl],
+            ys,
+            &mut self.rj,
+            &mut self.rw,
+        );
+    }
+}
+
 /// Folds the interval equations of the window `samples[i0..=i1]` into normal equations: returns
 /// the two segments (rows before `setup.split`, rows from it on), the median step `h̄` (s), and
 /// each chunk's own sums in time order (empty when they would pass [`CHUNK_SUMS_BUDGET`]).
 /// Velocities: measured, or the central difference of q over the whole log.
+///
+/// Both halves of a chunk's work run on rayon's pool: its rows are formed in one contiguous
+/// stretch per thread (each thread forming one sample's regressors more than a single thread
+/// would), then each joint's channels are filtered and multiplied into its sums by one thread.
+/// Every sum is formed by the same operations in the same order as on one thread, and the chunks
+/// are added in time order, so the result is bit for bit the same whatever the number of
+/// threads (tested); the memory added is one set of regressors per thread and one scratch
+/// column block per thread.
 pub(super) fn accumulate(
     model: &Model,
     samples: &[Sample],
@@ -312,36 +588,24 @@ pub(super) fn accumulate(
     let keep_chunks = chunk.bytes() * m.div_ceil(core) <= CHUNK_SUMS_BUDGET;
     let mut chunks = Vec::new();
 
-    let velocity = |k: usize, out: &mut [f64]| {
-        let s = &samples[k];
-        if s.has_dq {
-            out.copy_from_slice(s.dq.as_slice());
-        } else {
-            let (a, b) = (k.saturating_sub(1), (k + 1).min(samples.len() - 1));
-            let dt = samples[b].t - samples[a].t;
-            for j in 0..n {
-                out[j] = if dt > 0.0 {
-                    (samples[b].q[j] - samples[a].q[j]) / dt
-                } else {
-                    0.0
-                };
-            }
-        }
-    };
-
-    // per θ column: the joints whose pattern holds it, and its place there
     let mut by_col: Vec<Vec<(usize, usize)>> = vec![Vec::new(); np];
     for (j, pat) in pattern.iter().enumerate() {
         for (a, &c) in pat.iter().enumerate() {
             by_col[c].push((j, a));
         }
     }
-    let mut ws = Workspace::new(model);
-    // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A
-    let mut mapped = MappedMomentumRegressors::new(model, setup.map);
-    let (mut ypa, mut yba) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
-    let (mut ypb, mut ybb) = (vec![0.0; n], vec![0.0; n]);
-    let mut qd = vec![0.0; n];
+    let cx = Ctx {
+        model,
+        samples,
+        i0,
+        setup,
+        pattern: &pattern,
+        by_col: &by_col,
+    };
+    let nthreads = threads().max(1);
+    let mut formers: Vec<RowFormer> = (0..nthreads)
+        .map(|_| RowFormer::new(model, setup.map))
+        .collect();
     // per joint, one column per equation row: the pattern's θ entries, the fixed part, then
     // h·τ per delay (a row's channels contiguous: the filter runs across them at once); sized
     // for the longest chunk and reused, each chunk using its first `len` columns
@@ -359,6 +623,7 @@ pub(super) fn accumulate(
         .collect();
     // per joint, the speed weight q̇_j² of each equation row
     let mut speed2 = DMatrix::zeros(n, max_len);
+    let mut speed_row = vec![0.0; n];
     // per joint, what the filtered core columns are multiplied by: θ entry c by scale_c/h̄, the
     // right-hand side by 1/h̄ (the equations in scaled parameters, divided by h̄)
     let factors: Vec<Vec<f64>> = pattern
@@ -370,14 +635,20 @@ pub(super) fn accumulate(
                 .collect()
         })
         .collect();
-    // scratch of the sums: a joint's core rows weighted by speed, and one right-hand side
+    let mut sums: Vec<JointSums> = pattern
+        .iter()
+        .map(|pat| JointSums::new(pat.len(), nd))
+        .collect();
+    // scratch of the sums, one per thread: a joint's core rows weighted by speed, and the
+    // right-hand sides
     let max_np = pattern.iter().map(Vec::len).max().unwrap_or(0);
-    let mut aw_buf = vec![0.0; max_np * core.min(m)];
-    let mut y_buf = vec![0.0; core.min(m) * nd];
-    let (mut prev_p, mut prev_b) = (DMatrix::zeros(n, np), DMatrix::zeros(n, np));
-    let (mut prev_pb, mut prev_bb) = (vec![0.0; n], vec![0.0; n]);
-    // the last sample whose regressors are in `prev_*`, and the equation rows held in `carry`
-    let mut last_sample: Option<usize> = None;
+    let scratch: Vec<std::sync::Mutex<(Vec<f64>, Vec<f64>)>> = (0..nthreads)
+        .map(|_| {
+            let bufs = (vec![0.0; max_np * core.min(m)], vec![0.0; core.min(m) * nd]);
+            std::sync::Mutex::new(bufs)
+        })
+        .collect();
+    // the equation rows held in `carry`
     let mut carried = 0..0;
     // chunk boundaries (core rows), never straddling the split
     let mut c0 = 0;
@@ -396,65 +667,32 @@ pub(super) fn accumulate(
             ch.as_mut_slice()[..r * (have - e0)].copy_from_slice(&cy.as_slice()[..r * (have - e0)]);
         }
         for r in have..e1 {
-            velocity(i0 + r, &mut qd);
+            velocity(samples, i0 + r, &mut speed_row);
             for j in 0..n {
-                speed2[(j, r - e0)] = qd[j] * qd[j];
+                speed2[(j, r - e0)] = speed_row[j] * speed_row[j];
             }
         }
-        // the regressors of samples have..=e1 (row k needs samples k and k + 1)
-        let from = match last_sample {
-            Some(s) if s == have => have + 1,
-            _ => have,
-        };
-        for r in from..=e1 {
-            let s = &win[r];
-            velocity(i0 + r, &mut qd);
-            mapped.compute_sparse(
-                model,
-                &mut ws,
-                s.q.as_slice(),
-                &qd,
-                &mut ypa,
-                &mut ypb,
-                &mut yba,
-                &mut ybb,
-            );
-            if r > have {
-                let k = r - 1;
-                let h = s.t - win[k].t;
-                let (cp, cb) = (ypa.as_slice(), yba.as_slice());
-                let (pp, pb) = (prev_p.as_slice(), prev_b.as_slice());
-                // θ column by θ column: the regressors' entries of a column are contiguous
-                // (column-major `dof × np`), a joint's row is not
-                for (c, list) in by_col.iter().enumerate() {
-                    for &(j, a) in list {
-                        let i = c * n + j;
-                        let rows = chans[j].nrows();
-                        chans[j].as_mut_slice()[rows * (k - e0) + a] =
-                            (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
-                    }
-                }
-                for j in 0..n {
-                    let pat = &pattern[j];
-                    let mut col = chans[j].column_mut(k - e0);
-                    let col = col.as_mut_slice();
-                    col[pat.len()] = (ypb[j] - prev_pb[j]) - 0.5 * h * (prev_bb[j] + ybb[j]);
-                    for (d, &delay) in setup.delays.iter().enumerate() {
-                        let tau = if delay == 0.0 {
-                            win[k].tau[j]
-                        } else {
-                            tau_at(samples, win[k].t + delay, j)
-                        };
-                        col[pat.len() + 1 + d] = h * tau;
-                    }
-                }
-            }
-            std::mem::swap(&mut prev_p, &mut ypa);
-            std::mem::swap(&mut prev_b, &mut yba);
-            std::mem::swap(&mut prev_pb, &mut ypb);
-            std::mem::swap(&mut prev_bb, &mut ybb);
+        // rows have..e1, one contiguous stretch per thread; the thread holding sample `have`'s
+        // regressors (the last one of the previous chunk) takes the first
+        if let Some(p) = formers.iter().position(|f| f.last == Some(have)) {
+            formers.swap(0, p);
         }
-        last_sample = Some(e1);
+        let cuts: Vec<usize> = (0..=nthreads)
+            .map(|i| have + (e1 - have) * i / nthreads)
+            .collect();
+        let mut cols: Vec<Vec<&mut [f64]>> = (0..nthreads).map(|_| Vec::with_capacity(n)).collect();
+        for ch in chans.iter_mut() {
+            let r = ch.nrows();
+            let mut rest = &mut ch.as_mut_slice()[r * (have - e0)..r * (e1 - e0)];
+            for (i, c) in cols.iter_mut().enumerate() {
+                let (part, tail) =
+                    std::mem::take(&mut rest).split_at_mut(r * (cuts[i + 1] - cuts[i]));
+                c.push(part);
+                rest = tail;
+            }
+        }
+        let jobs: Vec<_> = formers.iter_mut().zip(cols).zip(cuts.windows(2)).collect();
+        for_each_parallel(jobs, |((f, mut c), ab)| f.form(&cx, ab[0], ab[1], &mut c));
         // keep the rows the next chunk shares before they are filtered
         let next_e0 = c1.saturating_sub(overlap);
         carried = if c1 < m { next_e0..e1 } else { e1..e1 };
@@ -464,67 +702,30 @@ pub(super) fn accumulate(
             cy.as_mut_slice()[..b - a].copy_from_slice(&ch.as_slice()[a..b]);
         }
         let (k0, kl) = (c0 - e0, c1 - c0);
-        let sg = &mut chunk;
-        sg.clear();
-        sg.m += kl;
-        for j in 0..n {
-            let np_j = pattern[j].len();
-            let rows = np_j + 1 + nd;
-            let ch = &mut chans[j];
-            // filtered, and the core columns multiplied by their factors in the same pass
-            zero_phase_lowpass_columns_kept(
+        let speed = &speed2;
+        let jobs: Vec<_> = (0..n).zip(chans.iter_mut()).zip(sums.iter_mut()).collect();
+        for_each_parallel(jobs, |((j, ch), js)| {
+            let rows = ch.nrows();
+            let w = speed.view((j, k0), (1, kl));
+            let mut guard = scratch[thread_index() % scratch.len()]
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            let (aw_buf, y_buf) = &mut *guard;
+            js.clear();
+            js.fold(
                 &mut ch.as_mut_slice()[..rows * len],
                 rows,
-                setup.filter_hz,
-                h_med,
-                k0..k0 + kl,
-                Some(&factors[j]),
+                (k0, kl),
+                &factors[j],
+                w,
+                (setup.filter_hz, h_med),
+                aw_buf,
+                y_buf,
             );
-            let core_cols = &ch.as_slice()[rows * k0..rows * (k0 + kl)];
-            // a (np_j × kl) and aᵀ as strided views of the same columns, no copy
-            let a = DMatrixView::from_slice_with_strides(core_cols, np_j, kl, 1, rows);
-            let at = DMatrixView::from_slice_with_strides(core_cols, kl, np_j, rows, 1);
-            let w = speed2.view((j, k0), (1, kl));
-            let aw = &mut aw_buf[..np_j * kl];
-            for (k, col) in aw.chunks_exact_mut(np_j.max(1)).enumerate() {
-                let wk = w[k];
-                for (v, &x) in col.iter_mut().zip(&core_cols[rows * k..rows * k + np_j]) {
-                    *v = x * wk;
-                }
-            }
-            let aw = DMatrixView::from_slice_with_strides(aw, np_j, kl, 1, np_j);
-            gemm_upper(&mut sg.nj[j], &a, &at);
-            // Σ (w a) aᵀ in full: its two triangles differ by rounding (gemm_upper's docs), and
-            // the residual's speed model of a noise-free log is rounding-sized itself
-            sg.nw[j].gemm(1.0, &aw, &at, 1.0);
-            sg.w1[j] += w.sum();
-            sg.w2[j] += w.norm_squared();
-            let core = DMatrixView::from_slice_with_strides(core_cols, rows, kl, 1, rows);
-            let off = core.row(np_j);
-            // every delay's right-hand side `y_d` (a column of `ys`, kl × nd), and its sums
-            let ys = &mut y_buf[..kl * nd];
-            for (d, y) in ys.chunks_exact_mut(kl.max(1)).enumerate() {
-                let rhs = core.row(np_j + 1 + d);
-                for (k, yk) in y.iter_mut().enumerate() {
-                    *yk = rhs[k] - off[k];
-                }
-                sg.ej[d][j] += DVectorView::from_slice(y, kl).norm_squared();
-                sg.ew[d][j] += y
-                    .iter()
-                    .zip(w.iter())
-                    .map(|(v, wk)| v * v * wk)
-                    .sum::<f64>();
-                sg.tj[d][j] += rhs.norm_squared();
-            }
-            rhs_products(
-                core_cols,
-                rows,
-                &aw_buf[..np_j * kl],
-                ys,
-                &mut sg.rj,
-                &mut sg.rw,
-                j,
-            );
+        });
+        chunk.m = kl;
+        for (j, js) in sums.iter().enumerate() {
+            js.store(&mut chunk, j);
         }
         segs[seg].add(&chunk);
         if keep_chunks {
@@ -542,7 +743,7 @@ pub(super) fn accumulate(
 /// L1 while every delay's sums are updated from it.
 const RHS_BLOCK: usize = 16;
 
-/// `r_d += a·y_d` and `w_d += (a·w)·y_d` for every delay `d` (`rj[d][j]`, `rw[d][j]`), where
+/// `r_d += a·y_d` and `w_d += (a·w)·y_d` for every delay `d` (`rj[d]`, `rw[d]`: one joint's), where
 /// `a` is the first `np_j` entries of each `rows`-long column of `cols`, `aw` the `np_j × kl`
 /// speed-weighted copy, and `ys` the `kl × nd` right-hand sides (column-major).
 ///
@@ -556,11 +757,10 @@ fn rhs_products(
     rows: usize,
     aw: &[f64],
     ys: &[f64],
-    rj: &mut [Vec<DVector<f64>>],
-    rw: &mut [Vec<DVector<f64>>],
-    j: usize,
+    rj: &mut [DVector<f64>],
+    rw: &mut [DVector<f64>],
 ) {
-    let np_j = rj.first().map_or(0, |r| r[j].len());
+    let np_j = rj.first().map_or(0, |r| r.len());
     let nd = rj.len();
     if np_j == 0 || nd == 0 {
         return;
@@ -571,14 +771,14 @@ fn rhs_products(
         let k1 = (k0 + RHS_BLOCK).min(kl);
         for d in 0..nd {
             let y = &ys[d * kl + k0..d * kl + k1];
-            let r = rj[d][j].as_mut_slice();
+            let r = rj[d].as_mut_slice();
             for (t, &yk) in y.iter().enumerate() {
                 let k = k0 + t;
                 for (ri, &x) in r.iter_mut().zip(&cols[rows * k..rows * k + np_j]) {
                     *ri += x * yk;
                 }
             }
-            let r = rw[d][j].as_mut_slice();
+            let r = rw[d].as_mut_slice();
             for (t, &yk) in y.iter().enumerate() {
                 let k = k0 + t;
                 for (ri, &x) in r.iter_mut().zip(&aw[np_j * k..np_j * (k + 1)]) {
@@ -699,6 +899,97 @@ mod tests {
         }
     }
 
+    /// Every number of a segment, as bits (to compare sums bit for bit).
+    fn bits(s: &Segment) -> Vec<u64> {
+        let mats = s.nj.iter().chain(&s.nw).flat_map(|m| m.iter());
+        let vecs = s.rj.iter().chain(&s.rw).flatten().flat_map(|v| v.iter());
+        let scalars = s.ej.iter().chain(&s.tj).chain(&s.ew).flatten();
+        let per_joint = s.w1.iter().chain(&s.w2);
+        let all = mats.chain(vecs).chain(scalars).chain(per_joint);
+        std::iter::once(s.m as u64)
+            .chain(all.map(|v| v.to_bits()))
+            .collect()
+    }
+
+    /// The chunks' rows are formed in one stretch per thread and the joints' sums spread over
+    /// the threads, yet every sum is bit for bit the one thread's, on 2, 3 and 5 threads: a
+    /// 4-joint tree (two branches, every inertial parameter and friction, so that the joints'
+    /// patterns differ), chunks shorter and longer than the filter's overlap, a split and three
+    /// delays, velocities differenced.
+    #[cfg(feature = "cli")]
+    #[test]
+    fn sums_are_bit_for_bit_the_same_on_any_number_of_threads() {
+        let link = |name: &str, parent: &str, xyz: &str, axis: &str| {
+            format!(
+                "<link name=\"{name}\"><inertial><origin xyz=\"0.01 0.005 0.06\"/><mass value=\"0.8\"/>\
+                 <inertia ixx=\"0.004\" ixy=\"0.0001\" ixz=\"0\" iyy=\"0.0035\" iyz=\"0.0002\" izz=\"0.002\"/>\
+                 </inertial></link><joint name=\"j_{name}\" type=\"revolute\"><parent link=\"{parent}\"/>\
+                 <child link=\"{name}\"/><origin xyz=\"{xyz}\"/><axis xyz=\"{axis}\"/>\
+                 <limit lower=\"-3\" upper=\"3\" effort=\"100\" velocity=\"5\"/>\
+                 <dynamics damping=\"0.05\" friction=\"0.02\"/></joint>"
+            )
+        };
+        let urdf = format!(
+            "<robot name=\"tree\"><link name=\"torso\"/>{}{}{}{}</robot>",
+            link("a0", "torso", "0.2 0 0.1", "0 0 1"),
+            link("a1", "a0", "0 0 0.12", "0 1 0"),
+            link("b0", "torso", "-0.2 0 0.1", "0 1 0"),
+            link("b1", "b0", "0 0 0.12", "1 0 0"),
+        );
+        let model =
+            Model::from_urdf_str(&urdf, "tree4.urdf", &crate::model::BuildOptions::default())
+                .unwrap();
+        let n = model.dof();
+        let maps = ["inertial".to_string(), "friction".to_string()];
+        let map = crate::dynamics::params::build_param_map(&model, &maps).unwrap();
+        let mut rng = SplitMix(17);
+        let samples: Vec<Sample> = (0..2_400)
+            .map(|k| {
+                let mut s = Sample::new(n);
+                s.t = k as f64 * 1e-3;
+                for j in 0..n {
+                    s.q[j] = (1.3 * (j + 1) as f64 * s.t + j as f64).sin();
+                    s.tau[j] = rng.uniform(-1.0, 1.0);
+                }
+                s
+            })
+            .collect();
+        let scale: Vec<f64> = (0..map.len()).map(|c| 0.5 + 0.01 * c as f64).collect();
+        let delays = [-0.002, 0.0, 0.0015];
+        for chunk in [300, 1_300] {
+            let setup = Setup {
+                map: &map,
+                scale: &scale,
+                filter_hz: 5.0,
+                delays: &delays,
+                split: 1_500,
+                chunk,
+            };
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                pool.install(|| accumulate(&model, &samples, 10, 2_390, &setup))
+            };
+            let (one, h1, chunks1) = run(1);
+            assert!(chunks1.len() >= 2, "{} chunks", chunks1.len());
+            assert!(one[0].m > 0 && one[1].m > 0);
+            for threads in [2, 3, 5] {
+                let (many, h, chunks) = run(threads);
+                assert_eq!(h.to_bits(), h1.to_bits());
+                for (a, b) in one.iter().zip(&many) {
+                    assert!(bits(a) == bits(b), "{chunk}-row chunks, {threads} threads");
+                }
+                assert_eq!(chunks.len(), chunks1.len());
+                for (a, b) in chunks1.iter().zip(&chunks) {
+                    assert_eq!(a.window, b.window);
+                    assert!(bits(&a.sums) == bits(&b.sums), "{threads} threads: a chunk");
+                }
+            }
+        }
+    }
+
     /// The delays' right-hand-side sums in one blocked pass are one `gemv` per delay, bit for
     /// bit (column counts on and off the block size).
     #[test]
@@ -709,10 +1000,10 @@ mod tests {
             let aw = noise(np_j, kl, 4);
             let ys = noise(kl, nd, 5);
             let init = |d: usize| DVector::from_fn(np_j, |i, _| (i + d) as f64 * 0.1);
-            // per delay, per joint (as accumulate keeps them): joint 1's sums updated
-            let mut rj: Vec<Vec<DVector<f64>>> = (0..nd).map(|d| vec![init(d), init(d)]).collect();
+            // per delay (one joint's, as accumulate keeps them)
+            let mut rj: Vec<DVector<f64>> = (0..nd).map(init).collect();
             let mut rw = rj.clone();
-            rhs_products(&cols, rows, &aw, &ys, &mut rj, &mut rw, 1);
+            rhs_products(&cols, rows, &aw, &ys, &mut rj, &mut rw);
             let a = DMatrixView::from_slice_with_strides(&cols, np_j, kl, 1, rows);
             let awm = DMatrixView::from_slice_with_strides(&aw, np_j, kl, 1, np_j);
             for d in 0..nd {
@@ -722,9 +1013,8 @@ mod tests {
                 want_w.gemv(1.0, &awm, &y, 1.0);
                 for i in 0..np_j {
                     let what = format!("{np_j} × {kl}, delay {d} of {nd}, entry {i}");
-                    assert_eq!(want_j[i].to_bits(), rj[d][1][i].to_bits(), "a·y, {what}");
-                    assert_eq!(want_w[i].to_bits(), rw[d][1][i].to_bits(), "aw·y, {what}");
-                    assert_eq!(init(d)[i].to_bits(), rj[d][0][i].to_bits(), "joint 0");
+                    assert_eq!(want_j[i].to_bits(), rj[d][i].to_bits(), "a·y, {what}");
+                    assert_eq!(want_w[i].to_bits(), rw[d][i].to_bits(), "aw·y, {what}");
                 }
             }
         }
