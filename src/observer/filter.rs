@@ -159,9 +159,12 @@ pub struct LowPass {
     y1: Vec<f64>,
     /// Second-stage states (empty for a first-order filter).
     y2: Vec<f64>,
-    /// Coefficients of the last step, reused while `h` and `g` are unchanged (the common
-    /// uniform-rate case costs no `exp`).
-    cache: Option<(f64, Coefficients)>,
+    /// Coefficients of the last two distinct steps `h` (the latest first), reused while `g` is
+    /// unchanged. Two, not one: a log's times written in decimal give steps `t_k − t_(k−1)` that
+    /// differ in their last bits, two values taking turns over a stretch of rows (UR5 60 s log
+    /// of `simulate`: one entry missed on 39 414 of 60 000 steps, two on 16), and a miss costs
+    /// an `exp`, an `expm1` and the 24-term series.
+    cache: [Option<(f64, Coefficients)>; 2],
 }
 
 impl LowPass {
@@ -180,7 +183,7 @@ impl LowPass {
             order,
             y1: vec![0.0; channels],
             y2: vec![0.0; stage2],
-            cache: None,
+            cache: [None; 2],
         })
     }
 
@@ -218,7 +221,7 @@ impl LowPass {
     /// [`InvalidCutoff`] when `cutoff_hz` is not a positive finite number; the filter is unchanged.
     pub fn set_cutoff_hz(&mut self, cutoff_hz: f64) -> Result<(), InvalidCutoff> {
         self.g = Self::rad_s(cutoff_hz)?;
-        self.cache = None;
+        self.cache = [None; 2];
         Ok(())
     }
 
@@ -233,10 +236,14 @@ impl LowPass {
 
     fn coefficients(&mut self, h: f64) -> Coefficients {
         match self.cache {
-            Some((hc, c)) if hc == h => c,
+            [Some((hc, c)), _] if hc == h => c,
+            [_, Some((hc, c))] if hc == h => {
+                self.cache.swap(0, 1);
+                c
+            }
             _ => {
                 let c = Coefficients::new(self.g * h);
-                self.cache = Some((h, c));
+                self.cache = [Some((h, c)), self.cache[0]];
                 c
             }
         }
@@ -400,6 +407,33 @@ mod tests {
             foh_second(&c, &mut a1, &mut a2, &x0, &x1);
             foh_second_portable(&c, &mut b1, &mut b2, &x0, &x1);
             assert_eq!((a1, a2), (b1, b2), "{len} channels");
+        }
+    }
+
+    /// The coefficient cache gives each step the coefficients of its own `h`: steps taking turns
+    /// among three lengths (the cache holds two) leave the states bit for bit where a bank that
+    /// computes every step's coefficients afresh leaves them, both orders, both holds.
+    #[test]
+    fn cached_coefficients_are_those_of_each_step() {
+        for order in [FilterOrder::First, FilterOrder::Second] {
+            let mut cached = LowPass::new(2, 40.0, order).unwrap();
+            let mut fresh = cached.clone();
+            let hs = [1e-3, 1e-3 + 2.2e-18, 1e-3 - 4.4e-19, 2e-3];
+            for k in 0..40usize {
+                let h = hs[(k * k + k / 3) % hs.len()];
+                let (x0, x1) = ([(k as f64).sin(), 0.5], [(k as f64 + 1.0).sin(), -0.25]);
+                // a cutoff set again empties the cache
+                fresh.set_cutoff_hz(40.0).unwrap();
+                if k % 2 == 0 {
+                    cached.step_zoh(h, &x0);
+                    fresh.step_zoh(h, &x0);
+                } else {
+                    cached.step_foh(h, &x0, &x1);
+                    fresh.step_foh(h, &x0, &x1);
+                }
+                assert_eq!(cached.y1, fresh.y1, "step {k}");
+                assert_eq!(cached.y2, fresh.y2, "step {k}");
+            }
         }
     }
 
