@@ -65,14 +65,17 @@ impl ForceEstimator {
             ForceKind::Point => 3,
             ForceKind::Wrench => 6,
         };
-        // Gram matrix J Jᵀ and J τ in a 6×6 (top-left block used for the point force).
-        let mut a = Matrix6::zeros();
-        let mut b = Vector6::zeros();
+        // Gram matrix J Jᵀ and J τ in a 6×6 (top-left block used for the point force), over the
+        // columns of J (its storage order); one triangle summed, the other mirrored (the same
+        // bits: the products commute exactly).
+        let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
+        let cols = || self.jac.as_slice().chunks_exact(6);
         for r in 0..rows {
-            for c in 0..rows {
-                a[(r, c)] = (0..n).map(|k| self.jac[(r, k)] * self.jac[(c, k)]).sum();
+            for c in r..rows {
+                a[(r, c)] = cols().map(|j| j[r] * j[c]).sum();
+                a[(c, r)] = a[(r, c)];
             }
-            b[r] = (0..n).map(|k| self.jac[(r, k)] * tau_ext[k]).sum();
+            b[r] = cols().zip(tau_ext).map(|(j, t)| j[r] * t).sum();
         }
         self.out = [0.0; 6];
         if rows == 3 {
