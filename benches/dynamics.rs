@@ -2,8 +2,9 @@
 //! group running dynibo on the same URDFs in the same process.
 //!
 //! `cargo bench --features bench --bench dynamics` runs criterion (2 s per path, 20 samples), then prints the
-//! ratio `sensorless / dynibo` per path, from interleaved timed batches (median of 31), and the
-//! ratio to the faster of dynibo and Pinocchio (issue 7's figure rescaled by dynibo's drift).
+//! ratio `sensorless / dynibo` per path, from interleaved timed batches (the median over 31 pairs
+//! of adjacent batches of their ratio), and the ratio to the faster of dynibo and Pinocchio
+//! (issue 7's figure rescaled by dynibo's drift, measured in the same interleaved batches).
 //! `cargo bench --features bench --bench dynamics -- NONE` skips criterion and prints the ratios alone.
 //!
 //! The models are built without friction (`--no-friction`): the rigid-body terms alone, what the
@@ -107,6 +108,31 @@ fn case(name: &'static str, urdf: &str, locks: &[(&str, f64)]) -> Case {
             "{name}: τ {a} vs {b}"
         );
     }
+    // … and on the mass matrix and the Jacobian of the same frame (both column-major; dynibo's
+    // Jacobian columns are [angular; linear], ours [linear; angular])
+    let n = c.model.dof();
+    let mut m = DMatrix::zeros(n, n);
+    mass_matrix(&c.model, &mut ws, &c.q, &mut m);
+    let mut m2 = vec![0.0; n * n];
+    c.peer.mass_matrix(&c.q, &mut m2).expect("dynibo crba");
+    let mut j = DMatrix::zeros(6, n);
+    frame_jacobian(&c.model, &mut ws, &c.q, c.frame, &mut j);
+    let mut j2 = vec![0.0; 6 * n];
+    c.peer
+        .jacobian(&c.q, c.peer_target, &mut j2)
+        .expect("dynibo jacobian");
+    let j2 = (0..6 * n).map(|k| j2[k - k % 6 + (k % 6 + 3) % 6]);
+    for (what, ours, theirs) in [
+        ("M", m.as_slice().to_vec(), m2),
+        ("J", j.as_slice().to_vec(), j2.collect()),
+    ] {
+        for (a, b) in ours.iter().zip(&theirs) {
+            assert!(
+                (a - b).abs() <= 1e-8 * (1.0 + b.abs()),
+                "{name}: {what} {a} vs {b}"
+            );
+        }
+    }
     c
 }
 
@@ -185,7 +211,8 @@ fn ours(c: &Case, b: &mut Buffers, path: &str) {
         }
         _ => unreachable!(),
     }
-    black_box(&b.out);
+    // every output, as the peer's below: none of the calls can be dropped as unread
+    black_box((&b.out, &b.m, &b.y, &b.y2, &b.j));
 }
 
 /// One call of `path` with dynibo (`false` where dynibo has no such path).
@@ -206,7 +233,7 @@ fn peer(c: &mut Case, b: &mut Buffers, path: &str) -> bool {
         _ => return false,
     };
     r.expect("dynibo call");
-    black_box(&b.peer_out);
+    black_box((&b.peer_out, &b.peer_m, &b.peer_j));
     true
 }
 
@@ -294,9 +321,11 @@ fn cpu_seconds() -> f64 {
     sensorless::cli::thread_cpu_seconds()
 }
 
-/// Median ns per call of each of `f` and `g` (thread CPU time), their batches interleaved so that
-/// both see the same machine state.
-fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
+/// Timings of `f` against `g` (thread CPU time), their batches (~2 ms each) interleaved so that
+/// both see the same machine state, in alternating order (neither always runs after the other):
+/// the median ns per call of each, and the median over the 31 pairs of adjacent batches of the
+/// ratio `f / g`, which cancels what the machine does to both batches of a pair.
+fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64, f64) {
     let size = |h: &mut dyn FnMut()| {
         let mut n = 1usize;
         loop {
@@ -312,22 +341,31 @@ fn paired(mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64) {
         }
     };
     let (nf, ng) = (size(&mut f), size(&mut g));
-    let (mut a, mut b) = (Vec::new(), Vec::new());
-    for _ in 0..31 {
+    let batch = |h: &mut dyn FnMut(), n: usize| {
         let t0 = cpu_seconds();
-        for _ in 0..nf {
-            f();
+        for _ in 0..n {
+            h();
         }
-        a.push((cpu_seconds() - t0) * 1e9 / nf as f64);
-        let t0 = cpu_seconds();
-        for _ in 0..ng {
-            g();
-        }
-        b.push((cpu_seconds() - t0) * 1e9 / ng as f64);
+        (cpu_seconds() - t0) * 1e9 / n as f64
+    };
+    let (mut a, mut b, mut r) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..31 {
+        let (x, y) = if k % 2 == 0 {
+            let x = batch(&mut f, nf);
+            (x, batch(&mut g, ng))
+        } else {
+            let y = batch(&mut g, ng);
+            (batch(&mut f, nf), y)
+        };
+        a.push(x);
+        b.push(y);
+        r.push(x / y);
     }
-    a.sort_by(f64::total_cmp);
-    b.sort_by(f64::total_cmp);
-    (a[15], b[15])
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (median(&mut a), median(&mut b), median(&mut r))
 }
 
 /// The peers' figures of issue 7 (ns/call, measured on a machine of this kind): Pinocchio 4.1
@@ -350,7 +388,8 @@ const PEER_TABLE: [(&str, &str, f64, Option<f64>); 10] = [
 fn print_ratios(cases: &mut [Case]) {
     println!(
         "\nsensorless vs dynibo 0.5.3 (same process, interleaved batches) and Pinocchio 4.1 \
-         (issue 7's figure x dynibo's drift), median thread-CPU ns/call:"
+         (issue 7's figure x dynibo's drift), median thread-CPU ns/call, ratios the median \
+         over pairs of adjacent batches:"
     );
     println!(
         "{:<8} {:<10} {:>11} {:>9} {:>7} {:>11} {:>12}",
@@ -359,44 +398,36 @@ fn print_ratios(cases: &mut [Case]) {
     for case in cases.iter_mut() {
         let mut b1 = Buffers::new(case);
         let mut b2 = Buffers::new(case);
-        // (path, ours, dynibo in this run)
-        let mut rows: Vec<(&str, f64, Option<f64>)> = Vec::new();
         for path in PATHS {
-            if !peer(case, &mut b2, path) {
-                let (ns, _) = paired(|| ours(case, &mut b1, path), || {});
-                rows.push((path, ns, None));
-                continue;
-            }
+            // the batches interleaved with ours: dynibo's same path, or its RNEA for a path it
+            // lacks (the regressor), whose drift since issue 7's table rescales Pinocchio's figure
+            // as dynibo's own path does for the others
+            let probe = if peer(case, &mut b2, path) {
+                path
+            } else {
+                "rnea"
+            };
             let cell = std::cell::RefCell::new(&mut *case);
-            let (ns, np) = paired(
+            let (ns, np, ratio) = paired(
                 || ours(&cell.borrow(), &mut b1, path),
                 || {
-                    peer(&mut cell.borrow_mut(), &mut b2, path);
+                    peer(&mut cell.borrow_mut(), &mut b2, probe);
                 },
             );
-            rows.push((path, ns, Some(np)));
-        }
-        let table = |path: &str| {
-            PEER_TABLE
-                .iter()
-                .find(|(r, p, _, _)| *r == case.name && *p == path)
-        };
-        let drifts: Vec<f64> = rows
-            .iter()
-            .filter_map(|(path, _, np)| Some(np.as_ref()? / table(path)?.3?))
-            .collect();
-        let mean_drift = drifts.iter().sum::<f64>() / drifts.len().max(1) as f64;
-        for (path, ns, np) in rows {
-            let pin = table(path).map(|(_, _, pin, dyn_then)| {
-                pin * match (np, dyn_then) {
-                    (Some(now), Some(then)) => now / then,
-                    _ => mean_drift,
-                }
-            });
-            let faster = [np, pin]
-                .into_iter()
-                .flatten()
-                .fold(f64::INFINITY, f64::min);
+            let table = |path: &str| {
+                PEER_TABLE
+                    .iter()
+                    .find(|(r, p, _, _)| *r == case.name && *p == path)
+                    .copied()
+            };
+            let dyn_then = table(probe)
+                .and_then(|t| t.3)
+                .expect("dynibo's figure in the table");
+            // ours / (pin · np / dyn_then), from the paired ratio ours / np
+            let vs_pin = table(path).map(|(_, _, pin, _)| ratio * dyn_then / pin);
+            let vs_dyn = (probe == path).then_some(ratio);
+            // to the faster peer: the larger of the two ratios
+            let faster = [vs_dyn, vs_pin].into_iter().flatten().reduce(f64::max);
             let cell = |v: Option<f64>, prec: usize| {
                 v.map(|x| format!("{x:.prec$}"))
                     .unwrap_or_else(|| "-".into())
@@ -406,10 +437,10 @@ fn print_ratios(cases: &mut [Case]) {
                 case.name,
                 path,
                 ns,
-                cell(np, 0),
-                cell(np.map(|d| ns / d), 2),
-                cell(pin, 0),
-                cell(faster.is_finite().then(|| ns / faster), 2),
+                cell((probe == path).then_some(np), 0),
+                cell(vs_dyn, 2),
+                cell(table(path).map(|(_, _, pin, _)| pin * np / dyn_then), 0),
+                cell(faster, 2),
             );
         }
     }

@@ -1,6 +1,6 @@
 //! Forward kinematics, frame poses and frame Jacobians.
 
-use super::{check_len, expand, update_poses, velocity_step, AlignedPose, Workspace};
+use super::{carry_world_pose, check_len, expand, update_poses, velocity_step, Workspace};
 use crate::model::{AxisKind, JointKind, Model};
 use crate::spatial::{Motion, Transform};
 use nalgebra::{DMatrix, Vector3};
@@ -63,19 +63,12 @@ pub fn frame_jacobian(
     // (parent < child)
     let aligned = &model.aligned[..=tip];
     let xw = &mut ws.xwa[..=tip];
-    for (i, a) in aligned.iter().enumerate() {
-        let x = AlignedPose::at(a, a.multiplier * q[a.coord] + a.offset);
-        let t = Vector3::from(x.trans);
+    for i in 0..=tip {
+        let a = &aligned[i];
+        let (done, rest) = xw.split_at_mut(i); // parent < i
+        let w = a.parent.map_or(&Transform::IDENTITY, |p| &done[p]);
         // fields written one by one: a whole `Transform` went through a stack copy
-        let (rot, trans) = match a.parent {
-            Some(p) => {
-                let w = &xw[p];
-                (x.rot.right_mul(&w.rot), w.rot * t + w.trans)
-            }
-            None => (x.rot.matrix(), t),
-        };
-        xw[i].rot = rot;
-        xw[i].trans = trans;
+        (rest[0].rot, rest[0].trans) = carry_world_pose(w, a, a.multiplier * q[a.coord] + a.offset);
     }
     // the URDF body frame of the tip from its aligned frame, then the frame's placement
     let xt = &xw[tip];
