@@ -8,6 +8,7 @@ use nalgebra::Vector3;
 use sensorless::contact::surface::{
     robot_surfaces, LinkSurface, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING,
 };
+use sensorless::contact::visibility::Visibility;
 use sensorless::contact::{ContactConfig, ContactPipeline, FilterKind};
 use sensorless::dynamics::{frame_pose, Workspace};
 use sensorless::geometry::{GeometryOptions, RobotGeometry};
@@ -139,11 +140,13 @@ pub fn simulate_push(
     log
 }
 
-/// Runs estimator + pipeline over the log (default thresholds: the first second of motion) and
-/// scores against the truth.
+/// Runs estimator + pipeline over the log (default thresholds: the first second of motion; the
+/// visibility test on `vis`' shapes, or none as `estimate --contacts` runs it) and scores
+/// against the truth.
 pub fn score(
     model: &Model,
     surfaces: &[LinkSurface],
+    vis: Option<&Visibility>,
     log: &SimLog,
     push: &Push,
     filter: FilterKind,
@@ -152,6 +155,9 @@ pub fn score(
     let mut cfg = ContactConfig::default();
     cfg.localize.filter = filter;
     let mut pipe = ContactPipeline::new(model, surfaces.to_vec(), None, cfg);
+    if let Some(v) = vis {
+        pipe = pipe.with_visibility(v.clone());
+    }
     let mut sc = PushScore {
         link: push.link.clone(),
         ..Default::default()
@@ -274,7 +280,7 @@ fn check_pushes(
     for &(link, pick, max_error, says) in pushes {
         let push = push_at(model, geo, q0, link, pick, 20.0);
         let log = simulate_push(model, q0, &push, 1.5, 2.0, 2.05, 1e-3);
-        let sc = score(model, surfaces, &log, &push, FilterKind::Particle);
+        let sc = score(model, surfaces, None, &log, &push, FilterKind::Particle);
         eprintln!("{sc:?}");
         let mut bad = |ok: bool, what: &str| {
             if !ok {
@@ -350,7 +356,7 @@ fn replay_short_noisy_push(link: &str, pick: u64, isolated_enough: impl Fn(&Push
     let push = push_at(&model, &geo, &q0, link, pick, 20.0);
     let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
     for filter in [FilterKind::Particle, FilterKind::Descent] {
-        let sc = score(&model, &surfaces, &log, &push, filter);
+        let sc = score(&model, &surfaces, None, &log, &push, filter);
         eprintln!("{filter:?}: {sc:?}");
         assert_eq!(sc.false_positives, 0, "{sc:?}");
         assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
@@ -405,7 +411,7 @@ fn filters_compared_on_the_same_pushes() {
                 let push = push_at(&model, &geo, &q0, link, 100 + pick, 20.0);
                 let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
                 for (i, f) in filters.iter().enumerate() {
-                    let sc = score(&model, &surfaces, &log, &push, *f);
+                    let sc = score(&model, &surfaces, None, &log, &push, *f);
                     assert_eq!(sc.false_positives, 0, "{sc:?}");
                     per[i].push(sc);
                 }
@@ -422,21 +428,26 @@ fn filters_compared_on_the_same_pushes() {
 }
 
 /// Isolation and localization over more pushes than the filters table's: 16 points per link on
-/// Panda links 3–7 (picks 200–215), 20 N, particle filter, q̇ noise 2e-3 rad/s and clean.
+/// Panda links 3–7 (picks 200–215), 20 N, particle filter, q̇ noise 2e-3 rad/s and clean, each
+/// push scored without the visibility test (as `estimate --contacts` runs) and with it.
 /// Prints per link the pushes isolated on fewer than 95 % of their samples, the worst, and, on
 /// the wrong samples, how often the pipeline flagged its estimate as ambiguous (more than one
 /// candidate): a push whose line of action crosses the next joint's axis leaves that joint
-/// nothing, and no torque-only method can tell the two links apart. Then the point error: the
-/// median over the pushes of each push's median ‖p̂ − p‖, and the worst push's. `cargo test
-/// --release --test integration contact_pipeline::isolation_over -- --ignored --nocapture`.
+/// nothing, and no torque-only method can tell the two links apart (the visibility test can,
+/// when one of the two points lies behind the other link). Then the point error: the median
+/// over the pushes of each push's median ‖p̂ − p‖, and the worst push's; the median candidate
+/// count; and how many of the true pushes the test itself finds occluded at the reference pose
+/// (the picks are drawn on the whole surface, also where links overlap). `cargo test --release
+/// --test integration contact_pipeline::isolation_over -- --ignored --nocapture`.
 #[test]
 #[ignore = "long measurement, see the README's collision section"]
 fn isolation_over_many_pushes() {
     let (model, geo, surfaces, q0) = panda();
+    let vis = Visibility::new(&model, &geo, Default::default());
+    let mut ws = Workspace::new(&model);
+    sensorless::dynamics::forward_kinematics(&model, &mut ws, &q0);
     for noise in [2e-3, 0.0] {
-        eprintln!("q̇ noise {noise:.0e} rad/s");
-        eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous | point error (median) | worst push (median error) |");
-        eprintln!("|---|---|---|---|---|---|---|");
+        let mut rows: [Vec<String>; 2] = [Vec::new(), Vec::new()];
         for link in [
             "panda_link3",
             "panda_link4",
@@ -444,50 +455,79 @@ fn isolation_over_many_pushes() {
             "panda_link6",
             "panda_link7",
         ] {
-            let mut scores = Vec::new();
+            let mut scores: [Vec<(u64, PushScore)>; 2] = [Vec::new(), Vec::new()];
+            let mut hidden = 0;
             for pick in 200..216u64 {
                 let push = push_at(&model, &geo, &q0, link, pick, 20.0);
-                let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
-                let sc = score(&model, &surfaces, &log, &push, FilterKind::Particle);
-                assert_eq!(sc.false_positives, 0, "{sc:?}");
-                if sc.isolation < 0.95 || sc.median_error_m > 0.05 {
-                    eprintln!("  pick {pick}: {sc:?}");
+                let body = model.frames()[model.frame_id(link).unwrap()].body.unwrap();
+                let x = *ws.world_from_body(body);
+                if vis.occluded(&ws, &(x.rot * push.point + x.trans), &push.force) {
+                    hidden += 1;
                 }
-                scores.push((pick, sc));
+                let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
+                for (i, v) in [None, Some(&vis)].into_iter().enumerate() {
+                    let sc = score(&model, &surfaces, v, &log, &push, FilterKind::Particle);
+                    assert_eq!(sc.false_positives, 0, "{sc:?}");
+                    if sc.isolation < 0.95 || sc.median_error_m > 0.05 {
+                        let with = if i == 1 { "with" } else { "without" };
+                        eprintln!("  {with} visibility, pick {pick}: {sc:?}");
+                    }
+                    scores[i].push((pick, sc));
+                }
             }
-            let below: Vec<&PushScore> = scores
-                .iter()
-                .map(|(_, s)| s)
-                .filter(|s| s.isolation < 0.95)
-                .collect();
-            let worst = scores
-                .iter()
-                .map(|(_, s)| s.isolation)
-                .fold(f64::INFINITY, f64::min);
-            let flagged: Vec<String> = below
-                .iter()
-                .map(|s| format!("{:.0} %", s.wrong_flagged * 100.0))
-                .collect();
-            let mut errs: Vec<f64> = scores.iter().map(|(_, s)| s.median_error_m).collect();
-            let (worst_pick, worst_err) = scores
-                .iter()
-                .map(|(p, s)| (*p, s.median_error_m))
-                .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
-            eprintln!(
-                "| {link} | {} | {} | {:.1} % | {} | {:.1} mm | {:.1} mm (pick {worst_pick}) |",
-                scores.len(),
-                below.len(),
-                worst * 100.0,
-                if flagged.is_empty() {
-                    "—".to_string()
-                } else {
-                    flagged.join(", ")
-                },
-                median(&mut errs) * 1e3,
-                worst_err * 1e3,
-            );
+            for i in 0..2 {
+                rows[i].push(format!(
+                    "| {link} | {} | {hidden} |",
+                    isolation_row(&scores[i])
+                ));
+            }
+        }
+        for (i, with) in ["without", "with"].iter().enumerate() {
+            eprintln!("q̇ noise {noise:.0e} rad/s, {with} the visibility test");
+            eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous | point error (median) | worst push (median error) | candidates (median) | true point occluded |");
+            eprintln!("|---|---|---|---|---|---|---|---|---|");
+            for r in &rows[i] {
+                eprintln!("{r}");
+            }
         }
     }
+}
+
+/// One row of `isolation_over_many_pushes`' table (without the link and the last column).
+fn isolation_row(scores: &[(u64, PushScore)]) -> String {
+    let below: Vec<&PushScore> = scores
+        .iter()
+        .map(|(_, s)| s)
+        .filter(|s| s.isolation < 0.95)
+        .collect();
+    let worst = scores
+        .iter()
+        .map(|(_, s)| s.isolation)
+        .fold(f64::INFINITY, f64::min);
+    let flagged: Vec<String> = below
+        .iter()
+        .map(|s| format!("{:.0} %", s.wrong_flagged * 100.0))
+        .collect();
+    let mut errs: Vec<f64> = scores.iter().map(|(_, s)| s.median_error_m).collect();
+    let mut cands: Vec<f64> = scores.iter().map(|(_, s)| s.candidates as f64).collect();
+    let (worst_pick, worst_err) = scores
+        .iter()
+        .map(|(p, s)| (*p, s.median_error_m))
+        .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    format!(
+        "{} | {} | {:.1} % | {} | {:.1} mm | {:.1} mm (pick {worst_pick}) | {}",
+        scores.len(),
+        below.len(),
+        worst * 100.0,
+        if flagged.is_empty() {
+            "—".to_string()
+        } else {
+            flagged.join(", ")
+        },
+        median(&mut errs) * 1e3,
+        worst_err * 1e3,
+        median(&mut cands),
+    )
 }
 
 /// One table row's cells for `scores`: medians over the pushes (isolation: the worst).

@@ -507,6 +507,7 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
     use sensorless::contact::localize::JointRows;
     use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
     use sensorless::contact::thresholds::Thresholds;
+    use sensorless::contact::visibility::Visibility;
     use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline, FilterKind};
     let opts = sensorless::model::BuildOptions {
         locks: vec![("panda_finger_joint1".to_string(), 0.0)],
@@ -522,7 +523,9 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
         let mut cfg = ContactConfig::default();
         cfg.localize.filter = filter;
         let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
-        let mut pipe = ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg);
+        let vis = Visibility::new(&model, &geo, Default::default());
+        let mut pipe =
+            ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg).with_visibility(vis);
         let mut ws = Workspace::new(&model);
         let mut rows = JointRows::new(&model);
         let mut tau = vec![0.0; n];
@@ -543,6 +546,47 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
                 },
             );
         }
+    }
+}
+
+/// The visibility test's ray casts against the Panda's collision meshes, on a surface point
+/// whose pushing rays all pass through another link (every ray cast to its end) and on one
+/// whose first ray is free.
+#[test]
+fn visibility_test_allocates_nothing_on_the_panda() {
+    use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+    use sensorless::contact::visibility::Visibility;
+    let opts = sensorless::model::BuildOptions {
+        locks: vec![("panda_finger_joint1".to_string(), 0.0)],
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &opts).unwrap();
+    let geo = sensorless::geometry::RobotGeometry::build(&model, &Default::default()).unwrap();
+    let surfaces = robot_surfaces(&model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    let vis = Visibility::new(&model, &geo, Default::default());
+    let mut ws = Workspace::new(&model);
+    let (_, q, _, _) = sample(&model, &mut ws, 0);
+    sensorless::dynamics::forward_kinematics(&model, &mut ws, &q);
+    let (mut hidden, mut free) = (None, None);
+    for surf in &surfaces {
+        let x = *ws.world_from_body(surf.body);
+        for s in &surf.samples {
+            let p = x.rot * s.point + x.trans;
+            let f = x.rot * (-s.normal * 20.0);
+            if vis.occluded(&ws, &p, &f) {
+                hidden.get_or_insert((p, f));
+            } else {
+                free.get_or_insert((p, f));
+            }
+        }
+    }
+    let (hidden, free) = (hidden.expect("a hidden point"), free.expect("a free point"));
+    for (what, (p, f), expect) in [("hidden", hidden, true), ("free", free, false)] {
+        let mut said = !expect;
+        assert_no_alloc(&format!("Visibility::occluded ({what})"), || {
+            said = vis.occluded(&ws, &p, &f);
+        });
+        assert_eq!(said, expect, "{what}");
     }
 }
 
