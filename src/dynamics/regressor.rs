@@ -299,6 +299,22 @@ enum JointParam {
     Armature,
 }
 
+/// [`PartOut::col`] of a part of the offset `b` (not a θ column).
+const OFFSET: usize = usize::MAX;
+
+/// What the inner loop of [`MappedMomentumRegressors`] needs of one part, in one place: where
+/// its values go, and its non-zero coefficients `(k, c)` over the body's 10 parameters (the
+/// first inline, as the one a part of the inertial or a subset map has), with which its value
+/// is `Σ c·row_k` from the body's 10 rows.
+#[derive(Clone, Copy, Debug)]
+struct PartOut {
+    /// `t·dof` for θ column `t` (plus the row: the column-major index), or [`OFFSET`].
+    col: usize,
+    first: (usize, f64),
+    /// The further coefficients: a range of `MappedMomentumRegressors::coefs`.
+    rest: (usize, usize),
+}
+
 /// The momentum-form regressors already multiplied by a parameter map `π = A·θ + b`:
 /// `Y_p·A`, `Y_p·b`, `Y_β·A`, `Y_β·b` (what [`ParamMap::apply`] makes of
 /// [`momentum_regressors`]), without forming the `dof × nparams` matrices.
@@ -340,9 +356,10 @@ pub struct MappedMomentumRegressors {
     ranges: Vec<(usize, usize)>,
     /// Joint parts: `(θ column or None, coordinate, which, coefficient)`.
     joints: Vec<(Option<usize>, usize, JointParam, f64)>,
-    /// Per part: its nonzero coefficients `(k, c)` over the body's 10 parameters (a range of
-    /// `coefs`), used where a body has many parts (rows of 10 dots, then combined).
-    coef_ranges: Vec<(usize, usize)>,
+    /// Per part: where its values go and, where a body has many parts, how they are combined
+    /// from the body's 10 rows.
+    outs: Vec<PartOut>,
+    /// The coefficients after each part's first (ranges `PartOut::rest`).
     coefs: Vec<(usize, f64)>,
     /// Per body: whether its parts are combined from the 10 rows (many parts, e.g. the inertial
     /// map) rather than from one wrench per part (few parts, e.g. the masses map).
@@ -407,9 +424,10 @@ impl MappedMomentumRegressors {
                 add(None, i, b);
             }
         }
+        let n = model.dof();
         let mut parts = Vec::new();
         let mut ranges = Vec::with_capacity(model.nbodies());
-        let (mut coef_ranges, mut coefs, mut by_rows) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut outs, mut coefs, mut by_rows) = (Vec::new(), Vec::new(), Vec::new());
         for list in per_body {
             let start = parts.len();
             // one wrench per part costs two 6-dots per (joint, body) pair; ten rows cost about
@@ -417,21 +435,26 @@ impl MappedMomentumRegressors {
             by_rows.push(list.len() > 3);
             for (t, coef) in list {
                 parts.push((t, SpatialInertia::from_params(&coef)));
+                let mut nonzero = coef
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| **c != 0.0)
+                    .map(|(k, c)| (k, *c));
+                // none (all cancelled): 0·row_0, the empty sum's 0
+                let first = nonzero.next().unwrap_or((0, 0.0));
                 let c0 = coefs.len();
-                coefs.extend(
-                    coef.iter()
-                        .enumerate()
-                        .filter(|(_, c)| **c != 0.0)
-                        .map(|(k, c)| (k, *c)),
-                );
-                coef_ranges.push((c0, coefs.len()));
+                coefs.extend(nonzero);
+                outs.push(PartOut {
+                    col: t.map_or(OFFSET, |t| t * n),
+                    first,
+                    rest: (c0, coefs.len()),
+                });
             }
             ranges.push((start, parts.len()));
         }
         let np_parts = parts.len();
         // body k's parts reach the rows of the joints that support it (k and its ancestors,
         // the pairs of for_each_support_pair); a joint parameter only its own row
-        let n = model.dof();
         let mut touched = Vec::new();
         for (k, &(s, e)) in ranges.iter().enumerate() {
             let mut j = Some(k);
@@ -453,7 +476,7 @@ impl MappedMomentumRegressors {
             nparams: np,
             parts,
             ranges,
-            coef_ranges,
+            outs,
             coefs,
             by_rows,
             joints,
@@ -491,9 +514,9 @@ impl MappedMomentumRegressors {
         yb_theta: &mut DMatrix<f64>,
         yb_offset: &mut [f64],
     ) {
-        self.compute_into(
-            model, ws, q, qd, yp_theta, yp_offset, yb_theta, yb_offset, false,
-        );
+        self.check_matrices(model, yp_theta, yb_theta);
+        let (ypt, ybt) = (yp_theta.as_mut_slice(), yb_theta.as_mut_slice());
+        self.compute_into(model, ws, q, qd, ypt, yp_offset, ybt, yb_offset, false);
     }
 
     /// [`Self::compute`] for outputs whose entries outside the row sparsity are already zero
@@ -518,21 +541,38 @@ impl MappedMomentumRegressors {
         yb_theta: &mut DMatrix<f64>,
         yb_offset: &mut [f64],
     ) {
-        self.compute_into(
-            model, ws, q, qd, yp_theta, yp_offset, yb_theta, yb_offset, true,
-        );
+        self.check_matrices(model, yp_theta, yb_theta);
+        let (ypt, ybt) = (yp_theta.as_mut_slice(), yb_theta.as_mut_slice());
+        self.compute_into(model, ws, q, qd, ypt, yp_offset, ybt, yb_offset, true);
     }
 
+    fn check_matrices(&self, model: &Model, yp_theta: &DMatrix<f64>, yb_theta: &DMatrix<f64>) {
+        let n = model.dof();
+        for m in [yp_theta, yb_theta] {
+            assert!(
+                m.nrows() == n && m.ncols() == self.ntheta,
+                "MappedMomentumRegressors: outputs must be {n}x{}",
+                self.ntheta
+            );
+        }
+    }
+
+    /// [`Self::compute`] (`sparse` false) or [`Self::compute_sparse`] (`sparse` true) into
+    /// column-major `dof × len` slices: what the observer estimator's filter channels hold
+    /// (`[Y·A | Y·b]`), so that it needs no copy of the outputs.
+    ///
+    /// # Panics
+    /// As [`Self::compute`].
     #[allow(clippy::too_many_arguments)]
-    fn compute_into(
+    pub(crate) fn compute_into(
         &mut self,
         model: &Model,
         ws: &mut Workspace,
         q: &[f64],
         qd: &[f64],
-        yp_theta: &mut DMatrix<f64>,
+        ypt: &mut [f64],
         yp_offset: &mut [f64],
-        yb_theta: &mut DMatrix<f64>,
+        ybt: &mut [f64],
         yb_offset: &mut [f64],
         sparse: bool,
     ) {
@@ -543,13 +583,11 @@ impl MappedMomentumRegressors {
             model.nparams() == self.nparams && self.ranges.len() == model.nbodies(),
             "MappedMomentumRegressors: built for another model"
         );
-        for m in [&*yp_theta, &*yb_theta] {
-            assert!(
-                m.nrows() == n && m.ncols() == self.ntheta,
-                "MappedMomentumRegressors: outputs must be {n}x{}",
-                self.ntheta
-            );
-        }
+        assert!(
+            ypt.len() == n * self.ntheta && ybt.len() == n * self.ntheta,
+            "MappedMomentumRegressors: outputs must have {n}x{} entries",
+            self.ntheta
+        );
         assert!(
             yp_offset.len() == n && yb_offset.len() == n,
             "MappedMomentumRegressors: offsets must have {n} entries"
@@ -567,7 +605,6 @@ impl MappedMomentumRegressors {
                 self.g[p] = inertia.mul_motion(&gk);
             }
         }
-        let (ypt, ybt) = (yp_theta.as_mut_slice(), yb_theta.as_mut_slice());
         if sparse {
             for &i in &self.touched {
                 ypt[i] = 0.0;
@@ -579,37 +616,39 @@ impl MappedMomentumRegressors {
         }
         yp_offset.fill(0.0);
         yb_offset.fill(0.0);
-        let (parts, ranges, h, g) = (&self.parts, &self.ranges, &self.h, &self.g);
-        let (coef_ranges, coefs, by_rows) = (&self.coef_ranges, &self.coefs, &self.by_rows);
+        let (outs, coefs, ranges, h, g) = (&self.outs, &self.coefs, &self.ranges, &self.h, &self.g);
+        let by_rows = &self.by_rows;
         let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
         for_each_support_pair(model, ws, |j, k, ws| {
             let bj = &model.bodies[j];
             let (s, sd) = (&ws.sm[k], &ws.sm2[k]);
             let (r, mult) = (bj.coord, bj.multiplier);
             let (start, end) = ranges[k];
-            let rows = by_rows[k];
-            if rows {
-                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
-            }
-            for p in start..end {
-                let (vp, vb) = if rows {
-                    let (c0, c1) = coef_ranges[p];
-                    coefs[c0..c1]
-                        .iter()
-                        .fold((0.0, 0.0), |(a, b), &(c, x)| (a + x * rp[c], b + x * rb[c]))
-                } else {
-                    (s.dot(&h[p]), sd.dot(&h[p]) + s.dot(&g[p]))
-                };
+            let mut put = |col: usize, vp: f64, vb: f64| {
                 let (vp, vb) = (mult * vp, mult * vb);
-                match parts[p].0 {
-                    Some(t) => {
-                        ypt[t * n + r] += vp;
-                        ybt[t * n + r] += vb;
+                if col == OFFSET {
+                    yp_offset[r] += vp;
+                    yb_offset[r] += vb;
+                } else {
+                    ypt[col + r] += vp;
+                    ybt[col + r] += vb;
+                }
+            };
+            if by_rows[k] {
+                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
+                for out in &outs[start..end] {
+                    // Σ c·row_k from zero, in the coefficients' order
+                    let (c, x) = out.first;
+                    let (mut vp, mut vb) = (0.0 + x * rp[c], 0.0 + x * rb[c]);
+                    for &(c, x) in &coefs[out.rest.0..out.rest.1] {
+                        vp += x * rp[c];
+                        vb += x * rb[c];
                     }
-                    None => {
-                        yp_offset[r] += vp;
-                        yb_offset[r] += vb;
-                    }
+                    put(out.col, vp, vb);
+                }
+            } else {
+                for p in start..end {
+                    put(outs[p].col, s.dot(&h[p]), sd.dot(&h[p]) + s.dot(&g[p]));
                 }
             }
         });

@@ -288,8 +288,11 @@ impl Adapter {
                 let a = (-h / 0.5).exp();
                 let mut dmax: f64 = 0.0;
                 // Y_f column by column (contiguous: column-major)
+                // (over slices: the same operations as nalgebra's iterators, which cost many
+                // more instructions per entry here)
                 let cols = yf.as_slice().chunks_exact(n);
-                for (e, col) in self.excitation.iter_mut().zip(cols.clone()) {
+                let excitation = self.excitation.as_mut_slice();
+                for (e, col) in excitation.iter_mut().zip(cols.clone()) {
                     let c2 = norm_squared(col);
                     *e = if *e == 0.0 {
                         c2
@@ -298,13 +301,15 @@ impl Adapter {
                     };
                     dmax = dmax.max(*e);
                 }
-                let steps = self.pphi.iter_mut().zip(&self.excitation).zip(&self.scale);
+                let steps = (self.pphi.as_mut_slice().iter_mut())
+                    .zip(&*excitation)
+                    .zip(self.scale.as_slice());
                 for (((step, e), s), col) in steps.zip(cols) {
                     let g: f64 = col.iter().zip(resid.iter()).map(|(y, r)| y * r).sum();
                     let d = h * self.gamma * g / (e + 1e-6 * dmax + 1e-300);
                     *step = d.clamp(-0.02 * s, 0.02 * s);
                 }
-                for (t, d) in self.theta.iter_mut().zip(self.pphi.iter()) {
+                for (t, d) in (self.theta.as_mut_slice().iter_mut()).zip(self.pphi.as_slice()) {
                     *t += d;
                 }
             }

@@ -30,9 +30,6 @@ pub struct ObserverEstimator {
     n: usize,
     np: usize,
     mapped: MappedMomentumRegressors,
-    /// `Y_p·A`, `Y_β·A` at the current sample (`n × np`).
-    phi_p: DMatrix<f64>,
-    phi_b: DMatrix<f64>,
     /// Channels of the filter banks: `[Y_p·A (column-major) | Y_p·b]` and likewise for β, at the
     /// current and at the previous sample (first-order hold between them).
     cur_p: Vec<f64>,
@@ -67,8 +64,6 @@ impl ObserverEstimator {
             n,
             np,
             mapped: MappedMomentumRegressors::new(model, map),
-            phi_p: DMatrix::zeros(n, np),
-            phi_b: DMatrix::zeros(n, np),
             cur_p: vec![0.0; chan],
             cur_b: vec![0.0; chan],
             prev_p: vec![0.0; chan],
@@ -116,11 +111,12 @@ impl ObserverEstimator {
             crate::dynamics::momentum_and_beta(model, ws, q, qd, p, b);
             return;
         }
-        let (p0, b0) = (&mut self.cur_p[n * np..], &mut self.cur_b[n * np..]);
+        // straight into the channels: nothing else writes them, so the row-sparse form's
+        // reset of the entries that can be non-zero is enough (the same values bit for bit)
+        let (pa, p0) = self.cur_p.split_at_mut(n * np);
+        let (ba, b0) = self.cur_b.split_at_mut(n * np);
         self.mapped
-            .compute(model, ws, q, qd, &mut self.phi_p, p0, &mut self.phi_b, b0);
-        self.cur_p[..n * np].copy_from_slice(self.phi_p.as_slice());
-        self.cur_b[..n * np].copy_from_slice(self.phi_b.as_slice());
+            .compute_into(model, ws, q, qd, pa, p0, ba, b0, true);
     }
 
     /// The model side given directly as the momentum `p` and `β` of a fixed-parameter model
@@ -137,15 +133,13 @@ impl ObserverEstimator {
     /// `p̂ = Y_p·A·θ + Y_p·b` and `β̂ = Y_β·A·θ + Y_β·b` at the loaded sample.
     pub fn momentum(&self, theta: &DVector<f64>, p: &mut [f64], beta: &mut [f64]) {
         let (n, np) = (self.n, self.np);
-        for j in 0..n {
-            let (mut pj, mut bj) = (self.cur_p[n * np + j], self.cur_b[n * np + j]);
-            for c in 0..np {
-                pj += self.cur_p[c * n + j] * theta[c];
-                bj += self.cur_b[c * n + j] * theta[c];
-            }
-            p[j] = pj;
-            beta[j] = bj;
-        }
+        let th = theta.as_slice();
+        affine_rows(&self.cur_p[..n * np], &self.cur_p[n * np..], th, |j, v| {
+            p[j] = v
+        });
+        affine_rows(&self.cur_b[..n * np], &self.cur_b[n * np..], th, |j, v| {
+            beta[j] = v
+        });
     }
 
     /// Starts at the loaded (first) sample as if the motion had been balanced before it: the
@@ -218,13 +212,9 @@ impl ObserverEstimator {
 
     /// Eq. 15 without its `M_n` term: `Y_f·θ + y_f0`, one matrix–vector product.
     pub fn predict(&self, theta: &DVector<f64>, out: &mut [f64]) {
-        for (j, o) in out.iter_mut().enumerate() {
-            let mut m = self.yf0[j];
-            for c in 0..self.np {
-                m += self.yf[(j, c)] * theta[c];
-            }
-            *o = m;
-        }
+        affine_rows(self.yf.as_slice(), &self.yf0, theta.as_slice(), |j, m| {
+            out[j] = m
+        });
     }
 
     /// The prediction error `τ̃ = Q[τ] − Y_f·θ − y_f0` (eqs. 16–17's error signal).
@@ -239,15 +229,59 @@ impl ObserverEstimator {
     pub fn residual_norm(&self, theta: &DVector<f64>) -> f64 {
         let qt = self.q_tau.output();
         let mut rn = 0.0;
-        for (j, &qtj) in qt.iter().enumerate() {
-            let mut m = self.yf0[j];
-            for c in 0..self.np {
-                m += self.yf[(j, c)] * theta[c];
-            }
-            let e = qtj - m;
+        affine_rows(self.yf.as_slice(), &self.yf0, theta.as_slice(), |j, m| {
+            let e = qt[j] - m;
             rn += e * e;
-        }
+        });
         rn.sqrt()
+    }
+}
+
+/// `each(j, y0[j] + Σ_c Y[j, c]·θ[c])` for every row `j` in order, `Y` column-major with
+/// `y0.len()` rows: each row summed as `((y0 + Y[j,0]·θ0) + Y[j,1]·θ1) + …`, the row-by-row
+/// product's operations in its order (the same numbers bit for bit), but over blocks of 4, 2
+/// and 1 rows walked by columns, so that `Y` is read contiguously and a block's rows go through
+/// the vector unit together (the tick runs three or four of these over the 7 × 70 `Y_f`).
+#[inline]
+fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize, f64)) {
+    let n = y0.len();
+    debug_assert_eq!(y.len(), n * theta.len(), "affine_rows: Y is not n × len(θ)");
+    let mut j0 = 0;
+    while j0 < n {
+        let left = n - j0;
+        if left >= 4 {
+            affine_block::<4>(y, y0, theta, j0, &mut each);
+            j0 += 4;
+        } else if left >= 2 {
+            affine_block::<2>(y, y0, theta, j0, &mut each);
+            j0 += 2;
+        } else {
+            affine_block::<1>(y, y0, theta, j0, &mut each);
+            j0 += 1;
+        }
+    }
+}
+
+/// Rows `j0..j0 + B` of [`affine_rows`].
+#[inline(always)]
+fn affine_block<const B: usize>(
+    y: &[f64],
+    y0: &[f64],
+    theta: &[f64],
+    j0: usize,
+    each: &mut impl FnMut(usize, f64),
+) {
+    let n = y0.len();
+    let mut acc = [0.0; B];
+    acc.copy_from_slice(&y0[j0..j0 + B]);
+    for (col, &t) in y.chunks_exact(n).zip(theta) {
+        let col: &[f64; B] = col[j0..j0 + B].try_into().expect("a block of B rows");
+        for (a, &v) in acc.iter_mut().zip(col) {
+            *a += v * t;
+        }
+    }
+    for (i, &a) in acc.iter().enumerate() {
+        each(j0 + i, a);
     }
 }
 
@@ -271,6 +305,31 @@ mod tests {
             <origin xyz="0 0 -0.6"/><axis xyz="1 0 0"/></joint>
         </robot>"#;
         Model::from_urdf_str(urdf, "two.urdf", &BuildOptions::default()).unwrap()
+    }
+
+    /// The blocked product gives the row-by-row `y0[j] + Σ_c Y[j, c]·θ[c]` bit for bit, over
+    /// row counts around the block sizes and column counts from none up.
+    #[test]
+    fn affine_rows_is_the_row_by_row_product_bit_for_bit() {
+        for n in 0..11 {
+            for np in [0, 1, 3, 8] {
+                let f = |i: usize, s: f64| {
+                    (s * i as f64 + 0.3).sin() * 1e3f64.powf((s * i as f64).cos())
+                };
+                let y: Vec<f64> = (0..n * np).map(|i| f(i, 0.7)).collect();
+                let y0: Vec<f64> = (0..n).map(|i| f(i, 1.9)).collect();
+                let theta: Vec<f64> = (0..np).map(|i| f(i, 2.3)).collect();
+                let mut got = vec![f64::NAN; n];
+                affine_rows(&y, &y0, &theta, |j, v| got[j] = v);
+                for j in 0..n {
+                    let mut m = y0[j];
+                    for c in 0..np {
+                        m += y[c * n + j] * theta[c];
+                    }
+                    assert_eq!(got[j].to_bits(), m.to_bits(), "n {n}, np {np}, row {j}");
+                }
+            }
+        }
     }
 
     /// Fed `p`, `β` directly (fixed parameters), first order, same cutoff: `predict − Q[τ]` is the
