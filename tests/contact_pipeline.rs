@@ -606,3 +606,86 @@ fn panda_link_3_forces_through_the_shoulder_are_invisible() {
         }
     }
 }
+
+/// Where the torques fix the point only up to a curve, the pipeline reports the medoid of the
+/// equally good points, not the best sample. On Panda link 3 the three torques fix the moment
+/// about the shoulder `O` (joints 1–3 meet there): every point of the link's surface on the
+/// plane through `O` ⊥ that moment, pushing in within the cone, explains them exactly, and the
+/// best sample is whichever sample the 6 mm sampling puts nearest that curve, anywhere along
+/// it. Exact torques of 20 N pushes at 16 points of link 3 drawn independently of the samples,
+/// σ = 0.05 N m per joint, one exhaustive pass each: the reported point's mean and median
+/// error must be below those of the best sample (found here by brute force over every sample,
+/// independently of the localizer), by 10 % at least. What to expect: for a truth and a best
+/// point both uniform along a curve of length `L`, the best is `L/3` off on average and the
+/// middle `L/4`: at most 25 % better (measured: 52.4 against 63.6 mm mean, 51.9 against 64.9
+/// median). Before the medoid the localizer reported the best sample itself: equal errors,
+/// the test fails.
+#[test]
+fn panda_link_3_reports_the_medoid_of_the_equally_good_points() {
+    use sensorless::contact::localize::{JointRows, LocalizeConfig, Localizer, WrenchFit};
+    use sensorless::contact::point_force_torques;
+    let (model, geo, surfaces, q0) = panda();
+    let mut ws = Workspace::new(&model);
+    let mut rows = JointRows::new(&model);
+    let frame = model.frame_id("panda_link3").unwrap();
+    let body = model.frames()[frame].body.unwrap();
+    let slot = surfaces.iter().position(|s| s.body == body).unwrap();
+    let surf = &surfaces[slot];
+    let pose = frame_pose(&model, &mut ws, &q0, frame);
+    let n = model.dof();
+    let mut tau = vec![0.0; n];
+    let inv_var = vec![1.0 / (0.05 * 0.05); n];
+    let cfg = LocalizeConfig::default();
+    let (mut reported, mut best) = (Vec::new(), Vec::new());
+    let mut cands = Vec::new();
+    for pick in 300..316u64 {
+        let push = push_at(&model, &geo, &q0, "panda_link3", pick, 20.0);
+        let p = pose.rot * push.point + pose.trans;
+        point_force_torques(
+            &model,
+            &mut ws,
+            &mut rows,
+            &q0,
+            body,
+            &p,
+            &push.force,
+            &mut tau,
+        );
+        let mut fits = vec![WrenchFit::default(); surfaces.len()];
+        fits[slot] = rows.fit(body, &pose.rot, &pose.trans, &tau, &inv_var);
+        let mut loc = Localizer::new(cfg);
+        loc.set_joints(n);
+        loc.reserve(surf.samples.len());
+        let got = loc.update(&surfaces, &fits, &[slot as u16]).unwrap();
+        assert_eq!(got.slot, slot);
+        let argmin = surf
+            .samples
+            .iter()
+            .min_by(|a, b| {
+                let ca = fits[slot].fit(&a.point, &a.normal, cfg.mu).cost;
+                let cb = fits[slot].fit(&b.point, &b.normal, cfg.mu).cost;
+                ca.total_cmp(&cb)
+            })
+            .unwrap();
+        reported.push((got.point - push.point).norm());
+        best.push((argmin.point - push.point).norm());
+        cands.push(got.candidates as f64);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mean_rep, mean_best) = (mean(&reported), mean(&best));
+    let (med_rep, med_best) = (median(&mut reported), median(&mut best));
+    eprintln!(
+        "link 3, 16 points: error mean {:.1} / median {:.1} mm reported, {:.1} / {:.1} mm best sample; candidates median {}",
+        mean_rep * 1e3,
+        med_rep * 1e3,
+        mean_best * 1e3,
+        med_best * 1e3,
+        median(&mut cands)
+    );
+    assert!(
+        median(&mut cands) >= 3.0,
+        "the torques leave a curve: {cands:?}"
+    );
+    assert!(mean_rep <= 0.9 * mean_best, "{mean_rep} vs {mean_best}");
+    assert!(med_rep <= 0.9 * med_best, "{med_rep} vs {med_best}");
+}

@@ -36,6 +36,10 @@
 //! from the estimate's is reported (`force_spread`): with three or four joints upstream of the
 //! link (5 unknowns: the two surface coordinates and the force) many points explain the
 //! torques with different forces, and the force is then reported undetermined rather than wrong.
+//!
+//! **The point reported** ([`PointReport::Medoid`], the default) is the medoid of the clusters'
+//! best points, each weighed by its likelihood: the Bayes estimate under distance loss over the
+//! points that explain the torques as well, rather than whichever of them the noise made best.
 
 use super::surface::{LinkSurface, NEIGHBOURS};
 use crate::model::{JointKind, Model};
@@ -386,6 +390,22 @@ pub struct LocalizeConfig {
     pub particles: usize,
     /// Descent steps per tick.
     pub descent_steps: usize,
+    /// Which of the equally good points is reported.
+    pub report: PointReport,
+}
+
+/// Which of the points that explain the torques as well as the best is reported.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PointReport {
+    /// The best-cost sample.
+    Best,
+    /// The medoid of the clusters (2 cm) of equally good points, each weighed by its likelihood
+    /// `exp(−Δcost/2)`, the cost in units of the best fit's reduced χ² (as the ambiguity
+    /// margin): the Bayes estimate under distance loss. On the Panda push runs of
+    /// `contact_pipeline::isolation_over_many_pushes` it lowered link 3's median error with
+    /// q̇ noise from 55.2 to 45.5 mm (an unweighted medoid raised it to 66.4 mm).
+    #[default]
+    Medoid,
 }
 
 impl Default for LocalizeConfig {
@@ -395,6 +415,7 @@ impl Default for LocalizeConfig {
             mu: 0.5,
             particles: 48,
             descent_steps: 6,
+            report: PointReport::default(),
         }
     }
 }
@@ -423,7 +444,7 @@ pub struct Localizer {
     next: Vec<Particle>,
     weights: Vec<f64>,
     active: Vec<u16>,
-    clusters: Vec<Vector3<f64>>,
+    clusters: Vec<Cluster>,
     /// Every sample's fit of the last exhaustive pass (capacity: [`Localizer::reserve`]).
     all: Vec<Particle>,
     /// Distinct points that explained the torques as well as the best when the contact began,
@@ -877,78 +898,151 @@ impl Localizer {
         }
     }
 
-    /// The best particle, its force, and the ambiguity of the kept set. "As well" compares
+    /// The reported point, its force, and the ambiguity of the kept set. "As well" compares
     /// costs without the prior penalties: the penalty says which body to report among equally
     /// good ones, not that a child's equally good point is worse (counted with its penalty, a
     /// point of link 7 that explains the torques exactly as well as link 6's fell outside the
     /// margin, and a push the torques cannot place was reported on link 6 as unambiguous).
+    ///
+    /// The point reported is the medoid of the clusters of equally good points on the best
+    /// point's body ([`medoid`]), not the best sample itself: where the torques fix the point
+    /// only up to a curve (Panda link 3: joints 1–3 meet at the shoulder, and every point of a
+    /// plane through it explains the moment they see), the best sample is wherever the noise
+    /// puts it along the curve, often near an end, while the medoid is the Bayes estimate under
+    /// distance loss with the equally good points equally likely. One cluster, or two (a tie,
+    /// kept by the better cost), report the best sample as before.
     fn report(&mut self, surfaces: &[LinkSurface], fits: &[WrenchFit]) -> Located {
         let best = self.particles[0];
-        let surf = &surfaces[best.slot as usize];
+        let home = best.slot;
+        let surf = &surfaces[home as usize];
         let s = &surf.samples[best.sample as usize];
-        let fit = &fits[best.slot as usize];
-        let pf = fit.fit(&s.point, &s.normal, self.cfg.mu);
+        let fit = &fits[home as usize];
+        let mu = self.cfg.mu;
+        let pf_best = fit.fit(&s.point, &s.normal, mu);
         let best_raw = self.raw_cost(fits, &best);
         let delta = ambiguity_margin(best_raw, self.residual_dof);
         // "as well" also within what the sampling alone costs ([`WrenchFit::sampling_cost`])
-        let as_well = delta + fit.sampling_cost(&s.point, &s.normal, &pf.force, 0.5 * surf.spacing);
+        let as_well =
+            delta + fit.sampling_cost(&s.point, &s.normal, &pf_best.force, 0.5 * surf.spacing);
+        let limit = best_raw + as_well;
         let scale = self.penalty_scale;
         let raw = |p: &Particle| p.cost - fits[p.slot as usize].penalty * scale;
         let mut amb = Ambiguity {
             clusters: &mut self.clusters,
-            home: best.slot,
-            origin: s.point,
-            spread: 0.0,
+            home,
             other_bodies: 0,
             seen_slot: [u16::MAX; 8],
         };
         amb.clusters.clear();
         // the particles, then the witnesses: other points that still explain the torques as
-        // well, and how far their forces are from the estimate's
-        for p in &self.particles {
-            if raw(p) <= best_raw + as_well {
-                amb.note(surfaces, p);
+        // well (the particles are sorted: the best sample heads the first cluster)
+        for p in self.particles.iter().chain(&self.witnesses) {
+            let r = raw(p);
+            if r <= limit {
+                amb.note(surfaces, p, r);
             }
         }
-        let f_best = fit.rot * pf.force;
-        // at the point itself: the forces within the margin along the fit's weakest direction
-        let mut force_spread = fit.force_range(&s.point, &s.normal, self.cfg.mu, &pf, delta);
-        for w in &self.witnesses {
-            if raw(w) > best_raw + as_well {
-                continue;
+        let other_bodies = amb.other_bodies;
+        let clusters = amb.clusters.len();
+        // the likelihood of a cluster, exp(−Δcost/2) with the cost in units of the best fit's
+        // reduced χ² (as the margin: `delta` is 6 such units)
+        let unit = 2.0 * delta / 6.0;
+        let sample = match self.cfg.report {
+            PointReport::Best => best.sample,
+            PointReport::Medoid => self
+                .clusters
+                .get(medoid(&self.clusters, |c| {
+                    (-(c.cost - best_raw).max(0.0) / unit).exp()
+                }))
+                .map_or(best.sample, |c| c.sample),
+        };
+        let (sp, pf) = if sample == best.sample {
+            (s, pf_best)
+        } else {
+            let sp = &surf.samples[sample as usize];
+            (sp, fit.fit(&sp.point, &sp.normal, mu))
+        };
+        // the largest distance from the reported point to an equally good point of its body
+        let mut spread = 0.0f64;
+        for p in self.particles.iter().chain(&self.witnesses) {
+            if p.slot == home && raw(p) <= limit {
+                let q = surf.samples[p.sample as usize].point;
+                spread = spread.max((q - sp.point).norm());
             }
-            let fw = fits[w.slot as usize].rot * w.force;
-            force_spread = force_spread.max((fw - f_best).norm() / f_best.norm().max(1e-12));
-            amb.note(surfaces, w);
+        }
+        // at the point itself: the forces within the margin along the fit's weakest direction;
+        // then how far the other equally good points' forces are (the best sample's too, when
+        // it is not the point reported)
+        let f_rep = fit.rot * pf.force;
+        let f_scale = f_rep.norm().max(1e-12);
+        let mut force_spread = fit.force_range(&sp.point, &sp.normal, mu, &pf, delta);
+        if sample != best.sample {
+            force_spread = force_spread.max((fit.rot * pf_best.force - f_rep).norm() / f_scale);
+        }
+        for w in &self.witnesses {
+            if raw(w) <= limit {
+                let fw = fits[w.slot as usize].rot * w.force;
+                force_spread = force_spread.max((fw - f_rep).norm() / f_scale);
+            }
         }
         Located {
-            slot: best.slot as usize,
-            sample: best.sample as usize,
-            point: s.point,
+            slot: home as usize,
+            sample: sample as usize,
+            point: sp.point,
             force: pf.force,
             cost: pf.cost,
-            candidates: amb.clusters.len().max(1) as u32 + amb.other_bodies,
-            spread: amb.spread,
+            candidates: clusters.max(1) as u32 + other_bodies,
+            spread,
             force_spread,
         }
     }
 }
 
+/// One cluster (2 cm) of equally good points of the ambiguity report: its first point, the
+/// best of the cluster (particles come sorted, witnesses follow).
+#[derive(Clone, Copy, Debug)]
+struct Cluster {
+    point: Vector3<f64>,
+    sample: u32,
+    /// Cost without the prior penalty.
+    cost: f64,
+}
+
+/// The index of the cluster whose point minimises the sum of distances to the others' (the
+/// medoid; 0 when empty): the Bayes estimate under distance loss over the equally good points,
+/// one per 2 cm cluster, i.e. about uniform along the curve or patch they cover (the torques
+/// do not tell them apart, so none is likelier). Restricted to the clusters' own points, it
+/// is a point of the surface (a mean of a curved set is not). Ties keep the lower index, the
+/// better cost: two clusters, or one, report the best sample. `O(c²)`, `c` ≤ the particles and
+/// witnesses.
+fn medoid(clusters: &[Cluster], weight: impl Fn(&Cluster) -> f64) -> usize {
+    let mut best = (0, f64::INFINITY);
+    for (i, a) in clusters.iter().enumerate() {
+        let sum: f64 = clusters
+            .iter()
+            .map(|b| weight(b) * (a.point - b.point).norm())
+            .sum();
+        // a tie within rounding keeps the earlier (better) cluster
+        if sum < best.1 - 1e-9 {
+            best = (i, sum);
+        }
+    }
+    best.0
+}
+
 /// The ambiguity report being gathered: clusters (2 cm) of equally good points on the best
-/// point's body, their largest distance from it, and the other bodies with such points.
+/// point's body, and the other bodies with such points.
 struct Ambiguity<'a> {
-    clusters: &'a mut Vec<Vector3<f64>>,
+    clusters: &'a mut Vec<Cluster>,
     home: u16,
-    origin: Vector3<f64>,
-    spread: f64,
     other_bodies: u32,
     seen_slot: [u16; 8],
 }
 
 impl Ambiguity<'_> {
     /// Counts `p`, a point that explains the torques as well as the best: a body of its own when
-    /// on another body, else into the spread and a new cluster when 2 cm from the others.
-    fn note(&mut self, surfaces: &[LinkSurface], p: &Particle) {
+    /// on another body, else a new cluster when 2 cm from the others.
+    fn note(&mut self, surfaces: &[LinkSurface], p: &Particle, raw: f64) {
         if p.slot != self.home {
             if !self.seen_slot.contains(&p.slot) {
                 if let Some(e) = self.seen_slot.iter_mut().find(|e| **e == u16::MAX) {
@@ -959,14 +1053,17 @@ impl Ambiguity<'_> {
             return;
         }
         let q = surfaces[p.slot as usize].samples[p.sample as usize].point;
-        self.spread = self.spread.max((q - self.origin).norm());
         if self.clusters.len() < self.clusters.capacity()
             && !self
                 .clusters
                 .iter()
-                .any(|c| (c - q).norm() < CLUSTER_RADIUS)
+                .any(|c| (c.point - q).norm() < CLUSTER_RADIUS)
         {
-            self.clusters.push(q);
+            self.clusters.push(Cluster {
+                point: q,
+                sample: p.sample,
+                cost: raw,
+            });
         }
     }
 }
@@ -1219,6 +1316,36 @@ mod tests {
                 assert!(least > 1e-3 * brute, "{least} vs {brute}");
             }
         }
+    }
+
+    /// The medoid over points along a curve (a quarter circle, the best cost at one end as the
+    /// sampling may put it): the middle point, whose mean distance to a true point drawn
+    /// uniformly from the curve is below the end's; two clusters, one or none: the first.
+    #[test]
+    fn medoid_of_a_curve_is_its_middle_and_ties_keep_the_best() {
+        let arc = |t: f64| Vector3::new(0.1 * t.cos(), 0.1 * t.sin(), 0.0);
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let clusters: Vec<Cluster> = (0..9u32)
+            .map(|i| Cluster {
+                point: arc(quarter * f64::from(i) / 8.0),
+                sample: i,
+                cost: 0.0,
+            })
+            .collect();
+        let m = medoid(&clusters, |_| 1.0);
+        assert_eq!(m, 4);
+        // expected distance to a true point uniform along the arc, by quadrature
+        let expected = |q: &Vector3<f64>| {
+            (0..1000)
+                .map(|k| (arc(quarter * (k as f64 + 0.5) / 1000.0) - q).norm())
+                .sum::<f64>()
+                / 1000.0
+        };
+        let (e_med, e_end) = (expected(&clusters[m].point), expected(&clusters[0].point));
+        assert!(e_med < 0.6 * e_end, "{e_med} vs {e_end}");
+        assert_eq!(medoid(&clusters[..2], |_| 1.0), 0);
+        assert_eq!(medoid(&clusters[3..4], |_| 1.0), 0);
+        assert_eq!(medoid(&[], |_| 1.0), 0);
     }
 
     #[test]
