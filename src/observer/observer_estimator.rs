@@ -246,6 +246,14 @@ impl ObserverEstimator {
 fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize, f64)) {
     let n = y0.len();
     debug_assert_eq!(y.len(), n * theta.len(), "affine_rows: Y is not n × len(θ)");
+    if theta.is_empty() {
+        // Nothing adapted (the fixed tick, `estimate` without `--adapt`): the sum is `y0` itself,
+        // without the blocks' set-up.
+        for (j, &v) in y0.iter().enumerate() {
+            each(j, v);
+        }
+        return;
+    }
     let mut j0 = 0;
     while j0 < n {
         let left = n - j0;
