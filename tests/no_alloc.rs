@@ -499,16 +499,14 @@ fn simulator_with_obstacles_allocates_nothing_on_the_panda() {
     assert!(!sim.obstacle_contacts().is_empty(), "still pressing");
 }
 
-/// `ContactPipeline::step` in contact (detect, isolate, locate on the Panda's collision meshes),
-/// after the contact was first found (that first tick searches every sample into preallocated
-/// buffers too, and is checked as well).
-#[test]
-fn contact_pipeline_allocates_nothing_on_the_panda() {
-    use sensorless::contact::localize::JointRows;
+/// The Panda with its collision meshes (finger locked) and the surface samples the contact
+/// pipeline searches.
+fn panda_with_surfaces() -> (
+    Model,
+    sensorless::geometry::RobotGeometry,
+    Vec<sensorless::contact::surface::LinkSurface>,
+) {
     use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
-    use sensorless::contact::thresholds::Thresholds;
-    use sensorless::contact::visibility::Visibility;
-    use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline, FilterKind};
     let opts = sensorless::model::BuildOptions {
         locks: vec![("panda_finger_joint1".to_string(), 0.0)],
         ..Default::default()
@@ -516,16 +514,36 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
     let model = Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &opts).unwrap();
     let geo = sensorless::geometry::RobotGeometry::build(&model, &Default::default()).unwrap();
     let surfaces = robot_surfaces(&model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    (model, geo, surfaces)
+}
+
+/// `ContactPipeline::step` in contact (detect, isolate, locate on the Panda's collision meshes),
+/// after the contact was first found (that first tick searches every sample into preallocated
+/// buffers too, and is checked as well).
+#[test]
+fn contact_pipeline_allocates_nothing_on_the_panda() {
+    use sensorless::contact::localize::JointRows;
+    use sensorless::contact::thresholds::Thresholds;
+    use sensorless::contact::visibility::Visibility;
+    use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline, FilterKind};
+    let (model, geo, surfaces) = panda_with_surfaces();
     let last = surfaces.last().unwrap();
     let (body, sp) = (last.body, last.samples[7]);
     let n = model.dof();
-    for filter in [FilterKind::Particle, FilterKind::Descent] {
+    // `estimate --contacts` runs without the visibility test; the library's opt-in with it
+    for (filter, visible) in [
+        (FilterKind::Particle, false),
+        (FilterKind::Descent, false),
+        (FilterKind::Particle, true),
+        (FilterKind::Descent, true),
+    ] {
         let mut cfg = ContactConfig::default();
         cfg.localize.filter = filter;
         let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
-        let vis = Visibility::new(&model, &geo, Default::default());
-        let mut pipe =
-            ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg).with_visibility(vis);
+        let mut pipe = ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg);
+        if visible {
+            pipe = pipe.with_visibility(Visibility::new(&model, &geo, Default::default()));
+        }
         let mut ws = Workspace::new(&model);
         let mut rows = JointRows::new(&model);
         let mut tau = vec![0.0; n];
@@ -540,7 +558,7 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
                 tau.fill(0.0);
             }
             assert_no_alloc(
-                &format!("ContactPipeline::step {filter:?} (tick {k})"),
+                &format!("ContactPipeline::step {filter:?}, visibility {visible} (tick {k})"),
                 || {
                     pipe.step(t, &q, &qd, &tau);
                 },
@@ -554,15 +572,8 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
 /// whose first ray is free.
 #[test]
 fn visibility_test_allocates_nothing_on_the_panda() {
-    use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
     use sensorless::contact::visibility::Visibility;
-    let opts = sensorless::model::BuildOptions {
-        locks: vec![("panda_finger_joint1".to_string(), 0.0)],
-        ..Default::default()
-    };
-    let model = Model::from_urdf_file(&repo("robots/panda/panda.urdf"), &opts).unwrap();
-    let geo = sensorless::geometry::RobotGeometry::build(&model, &Default::default()).unwrap();
-    let surfaces = robot_surfaces(&model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    let (model, geo, surfaces) = panda_with_surfaces();
     let vis = Visibility::new(&model, &geo, Default::default());
     let mut ws = Workspace::new(&model);
     let (_, q, _, _) = sample(&model, &mut ws, 0);
