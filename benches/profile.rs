@@ -6,8 +6,10 @@
 //! ```
 //! PATH: `rnea`, `crba`, `aba`, `regressor`, `momentum_regressors`, `jacobian`, `momentum`
 //! (`momentum_and_beta`), `observer_step` (masses, RLS), `observer_gradient_inertial`,
-//! `observer_fixed`, `observer_rls_base` (base parameters, RLS); ROBOT: `ur5` or `panda`
-//! (fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`:
+//! `observer_fixed`, `observer_rls_base` (base parameters, RLS), `contacts` (one tick of the
+//! collision pipeline in contact, `sensorless bench`'s `contacts_step`: needs a URDF with
+//! collision geometry); ROBOT: `ur5` or `panda` (fingers locked), `panda_meshes` (the Panda of
+//! `robots/panda/` with its collision meshes, fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`:
 //! deterministic where wall time on a shared machine is not. The estimator paths make the same
 //! samples whatever `ITERS` (≤ 5000), so the difference counts the ticks alone.
 
@@ -41,6 +43,11 @@ fn main() {
         "ur5" => (format!("{root}/robots/ur5.urdf"), vec![]),
         "panda" => (
             format!("{root}/tests/fixtures/reference/urdf/panda.urdf"),
+            vec![("panda_finger_joint1".to_string(), 0.0)],
+        ),
+        // the Panda with its STL collision meshes, as `sensorless bench` times `contacts_step`
+        "panda_meshes" => (
+            format!("{root}/robots/panda/panda.urdf"),
             vec![("panda_finger_joint1".to_string(), 0.0)],
         ),
         other => (other.to_string(), vec![]),
@@ -77,6 +84,10 @@ fn main() {
         "observer_rls_base" => Some(observer(&["base"], Method::Rls)),
         _ => None,
     };
+    if path == "contacts" {
+        contacts(&model, &q, iters);
+        return;
+    }
     if let Some(e) = est.as_mut() {
         // samples first, so that only the ticks run in the loop below; always as many, so that
         // their making cancels in `Ir(ITERS) − Ir(0)` and only the ticks are counted
@@ -113,5 +124,55 @@ fn main() {
             other => panic!("unknown path {other}"),
         }
         black_box((&out, &m, &y, &j));
+    }
+}
+
+/// `ITERS` ticks of the collision pipeline in contact after `WARM_TICKS` (the contact found,
+/// the particle filter in its steady state), as `sensorless bench`'s `contacts_step`: a 20 N
+/// push into a surface point of the most distal body with collision geometry while the arm
+/// moves. The torques are made for `WARM_TICKS + MAX_TICKS` samples whatever `ITERS`, so that
+/// their making cancels in `Ir(ITERS) − Ir(0)`.
+fn contacts(model: &Model, q0: &[f64], iters: usize) {
+    use sensorless::contact::localize::JointRows;
+    use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+    use sensorless::contact::thresholds::Thresholds;
+    use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline};
+    assert!(iters <= MAX_TICKS, "at most {MAX_TICKS} contact ticks");
+    let geo = sensorless::geometry::RobotGeometry::build(model, &Default::default()).unwrap();
+    let surfaces = robot_surfaces(model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    let last = surfaces.last().expect("a URDF with collision geometry");
+    let (body, sp) = (last.body, last.samples[last.samples.len() / 2]);
+    let n = model.dof();
+    let mut ws = Workspace::new(model);
+    let mut rows = JointRows::new(model);
+    let ticks = WARM_TICKS + MAX_TICKS;
+    let mut qs = vec![0.0; n * ticks];
+    let mut qds = vec![0.0; n * ticks];
+    let mut taus = vec![0.0; n * ticks];
+    for k in 0..ticks {
+        let t = k as f64 * 1e-3;
+        let q = &mut qs[k * n..(k + 1) * n];
+        for (i, (x, x0)) in q.iter_mut().zip(q0).enumerate() {
+            *x = x0 + 0.2 * (2.0 * t + i as f64).sin();
+        }
+        for (i, v) in qds[k * n..(k + 1) * n].iter_mut().enumerate() {
+            *v = 0.4 * (2.0 * t + i as f64).cos();
+        }
+        sensorless::dynamics::forward_kinematics(model, &mut ws, q);
+        let x = *ws.world_from_body(body);
+        let p = x.rot * sp.point + x.trans;
+        let f = x.rot * (-sp.normal * 20.0);
+        let tau = &mut taus[k * n..(k + 1) * n];
+        point_force_torques(model, &mut ws, &mut rows, q, body, &p, &f, tau);
+    }
+    let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
+    let mut pipe = ContactPipeline::new(model, surfaces, Some(th), ContactConfig::default());
+    for k in 0..WARM_TICKS + iters {
+        let r = k * n..(k + 1) * n;
+        let t = k as f64 * 1e-3;
+        black_box(
+            pipe.step(t, &qs[r.clone()], &qds[r.clone()], &taus[r])
+                .collision,
+        );
     }
 }
