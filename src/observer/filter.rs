@@ -411,7 +411,7 @@ mod tests {
     }
 
     /// The coefficient cache gives each step the coefficients of its own `h`: steps taking turns
-    /// among three lengths (the cache holds two) leave the states bit for bit where a bank that
+    /// among four lengths (the cache holds two) leave the states bit for bit where a bank that
     /// computes every step's coefficients afresh leaves them, both orders, both holds.
     #[test]
     fn cached_coefficients_are_those_of_each_step() {
