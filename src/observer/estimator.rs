@@ -644,7 +644,11 @@ impl Estimator {
         // contact gate on the residual of the delayed snapshot, or of θ₀ where that is lower:
         // a push is seen at least as well as without adaptation, whatever θ̂ did (fault 2)
         let r_nominal = self.observer.residual_norm(&self.theta0);
-        let r_gate = self.observer.residual_norm(self.gate.reference_theta());
+        // without adapted parameters the snapshot is θ₀ (both empty): the same residual
+        let r_gate = match adapting {
+            true => self.observer.residual_norm(self.gate.reference_theta()),
+            false => r_nominal,
+        };
         let gate = self.gate.update(h, k == 0, r_gate.min(r_nominal));
         if gate.onset && self.learn_auto && adapting {
             // undo what a fast law learnt of the contact before it was seen

@@ -4,7 +4,7 @@
 use crate::dynamics::{frame_jacobian, Workspace};
 use crate::model::Model;
 use crate::spatial::symmetric_eigenvalues_3;
-use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3, Vector6};
+use nalgebra::{DMatrix, Matrix3, Vector3};
 
 /// Point force or full wrench.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,44 +61,27 @@ impl ForceEstimator {
     ) -> &[f64; 6] {
         frame_jacobian(model, ws, q, self.frame, &mut self.jac);
         let n = model.dof();
-        let rows = match self.kind {
-            ForceKind::Point => 3,
-            ForceKind::Wrench => 6,
-        };
-        // Gram matrix J Jᵀ and J τ in a 6×6 (top-left block used for the point force), over the
-        // columns of J (its storage order); one triangle summed, the other mirrored (the same
-        // bits: the products commute exactly).
-        let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
-        let cols = || self.jac.as_slice().chunks_exact(6);
-        for r in 0..rows {
-            for c in r..rows {
-                a[(r, c)] = cols().map(|j| j[r] * j[c]).sum();
-                a[(c, r)] = a[(r, c)];
-            }
-            b[r] = cols().zip(tau_ext).map(|(j, t)| j[r] * t).sum();
-        }
         self.out = [0.0; 6];
-        if rows == 3 {
-            let a3: Matrix3<f64> = a.fixed_view::<3, 3>(0, 0).into_owned();
-            let (f, smin) = point_force(
-                &a3,
-                &b.fixed_rows::<3>(0).into_owned(),
-                n,
-                self.sigma_damping,
-            );
-            self.sigma_min = smin;
-            self.out[..3].copy_from_slice(f.as_slice());
-        } else {
-            let eig = a.symmetric_eigen();
-            let (w, smin) = damped_solve(
-                eig.eigenvalues.as_slice(),
-                |i| eig.eigenvectors.column(i).into_owned(),
-                &b,
-                n,
-                self.sigma_damping,
-            );
-            self.sigma_min = smin;
-            self.out.copy_from_slice(w.as_slice());
+        match self.kind {
+            ForceKind::Point => {
+                let (a, b) = gram::<3>(&self.jac, tau_ext);
+                let (f, smin) = point_force(&a, &b, n, self.sigma_damping);
+                self.sigma_min = smin;
+                self.out[..3].copy_from_slice(f.as_slice());
+            }
+            ForceKind::Wrench => {
+                let (a, b) = gram::<6>(&self.jac, tau_ext);
+                let eig = a.symmetric_eigen();
+                let (w, smin) = damped_solve(
+                    eig.eigenvalues.as_slice(),
+                    |i| eig.eigenvectors.column(i).into_owned(),
+                    &b,
+                    n,
+                    self.sigma_damping,
+                );
+                self.sigma_min = smin;
+                self.out.copy_from_slice(w.as_slice());
+            }
         }
         &self.out
     }
@@ -119,6 +102,27 @@ impl ForceEstimator {
     pub fn jacobian(&self) -> &DMatrix<f64> {
         &self.jac
     }
+}
+
+/// The Gram matrix `A = J_R J_Rᵀ` and `b = J_R τ` of the first `R` rows of `J` (the top 3 for
+/// the point force), in one pass over the columns of `J` (its storage order): each sum in
+/// column order from −0.0, as `Iterator::sum` adds, so the bits are those of one sum per entry;
+/// one triangle summed, the other mirrored (the products commute exactly).
+fn gram<const R: usize>(
+    jac: &DMatrix<f64>,
+    tau: &[f64],
+) -> (nalgebra::SMatrix<f64, R, R>, nalgebra::SVector<f64, R>) {
+    let (mut a, mut b) = ([[-0.0; R]; R], [-0.0; R]);
+    for (col, t) in jac.as_slice().chunks_exact(6).zip(tau) {
+        for r in 0..R {
+            for c in r..R {
+                a[r][c] += col[r] * col[c];
+            }
+            b[r] += col[r] * t;
+        }
+    }
+    let a = nalgebra::SMatrix::<f64, R, R>::from_fn(|r, c| a[r.min(c)][r.max(c)]);
+    (a, nalgebra::SVector::<f64, R>::from(b))
 }
 
 /// The point force from `A = J_v J_vᵀ` and `b = J_v τ`: [`damped_solve`]'s, and its `σ_min`. With

@@ -96,10 +96,15 @@ pub struct JointLogReader<R: Read> {
     layout: LogLayout,
     /// Header names (cleaned as matched), for the column named in an error.
     header: Vec<String>,
+    /// What each column holds, for [`read_fields`].
+    slots: Vec<Slot>,
     data_rows: u64,
     prev_t: Option<f64>,
     /// A stream: a last row without a line end is refused as cut.
     streamed: bool,
+    /// Rows taken by [`read_fields`] (tests: that the one pass is the path of ordinary rows).
+    #[cfg(test)]
+    one_pass: u64,
 }
 
 impl JointLogReader<File> {
@@ -135,14 +140,18 @@ impl<R: Read> JointLogReader<R> {
             .enumerate()
             .map(|f| clean_name(f).to_string())
             .collect();
+        let slots = Slot::of(&layout);
         Ok(Self {
             file: file.to_string(),
             src,
             layout,
             header,
+            slots,
             data_rows: 0,
             prev_t: None,
             streamed: false,
+            #[cfg(test)]
+            one_pass: 0,
         })
     }
 
@@ -212,10 +221,31 @@ impl<R: Read> JointLogReader<R> {
             *sample = Sample::new(n);
         }
         let fields = match &row.text {
-            Some(text) => Fields::Split {
-                text: &self.src.lines.buf[text.clone()],
-                ends: &self.src.ends,
-            },
+            Some(text) => {
+                let body = &self.src.lines.buf[text.clone()];
+                // a streamed row without its line end is refused below
+                if row.line_end || !self.streamed {
+                    if let Some(t) = read_fields(body, &self.slots, sample) {
+                        if self.prev_t.is_none_or(|previous| t > previous) {
+                            sample.has_dq = self.layout.dq.is_some();
+                            sample.t = t;
+                            self.prev_t = Some(t);
+                            #[cfg(test)]
+                            {
+                                self.one_pass += 1;
+                            }
+                            return Ok(true);
+                        }
+                    }
+                }
+                // a row the one pass does not take: split, and read column by column below,
+                // which finds the error and names it
+                split_commas(body, &mut self.src.ends);
+                Fields::Split {
+                    text: body,
+                    ends: &self.src.ends,
+                }
+            }
             None => Fields::Record(&self.src.record),
         };
         let at = Place {
@@ -361,9 +391,10 @@ impl<R: Read> Lines<R> {
 }
 
 /// The records of a joint log as the csv crate (RFC 4180 quoting, `flexible`, records ending at
-/// '\n', no trimming) reads them. A line without a quote is split at its commas here, by
-/// `memchr` (what the csv crate's state machine would give, at a fraction of its instructions:
-/// without a quote, ',' and '\n' are its only special bytes); a line with a quote, or with bytes
+/// '\n', no trimming) reads them. A line without a quote is handed over as its text, read in
+/// one pass ([`read_fields`]) or split at its commas ([`split_commas`]): what the csv crate's
+/// state machine would give, at a fraction of its instructions (without a quote, ',' and '\n'
+/// are its only special bytes); a line with a quote, or with bytes
 /// that are not UTF-8, goes through the csv crate itself, stamped with the position the crate
 /// would be at, so its fields and its errors are the crate's own.
 #[derive(Debug)]
@@ -388,8 +419,8 @@ struct Records<R> {
 struct Row {
     /// Line of the file (header = 1) where it starts.
     line: u64,
-    /// Split here: its text's range in the line buffer (fields in `ends`); else the csv
-    /// crate's, in `record`.
+    /// Without a quote: its text's range in the line buffer (read in one pass, or split into
+    /// `ends`); else the csv crate's fields, in `record`.
     text: Option<std::ops::Range<usize>>,
     /// One field of blanks only.
     blank: bool,
@@ -478,8 +509,8 @@ impl<R: Read> Records<R> {
                 }));
             }
         };
-        split_commas(body, &mut self.ends);
-        let blank = self.ends.len() == 1 && text.trim().is_empty();
+        // one field of blanks: a line of blanks holds no comma
+        let blank = text.trim().is_empty();
         let text = at..at + body.len();
         self.lines.consume(end, u64::from(line_end));
         self.pos.set_record(self.pos.record() + 1);
@@ -540,6 +571,81 @@ impl<R: Read> Records<R> {
             })?;
         }
     }
+}
+
+/// What a column of the log holds: where [`read_fields`] puts its number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Slot {
+    /// An extra column: not parsed.
+    Skip,
+    T,
+    Q(usize),
+    Dq(usize),
+    Tau(usize),
+}
+
+impl Slot {
+    /// The slot of every column of `layout`.
+    fn of(layout: &LogLayout) -> Vec<Slot> {
+        let mut slots = vec![Slot::Skip; layout.ncols];
+        slots[layout.t] = Slot::T;
+        for (j, &i) in layout.q.iter().enumerate() {
+            slots[i] = Slot::Q(j);
+        }
+        for (j, &i) in layout.tau.iter().enumerate() {
+            slots[i] = Slot::Tau(j);
+        }
+        for (j, &i) in layout.dq.iter().flatten().enumerate() {
+            slots[i] = Slot::Dq(j);
+        }
+        slots
+    }
+}
+
+/// A line without quotes read in one pass, left to right: each needed field parsed where it
+/// starts ([`fast_float2::parse_partial`] stops at the first byte that cannot continue the
+/// number, so no search for the comma after it), an extra one skipped to its comma. Returns
+/// `t`, with q, q̇ and τ in `sample` (sized for the layout), when every field is what
+/// [`Place::number`] accepts without trimming — a finite number that is the whole field —
+/// and the line has exactly one field per column; else `None`, and the row is read again
+/// column by column, which finds the fault and names it. Both ways give the same bits: a field
+/// taken here is the text `Place::number` would parse, and a partial parse that ends at the
+/// field's end is the full parse of it (`fast_float2::parse` is `parse_partial` with that
+/// check). (Instructions a row of the perf log: README, "Performance".)
+fn read_fields(body: &[u8], slots: &[Slot], sample: &mut Sample) -> Option<f64> {
+    let mut t = 0.0;
+    let mut at = 0;
+    for (k, slot) in slots.iter().enumerate() {
+        let rest = &body[at..];
+        at += match *slot {
+            Slot::Skip => memchr::memchr(b',', rest).unwrap_or(rest.len()),
+            Slot::T => finite_prefix(rest, &mut t)?,
+            Slot::Q(j) => finite_prefix(rest, &mut sample.q[j])?,
+            Slot::Dq(j) => finite_prefix(rest, &mut sample.dq[j])?,
+            Slot::Tau(j) => finite_prefix(rest, &mut sample.tau[j])?,
+        };
+        // the field ends at a comma, the last one at the line's end (or at the '\r' of a CRLF
+        // one, which `Place::number` trims)
+        if k + 1 == slots.len() {
+            if !(at == body.len() || at + 1 == body.len() && body[at] == b'\r') {
+                return None;
+            }
+        } else {
+            if body.get(at) != Some(&b',') {
+                return None;
+            }
+            at += 1;
+        }
+    }
+    Some(t)
+}
+
+/// The finite number at the start of `text` into `v`, and the length of its text.
+#[inline]
+fn finite_prefix(text: &[u8], v: &mut f64) -> Option<usize> {
+    let (x, len) = fast_float2::parse_partial::<f64, _>(text).ok()?;
+    *v = x;
+    x.is_finite().then_some(len)
 }
 
 /// The field ends of a line without quotes into `ends`: the offset of each comma, then the

@@ -380,6 +380,18 @@ fn split_and_csv_paths_agree_on_corners() {
         "0,1,2,3,\"4".to_string(),
         "\"\"".to_string(),
         "\"0\n,1\",2,3,4".to_string(),
+        // what the one pass stops at: a number followed by more text, blanks or a '\r' before
+        // a comma, a cut exponent, infinity spelt out, many digits
+        "0,1e5x,2,3,4".to_string(),
+        "0,1.5 ,2,3,4".to_string(),
+        "0,1\r,2,3,4".to_string(),
+        "0,1e,2,3,4".to_string(),
+        "0,1e+,2,3,4".to_string(),
+        "0,1,infinity,3,4".to_string(),
+        "0,1,2,3,4\r\r".to_string(),
+        "0,1,2,3,4 \r".to_string(),
+        format!("0,0.{},2,3,4", "1".repeat(40)),
+        "0,-.5,+5.,1E-3,4e0".to_string(),
     ];
     for row in &rows {
         for end in ["\n", "\r\n", ""] {
@@ -413,6 +425,9 @@ fn split_and_csv_paths_agree_on_corners() {
         "t,q.shoulder,q.elbow,tau.shoulder,tau.elbow\n",
         "t,q.shoulder,q.elbow,tau.shoulder,tau.elbow",
         "t,q.shoulder,q.elbow,tau.shoulder,tau.elbow\n\n \n",
+        // columns in another order, extra ones first, between and last (empty or not)
+        "note,tau.elbow,q.elbow,t,x,tau.shoulder,q.shoulder\na,4,2,0,,3,1\n,4,2,1,y,3,1\n,4,2,2,y,3,1,\n",
+        "q.shoulder,tau.elbow,t,q.elbow,tau.shoulder,x\r\n1,4,0,2,3,\r\n1,4,1,2,3,z\r\n1,4,1,2,3,z\r\n",
     ] {
         agree(text.as_bytes());
     }
@@ -431,6 +446,33 @@ fn split_and_csv_paths_agree_on_corners() {
         agree(&bad);
     }
     agree(b"t,q.shoulder,q.el\xffbow,tau.shoulder,tau.elbow\n0,1,2,3,4\n");
+}
+
+/// The rows of a log as `simulate` writes it, and with CRLF line ends, columns reordered and
+/// an extra column, are read in one pass ([`read_fields`]), with the bits of the reference.
+#[test]
+fn ordinary_rows_take_the_one_pass() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let mut plain = format!("{HEADER}\n");
+    let mut other = String::from("tau.elbow,t,note,q.shoulder,tau.shoulder,q.elbow\r\n");
+    for k in 0..500 {
+        let v: Vec<String> = (0..4)
+            .map(|_| format!("{}", rng.random_range(-5.0..5.0)))
+            .collect();
+        let t = format!("{}", k as f64 * 1e-3);
+        plain.push_str(&format!("{t},{},{},{},{}\n", v[0], v[1], v[2], v[3]));
+        let note = if k % 2 == 0 { "" } else { "n" };
+        other.push_str(&format!(
+            "{},{t},{note},{},{},{}\r\n",
+            v[3], v[0], v[2], v[1]
+        ));
+    }
+    for text in [plain, other] {
+        let want = reference(text.as_bytes(), false);
+        let mut r = JointLogReader::new("log.csv", text.as_bytes(), &joints()).unwrap();
+        assert_eq!(drain(|s| r.next_into(s)), want);
+        assert_eq!((r.one_pass, want.len()), (500, 500));
+    }
 }
 
 /// Lines longer than the reader's buffer (it grows), split and quoted.
