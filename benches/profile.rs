@@ -11,7 +11,9 @@
 //! collision geometry); ROBOT: `ur5` or `panda` (fingers locked), `panda_meshes` (the Panda of
 //! `robots/panda/` with its collision meshes, fingers locked) or a URDF path. Instruction counts per call are `(Ir(ITERS) − Ir(0)) / ITERS`:
 //! deterministic where wall time on a shared machine is not. The estimator paths make the same
-//! samples whatever `ITERS` (≤ 5000), so the difference counts the ticks alone.
+//! samples whatever `ITERS` (≤ 5000), so the difference counts the ticks alone. `rnea`, `crba`,
+//! `aba`, `regressor` and `jacobian` run at the state `benches/dynamics.rs` times
+//! (`params::interior_state`), the other paths at smaller joint angles.
 
 use nalgebra::DMatrix;
 use sensorless::dynamics::{
@@ -109,17 +111,30 @@ fn main() {
         }
         return;
     }
+    // the five paths of `benches/dynamics.rs` get its state: `params::interior_state`, joint
+    // angles spread over the limits (most beyond π/4, where `sin_cos` reduces its argument), and
+    // for ABA the torques of that state
+    let dyn_state = sensorless::dynamics::params::interior_state(&model);
+    let mut dyn_tau = vec![0.0; n];
+    let (dq, dqd, dqdd) = (&dyn_state.0[..], &dyn_state.1[..], &dyn_state.2[..]);
+    inverse_dynamics(&model, &mut ws, dq, dqd, dqdd, None, &mut dyn_tau);
     for _ in 0..iters {
-        let (q, qd, qdd) = (black_box(&q[..]), black_box(&qd[..]), black_box(&qdd[..]));
+        let (q, qd) = (black_box(&q[..]), black_box(&qd[..]));
+        let (dq, dqd, dqdd, dtau) = (
+            black_box(dq),
+            black_box(dqd),
+            black_box(dqdd),
+            black_box(&dyn_tau[..]),
+        );
         match path.as_str() {
-            "rnea" => inverse_dynamics(&model, &mut ws, q, qd, qdd, None, &mut out),
-            "crba" => mass_matrix(&model, &mut ws, q, &mut m),
-            "aba" => forward_dynamics(&model, &mut ws, q, qd, qdd, None, &mut out),
-            "regressor" => torque_regressor(&model, &mut ws, q, qd, qdd, &mut y),
+            "rnea" => inverse_dynamics(&model, &mut ws, dq, dqd, dqdd, None, &mut out),
+            "crba" => mass_matrix(&model, &mut ws, dq, &mut m),
+            "aba" => forward_dynamics(&model, &mut ws, dq, dqd, dtau, None, &mut out),
+            "regressor" => torque_regressor(&model, &mut ws, dq, dqd, dqdd, &mut y),
             "momentum_regressors" => momentum_regressors(&model, &mut ws, q, qd, &mut y, &mut y2),
             "momentum" => momentum_and_beta(&model, &mut ws, q, qd, &mut out, &mut out2),
             "jacobian" => {
-                black_box(frame_jacobian(&model, &mut ws, q, frame, &mut j));
+                black_box(frame_jacobian(&model, &mut ws, dq, frame, &mut j));
             }
             other => panic!("unknown path {other}"),
         }

@@ -1,7 +1,8 @@
 //! Composite-rigid-body algorithm: the joint-space mass matrix; energies.
 
 use super::{
-    check_len, expand, update_local_poses, update_poses, velocity_step, AlignedPose, Workspace,
+    aligned_sin_cos, check_len, expand, update_local_poses, update_poses, velocity_step,
+    AlignedPose, Workspace,
 };
 use crate::model::{AlignedBody, AxisKind, JointKind, Model};
 use crate::spatial::{Force, JointRotation, SpatialInertia};
@@ -196,6 +197,8 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     );
     let nb = model.nbodies();
     let aligned = &model.aligned[..nb];
+    let sc = &mut ws.sc[..nb];
+    aligned_sin_cos(aligned, q, sc);
     let ic = &mut ws.ic[..nb];
     // subtree of body i: bodies i..end[i]
     let end = &mut ws.mark[..nb];
@@ -212,7 +215,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         ms[ai.coord * n + ai.coord] += ai.multiplier * s_dot(ai, &f);
         forces[i] = Force::new(f.0.into(), f.1.into());
         let Some(p) = ai.parent else { continue };
-        let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset);
+        let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
         let (head, tail) = ic.split_at_mut(i); // p < i
         add_transformed(&mut head[p], &tail[0], &x);
         let sub = i..end[i];

@@ -147,14 +147,14 @@ pub(crate) struct AlignedPose {
 }
 
 impl AlignedPose {
-    /// At joint value `q` of the aligned body `a`.
+    /// At joint angle `q` of the aligned body `a`, `(s, c)` its sine and cosine for a revolute
+    /// joint ([`aligned_sin_cos`]).
     #[inline]
-    pub(crate) fn at(a: &AlignedBody, q: f64) -> AlignedPose {
+    pub(crate) fn at(a: &AlignedBody, q: f64, (s, c): (f64, f64)) -> AlignedPose {
         let t = &a.trans;
         match a.kind {
             JointKind::Revolute => {
                 // about −e_k by q is about +e_k by −q
-                let (s, c) = sin_cos(q);
                 let rot = match a.axis_kind {
                     AxisKind::X => JointRotation::X { c, s: s * a.axis.x },
                     AxisKind::Y => JointRotation::Y { c, s: s * a.axis.y },
@@ -177,10 +177,12 @@ impl AlignedPose {
 }
 
 /// `w ∘ X(q)`: the world pose `w` of a body's parent aligned frame carried across the joint of
-/// the aligned body `a` at joint value `q` (the fields of the world pose of `a`'s aligned frame).
+/// the aligned body `a` at joint angle `q` (the fields of the world pose of `a`'s aligned frame).
 /// The joint is dispatched once: an axis-aligned revolute joint mixes two columns of `w.rot`
 /// ([`JointRotation::right_mul`], 12 products instead of building a rotation and a 27-product
-/// composition), a prismatic one only moves the origin.
+/// composition), a prismatic one only moves the origin. The sine and cosine are taken here, not
+/// ahead in one loop as the mass matrix does ([`aligned_sin_cos`]): that was 11 % slower here
+/// (UR5, timed).
 #[inline(always)]
 pub(crate) fn carry_world_pose(
     w: &Transform,
@@ -220,6 +222,9 @@ pub struct Workspace {
     pub(crate) qb: Vec<f64>,
     pub(crate) qdb: Vec<f64>,
     pub(crate) qddb: Vec<f64>,
+    /// Per body: `(sin, cos)` of its aligned frame's joint angle, for a revolute joint
+    /// ([`aligned_sin_cos`]).
+    pub(crate) sc: Vec<(f64, f64)>,
     pub(crate) ic: Vec<SpatialInertia>,
     pub(crate) ia: Vec<ArticulatedInertia>,
     pub(crate) pa: Vec<Force>,
@@ -257,6 +262,7 @@ impl Workspace {
             qb: vec![0.0; nb],
             qdb: vec![0.0; nb],
             qddb: vec![0.0; nb],
+            sc: vec![(0.0, 1.0); nb],
             ic: vec![SpatialInertia::ZERO; nb],
             ia: vec![ArticulatedInertia::default(); nb],
             pa: vec![Force::ZERO; nb],
@@ -302,6 +308,20 @@ pub(crate) fn check_len(model: &Model, v: &[f64], what: &str) {
 #[inline(always)]
 pub(crate) fn sin_cos(q: f64) -> (f64, f64) {
     libm::sincos(q)
+}
+
+/// The joint angle of each aligned body of `aligned`, `multiplier·q[coord] + offset`, as its sine
+/// and cosine into `sc` (revolute joints; a prismatic one's entry is left alone): one loop ahead
+/// of the pass that reads them. They depend neither on each other nor on the pass, and side by
+/// side the CPU overlaps them, where inside the pass each waited for the work before it (5 % of
+/// the Panda's mass matrix, timed).
+#[inline]
+pub(crate) fn aligned_sin_cos(aligned: &[AlignedBody], q: &[f64], sc: &mut [(f64, f64)]) {
+    for (a, sc) in aligned.iter().zip(sc.iter_mut()) {
+        if a.kind == JointKind::Revolute {
+            *sc = sin_cos(a.multiplier * q[a.coord] + a.offset);
+        }
+    }
 }
 
 /// Pose of a body in its parent at joint value `q`: `parent_from_joint · joint(q)`, with the
