@@ -143,45 +143,27 @@ fn main() {
 }
 
 /// `ITERS` ticks of the collision pipeline in contact after `WARM_TICKS` (the contact found,
-/// the particle filter in its steady state), as `sensorless bench`'s `contacts_step`: a 20 N
-/// push into a surface point of the most distal body with collision geometry while the arm
-/// moves. The torques are made for `WARM_TICKS + MAX_TICKS` samples whatever `ITERS`, so that
-/// their making cancels in `Ir(ITERS) − Ir(0)`.
+/// the particle filter in its steady state), as `sensorless bench`'s `contacts_step`: the push
+/// of `sensorless::contact::bench_push` (20 N into a surface point of the most distal body with
+/// collision geometry) while the arm moves. The torques are made for `WARM_TICKS + MAX_TICKS`
+/// samples whatever `ITERS`, so that their making cancels in `Ir(ITERS) − Ir(0)`.
 fn contacts(model: &Model, q0: &[f64], iters: usize) {
-    use sensorless::contact::localize::JointRows;
-    use sensorless::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
-    use sensorless::contact::thresholds::Thresholds;
-    use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline};
     assert!(iters <= MAX_TICKS, "at most {MAX_TICKS} contact ticks");
-    let geo = sensorless::geometry::RobotGeometry::build(model, &Default::default()).unwrap();
-    let surfaces = robot_surfaces(model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
-    let last = surfaces.last().expect("a URDF with collision geometry");
-    let (body, sp) = (last.body, last.samples[last.samples.len() / 2]);
     let n = model.dof();
-    let mut ws = Workspace::new(model);
-    let mut rows = JointRows::new(model);
     let ticks = WARM_TICKS + MAX_TICKS;
     let mut qs = vec![0.0; n * ticks];
     let mut qds = vec![0.0; n * ticks];
-    let mut taus = vec![0.0; n * ticks];
     for k in 0..ticks {
         let t = k as f64 * 1e-3;
-        let q = &mut qs[k * n..(k + 1) * n];
-        for (i, (x, x0)) in q.iter_mut().zip(q0).enumerate() {
+        for (i, (x, x0)) in qs[k * n..(k + 1) * n].iter_mut().zip(q0).enumerate() {
             *x = x0 + 0.2 * (2.0 * t + i as f64).sin();
         }
         for (i, v) in qds[k * n..(k + 1) * n].iter_mut().enumerate() {
             *v = 0.4 * (2.0 * t + i as f64).cos();
         }
-        sensorless::dynamics::forward_kinematics(model, &mut ws, q);
-        let x = *ws.world_from_body(body);
-        let p = x.rot * sp.point + x.trans;
-        let f = x.rot * (-sp.normal * 20.0);
-        let tau = &mut taus[k * n..(k + 1) * n];
-        point_force_torques(model, &mut ws, &mut rows, q, body, &p, &f, tau);
     }
-    let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
-    let mut pipe = ContactPipeline::new(model, surfaces, Some(th), ContactConfig::default());
+    let (mut pipe, taus) = sensorless::contact::bench_push(model, qs.chunks(n))
+        .expect("a URDF with collision geometry");
     for k in 0..WARM_TICKS + iters {
         let r = k * n..(k + 1) * n;
         let t = k as f64 * 1e-3;

@@ -436,49 +436,21 @@ pub(crate) fn bench_model(model: &Model, timing: Timing) -> Result<Vec<(String, 
 }
 
 /// `contacts_step`: one tick of the collision pipeline ([`crate::contact::ContactPipeline`]) in
-/// contact: a 20 N point force into a surface point of the most distal body that has collision
-/// geometry (the URDF's meshes), the arm moving along `traj`, after the contact was found (the
-/// particle filter's steady state). `None` when the URDF has no collision geometry.
+/// contact: [`crate::contact::bench_push`]'s push (20 N into a surface point of the most distal
+/// body that has collision geometry, the URDF's meshes), the arm moving along `traj`, after the
+/// contact was found (the particle filter's steady state). `None` when the URDF has no
+/// collision geometry.
 fn time_contacts(
     model: &Model,
     traj: &Trajectory,
     timing: Timing,
 ) -> Result<Option<f64>, CliError> {
-    use crate::contact::localize::JointRows;
-    use crate::contact::surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
-    use crate::contact::thresholds::Thresholds;
-    use crate::contact::{point_force_torques, ContactConfig, ContactPipeline};
-    let Ok(geo) = crate::geometry::RobotGeometry::build(model, &Default::default()) else {
-        return Ok(None);
-    };
-    let surfaces = robot_surfaces(model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
-    let Some(last) = surfaces.last() else {
-        return Ok(None);
-    };
-    let (body, sp) = (last.body, last.samples[last.samples.len() / 2]);
+    use crate::contact::{bench_push, ContactPipeline};
     let n = model.dof();
-    let mut ws = Workspace::new(model);
-    let mut rows = JointRows::new(model);
-    let mut taus = vec![0.0; n * traj.len];
-    for k in 0..traj.len {
-        let (_, q, _, _) = traj.sample(k as u64);
-        crate::dynamics::forward_kinematics(model, &mut ws, q);
-        let x = *ws.world_from_body(body);
-        let p = x.rot * sp.point + x.trans;
-        let f = x.rot * (-sp.normal * 20.0);
-        point_force_torques(
-            model,
-            &mut ws,
-            &mut rows,
-            q,
-            body,
-            &p,
-            &f,
-            &mut taus[k * n..(k + 1) * n],
-        );
-    }
-    let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
-    let mut pipe = ContactPipeline::new(model, surfaces, Some(th), ContactConfig::default());
+    let qs = (0..traj.len).map(|k| traj.sample(k as u64).1);
+    let Some((mut pipe, taus)) = bench_push(model, qs) else {
+        return Ok(None);
+    };
     let mut k: u64 = 0;
     let step = |k: u64, pipe: &mut ContactPipeline| {
         let (t, q, qd, _) = traj.sample(k);

@@ -51,6 +51,53 @@ pub fn point_force_torques(
     rows.torques(body, p, f, out);
 }
 
+/// Force of [`bench_push`] (N).
+pub const BENCH_PUSH_N: f64 = 20.0;
+
+/// The contact that `sensorless bench` times as `contacts_step` and `benches/profile.rs`
+/// profiles as path `contacts` (one definition, so that the two measure the same tick): a
+/// pipeline over `model`'s link surfaces (default sampling, constant thresholds: σ 0.02,
+/// contact 0.1, collision 0.3 N m; default settings) and, for each joint position of `qs`, the
+/// torques `J_pᵀ f` of [`BENCH_PUSH_N`] newtons into the middle surface sample of the most
+/// distal body with collision geometry, along its inward normal, fixed in the body's frame (a
+/// probe pressing on the moving surface), concatenated (`n` per sample). For benchmarks, not
+/// a scenario. `None` when the model has no collision geometry or its meshes cannot be read.
+pub fn bench_push<'a>(
+    model: &Model,
+    qs: impl IntoIterator<Item = &'a [f64]>,
+) -> Option<(ContactPipeline, Vec<f64>)> {
+    use surface::{robot_surfaces, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING};
+    let geo = crate::geometry::RobotGeometry::build(model, &Default::default()).ok()?;
+    let surfaces = robot_surfaces(model, &geo, DEFAULT_SPACING, DEFAULT_MAX_SAMPLES);
+    let last = surfaces.last()?;
+    let (body, sp) = (last.body, last.samples[last.samples.len() / 2]);
+    let n = model.dof();
+    let mut ws = Workspace::new(model);
+    let mut rows = JointRows::new(model);
+    let mut taus = Vec::new();
+    for q in qs {
+        forward_kinematics(model, &mut ws, q);
+        let x = *ws.world_from_body(body);
+        let p = x.rot * sp.point + x.trans;
+        let f = x.rot * (-sp.normal * BENCH_PUSH_N);
+        let start = taus.len();
+        taus.resize(start + n, 0.0);
+        point_force_torques(
+            model,
+            &mut ws,
+            &mut rows,
+            q,
+            body,
+            &p,
+            &f,
+            &mut taus[start..],
+        );
+    }
+    let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
+    let pipe = ContactPipeline::new(model, surfaces, Some(th), ContactConfig::default());
+    Some((pipe, taus))
+}
+
 /// Prior penalty (χ² units) of a point on a child of the isolated body: the child is chosen only
 /// when it explains the torques this much better (the 99 % level of a χ² with 2 degrees of
 /// freedom, the surface coordinates).
