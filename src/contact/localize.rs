@@ -349,6 +349,74 @@ struct Particle {
     force: Vector3<f64>,
 }
 
+/// Entries of [`EvalMemo`] (a power of two, `1 << MEMO_BITS`): twice the most distinct samples
+/// one update evaluates after its first (the descent's 4 walks of 6 steps over 8 neighbours
+/// with their starts, 196; the particles' 2 × 48 and 3 redraws with the witnesses' 2 × 12,
+/// 123), so that a probe stays short.
+const MEMO_BITS: u32 = 9;
+
+/// Longest probe of [`EvalMemo`]: past it a sample is evaluated without being kept.
+const MEMO_PROBE: usize = 16;
+
+/// The samples evaluated in one [`Localizer::update`], by surface slot and sample: the particles
+/// collapse onto a few samples, and their moves, the redraws and the witnesses' visit the same
+/// neighbours, so most evaluations of an update repeat one it made already (the fits, the
+/// penalties and the occluded samples, and so every cost, change only between updates). Open
+/// addressing with linear probing; an entry is valid when its stamp is the update's, so that
+/// forgetting every entry is one increment.
+#[derive(Clone, Debug)]
+struct EvalMemo {
+    stamp: u32,
+    stamps: Vec<u32>,
+    entries: Vec<Particle>,
+}
+
+impl EvalMemo {
+    fn new() -> Self {
+        Self {
+            stamp: 1,
+            stamps: vec![0; 1 << MEMO_BITS],
+            entries: vec![Particle::default(); 1 << MEMO_BITS],
+        }
+    }
+
+    /// Forgets every entry.
+    fn clear(&mut self) {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.stamps.fill(0);
+            self.stamp = 1;
+        }
+    }
+
+    /// The particle of `(slot, sample)` when kept, else where to keep it (`None`: the probe is
+    /// too long).
+    #[inline]
+    fn find(&self, slot: u16, sample: u32) -> Result<Particle, Option<usize>> {
+        let key = (u64::from(slot) << 32) | u64::from(sample);
+        let mask = (1usize << MEMO_BITS) - 1;
+        let mut i = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - MEMO_BITS)) as usize;
+        for _ in 0..MEMO_PROBE {
+            if self.stamps[i] != self.stamp {
+                return Err(Some(i));
+            }
+            let e = &self.entries[i];
+            if e.slot == slot && e.sample == sample {
+                return Ok(*e);
+            }
+            i = (i + 1) & mask;
+        }
+        Err(None)
+    }
+
+    /// Keeps `p` at the free entry `i` of [`EvalMemo::find`].
+    #[inline]
+    fn put(&mut self, i: usize, p: Particle) {
+        self.stamps[i] = self.stamp;
+        self.entries[i] = p;
+    }
+}
+
 /// What the localization concluded on one tick.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Located {
@@ -468,6 +536,8 @@ pub struct Localizer {
     any_excluded: bool,
     /// Whether the last [`Localizer::update`] searched every sample (a new contact or set).
     searched: bool,
+    /// The samples evaluated in the current [`Localizer::update`].
+    memo: EvalMemo,
 }
 
 impl Localizer {
@@ -494,6 +564,7 @@ impl Localizer {
             excluded_offset: Vec::new(),
             any_excluded: false,
             searched: false,
+            memo: EvalMemo::new(),
         }
     }
 
@@ -620,9 +691,30 @@ impl Localizer {
         }
     }
 
-    /// The cost of a sample: its fit's weighted residual plus its surface's prior penalty.
+    /// The cost of a sample: its fit's weighted residual plus its surface's prior penalty;
+    /// the one of this update when the sample was evaluated already ([`EvalMemo`]).
     #[inline]
     fn eval(
+        &mut self,
+        surfaces: &[LinkSurface],
+        fits: &[WrenchFit],
+        slot: u16,
+        sample: u32,
+    ) -> Particle {
+        let free = match self.memo.find(slot, sample) {
+            Ok(p) => return p,
+            Err(free) => free,
+        };
+        let p = self.eval_anew(surfaces, fits, slot, sample);
+        if let Some(i) = free {
+            self.memo.put(i, p);
+        }
+        p
+    }
+
+    /// [`Localizer::eval`] without the memo.
+    #[inline]
+    fn eval_anew(
         &self,
         surfaces: &[LinkSurface],
         fits: &[WrenchFit],
@@ -632,6 +724,14 @@ impl Localizer {
         let s = &surfaces[slot as usize].samples[sample as usize];
         let f = &fits[slot as usize];
         let pf = f.fit(&s.point, &s.normal, self.cfg.mu);
+        self.priced(fits, slot, sample, &pf)
+    }
+
+    /// The particle of the fit `pf` at a sample: its cost with the surface's prior penalty (and
+    /// the occlusion's, [`Localizer::exclude`]).
+    #[inline]
+    fn priced(&self, fits: &[WrenchFit], slot: u16, sample: u32, pf: &PointFit) -> Particle {
+        let f = &fits[slot as usize];
         let mut cost = pf.cost + f.penalty * self.penalty_scale;
         if self.any_excluded && self.excluded[self.excluded_offset[slot as usize] + sample as usize]
         {
@@ -679,6 +779,8 @@ impl Localizer {
             return None;
         }
         let k = self.cfg.particles.max(4);
+        // new fits (or penalties, or occluded samples): every cost is new
+        self.memo.clear();
         let same_set = self.active.len() == slots.len()
             && self.active.iter().zip(slots).all(|(a, b)| a == b)
             && !self.particles.is_empty();
@@ -688,21 +790,29 @@ impl Localizer {
             self.active.extend_from_slice(slots);
             self.particles.clear();
             self.all.clear();
-            // the best fit over the candidates, without penalties, scales the penalties
+            // every sample's fit, once; the best fit over the candidates, without penalties,
+            // scales the penalties
             self.penalty_scale = 0.0;
             let mut best_raw = f64::INFINITY;
             for &slot in slots {
-                for i in 0..surfaces[slot as usize].samples.len() {
-                    best_raw = best_raw.min(self.eval(surfaces, fits, slot, i as u32).cost);
+                let fit = &fits[slot as usize];
+                for (i, s) in surfaces[slot as usize].samples.iter().enumerate() {
+                    let pf = fit.fit(&s.point, &s.normal, self.cfg.mu);
+                    let p = self.priced(fits, slot, i as u32, &pf);
+                    best_raw = best_raw.min(p.cost);
+                    self.all.push(Particle { cost: pf.cost, ..p });
                 }
             }
             self.penalty_scale = self.penalty_factor(best_raw);
-            for &slot in slots {
-                for i in 0..surfaces[slot as usize].samples.len() {
-                    let p = self.eval(surfaces, fits, slot, i as u32);
-                    self.keep_best(p, k);
-                    self.all.push(p);
-                }
+            for i in 0..self.all.len() {
+                let a = self.all[i];
+                let pf = PointFit {
+                    cost: a.cost,
+                    force: a.force,
+                };
+                let p = self.priced(fits, a.slot, a.sample, &pf);
+                self.keep_best(p, k);
+                self.all[i] = p;
             }
             self.choose_witnesses(surfaces, fits);
         } else {
