@@ -8,7 +8,6 @@ use nalgebra::Vector3;
 use sensorless::contact::surface::{
     robot_surfaces, LinkSurface, DEFAULT_MAX_SAMPLES, DEFAULT_SPACING,
 };
-use sensorless::contact::visibility::Visibility;
 use sensorless::contact::{ContactConfig, ContactPipeline, FilterKind};
 use sensorless::dynamics::{frame_pose, Workspace};
 use sensorless::geometry::{GeometryOptions, RobotGeometry};
@@ -140,13 +139,11 @@ pub fn simulate_push(
     log
 }
 
-/// Runs estimator + pipeline over the log (default thresholds: the first second of motion; the
-/// visibility test on `vis`' shapes, or none as `estimate --contacts` runs it) and scores
-/// against the truth.
+/// Runs estimator + pipeline over the log (default thresholds: the first second of motion, as
+/// `estimate --contacts` runs it) and scores against the truth.
 pub fn score(
     model: &Model,
     surfaces: &[LinkSurface],
-    vis: Option<&Visibility>,
     log: &SimLog,
     push: &Push,
     filter: FilterKind,
@@ -155,9 +152,6 @@ pub fn score(
     let mut cfg = ContactConfig::default();
     cfg.localize.filter = filter;
     let mut pipe = ContactPipeline::new(model, surfaces.to_vec(), None, cfg);
-    if let Some(v) = vis {
-        pipe = pipe.with_visibility(v.clone());
-    }
     let mut sc = PushScore {
         link: push.link.clone(),
         ..Default::default()
@@ -280,7 +274,7 @@ fn check_pushes(
     for &(link, pick, max_error, says) in pushes {
         let push = push_at(model, geo, q0, link, pick, 20.0);
         let log = simulate_push(model, q0, &push, 1.5, 2.0, 2.05, 1e-3);
-        let sc = score(model, surfaces, None, &log, &push, FilterKind::Particle);
+        let sc = score(model, surfaces, &log, &push, FilterKind::Particle);
         eprintln!("{sc:?}");
         let mut bad = |ok: bool, what: &str| {
             if !ok {
@@ -356,7 +350,7 @@ fn replay_short_noisy_push(link: &str, pick: u64, isolated_enough: impl Fn(&Push
     let push = push_at(&model, &geo, &q0, link, pick, 20.0);
     let log = simulate_push(&model, &q0, &push, 1.5, 1.65, 1.66, 2e-3);
     for filter in [FilterKind::Particle, FilterKind::Descent] {
-        let sc = score(&model, &surfaces, None, &log, &push, filter);
+        let sc = score(&model, &surfaces, &log, &push, filter);
         eprintln!("{filter:?}: {sc:?}");
         assert_eq!(sc.false_positives, 0, "{sc:?}");
         assert!(sc.delay_s.is_some_and(|d| d <= 0.025), "{sc:?}");
@@ -411,7 +405,7 @@ fn filters_compared_on_the_same_pushes() {
                 let push = push_at(&model, &geo, &q0, link, 100 + pick, 20.0);
                 let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
                 for (i, f) in filters.iter().enumerate() {
-                    let sc = score(&model, &surfaces, None, &log, &push, *f);
+                    let sc = score(&model, &surfaces, &log, &push, *f);
                     assert_eq!(sc.false_positives, 0, "{sc:?}");
                     per[i].push(sc);
                 }
@@ -428,26 +422,21 @@ fn filters_compared_on_the_same_pushes() {
 }
 
 /// Isolation and localization over more pushes than the filters table's: 16 points per link on
-/// Panda links 3–7 (picks 200–215), 20 N, particle filter, q̇ noise 2e-3 rad/s and clean, each
-/// push scored without the visibility test (as `estimate --contacts` runs) and with it.
+/// Panda links 3–7 (picks 200–215), 20 N, particle filter, q̇ noise 2e-3 rad/s and clean.
 /// Prints per link the pushes isolated on fewer than 95 % of their samples, the worst, and, on
 /// the wrong samples, how often the pipeline flagged its estimate as ambiguous (more than one
 /// candidate): a push whose line of action crosses the next joint's axis leaves that joint
-/// nothing, and no torque-only method can tell the two links apart (the visibility test can,
-/// when one of the two points lies behind the other link). Then the point error: the median
-/// over the pushes of each push's median ‖p̂ − p‖, and the worst push's; the median candidate
-/// count; and how many of the true pushes the test itself finds occluded at the reference pose
-/// (the picks are drawn on the whole surface, also where links overlap). `cargo test --release
-/// --test integration contact_pipeline::isolation_over -- --ignored --nocapture`.
+/// nothing, and the torques cannot tell the two links apart
+/// (`line_of_action_through_the_next_axis_what_the_motion_tells`). Then the point error: the
+/// median over the pushes of each push's median ‖p̂ − p‖, and the worst push's; and the median
+/// candidate count. `cargo test --release --test integration contact_pipeline::isolation_over
+/// -- --ignored --nocapture`.
 #[test]
 #[ignore = "long measurement, see the README's collision section"]
 fn isolation_over_many_pushes() {
     let (model, geo, surfaces, q0) = panda();
-    let vis = Visibility::new(&model, &geo, Default::default());
-    let mut ws = Workspace::new(&model);
-    sensorless::dynamics::forward_kinematics(&model, &mut ws, &q0);
     for noise in [2e-3, 0.0] {
-        let mut rows: [Vec<String>; 2] = [Vec::new(), Vec::new()];
+        let mut rows = Vec::new();
         for link in [
             "panda_link3",
             "panda_link4",
@@ -455,40 +444,24 @@ fn isolation_over_many_pushes() {
             "panda_link6",
             "panda_link7",
         ] {
-            let mut scores: [Vec<(u64, PushScore)>; 2] = [Vec::new(), Vec::new()];
-            let mut hidden = 0;
+            let mut scores = Vec::new();
             for pick in 200..216u64 {
                 let push = push_at(&model, &geo, &q0, link, pick, 20.0);
-                let body = model.frames()[model.frame_id(link).unwrap()].body.unwrap();
-                let x = *ws.world_from_body(body);
-                if vis.occluded(&ws, &(x.rot * push.point + x.trans), &push.force) {
-                    hidden += 1;
-                }
                 let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
-                for (i, v) in [None, Some(&vis)].into_iter().enumerate() {
-                    let sc = score(&model, &surfaces, v, &log, &push, FilterKind::Particle);
-                    assert_eq!(sc.false_positives, 0, "{sc:?}");
-                    if sc.isolation < 0.95 || sc.median_error_m > 0.05 {
-                        let with = if i == 1 { "with" } else { "without" };
-                        eprintln!("  {with} visibility, pick {pick}: {sc:?}");
-                    }
-                    scores[i].push((pick, sc));
+                let sc = score(&model, &surfaces, &log, &push, FilterKind::Particle);
+                assert_eq!(sc.false_positives, 0, "{sc:?}");
+                if sc.isolation < 0.95 || sc.median_error_m > 0.05 {
+                    eprintln!("  pick {pick}: {sc:?}");
                 }
+                scores.push((pick, sc));
             }
-            for i in 0..2 {
-                rows[i].push(format!(
-                    "| {link} | {} | {hidden} |",
-                    isolation_row(&scores[i])
-                ));
-            }
+            rows.push(format!("| {link} | {} |", isolation_row(&scores)));
         }
-        for (i, with) in ["without", "with"].iter().enumerate() {
-            eprintln!("q̇ noise {noise:.0e} rad/s, {with} the visibility test");
-            eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous | point error (median) | worst push (median error) | candidates (median) | true point occluded |");
-            eprintln!("|---|---|---|---|---|---|---|---|---|");
-            for r in &rows[i] {
-                eprintln!("{r}");
-            }
+        eprintln!("q̇ noise {noise:.0e} rad/s");
+        eprintln!("| link | pushes | below 95 % | worst | wrong samples flagged ambiguous | point error (median) | worst push (median error) | candidates (median) |");
+        eprintln!("|---|---|---|---|---|---|---|---|");
+        for r in &rows {
+            eprintln!("{r}");
         }
     }
 }
@@ -688,4 +661,142 @@ fn panda_link_3_reports_the_medoid_of_the_equally_good_points() {
     );
     assert!(mean_rep <= 0.9 * mean_best, "{mean_rep} vs {mean_best}");
     assert!(med_rep <= 0.9 * med_best, "{med_rep} vs {med_best}");
+}
+
+/// What the arm's motion tells of the pushes of `isolation_over_many_pushes` below 95 % (noisy
+/// link 3 pick 209 and link 7 pick 207, clean link 4 pick 203): over the samples scored for
+/// isolation, the range of the joint between the true link and the other candidate, that
+/// joint's residual in σ, and, from every surface sample of both links (brute force, the
+/// per-joint σ as the pipeline forms them), the sum over the samples of the difference of the
+/// two links' best costs, each in units of the better one's reduced χ² (`ν` = 2 joints more
+/// than the 5 unknowns), the least sum of one *fixed* sample's costs per link (the contact
+/// stays put in its link's frame: Manuelli & Tedrake's motion model), and how far each link's
+/// best sample travels. `cargo test --release --test integration
+/// contact_pipeline::line_of_action -- --ignored --nocapture`.
+#[test]
+#[ignore = "measurement, see the README's collision section"]
+fn line_of_action_through_the_next_axis_what_the_motion_tells() {
+    use sensorless::contact::localize::JointRows;
+    use sensorless::contact::thresholds::CalibrateConfig;
+    use sensorless::contact::{AccelerationFilter, RELATIVE_RESIDUAL_ERROR};
+    let (model, geo, surfaces, q0) = panda();
+    let n = model.dof();
+    // (true link, pick, q̇ noise, the other candidate is the true link's child)
+    for (link, pick, noise, other_is_child) in [
+        ("panda_link3", 209, 2e-3, false),
+        ("panda_link7", 207, 2e-3, false),
+        ("panda_link4", 203, 0.0, true),
+    ] {
+        let push = push_at(&model, &geo, &q0, link, pick, 20.0);
+        let log = simulate_push(&model, &q0, &push, 1.5, 2.0, 2.05, noise);
+        let truth = model.frames()[model.frame_id(link).unwrap()].body.unwrap();
+        let (parent, child) = if other_is_child {
+            let c = model.bodies().iter().position(|b| b.parent == Some(truth));
+            (truth, c.unwrap())
+        } else {
+            (model.bodies()[truth].parent.unwrap(), truth)
+        };
+        let slots = [parent, child].map(|b| surfaces.iter().position(|s| s.body == b).unwrap());
+        let joint = model.bodies()[child].coord;
+        let mut est = Estimator::new(&model, &EstimatorConfig::default()).unwrap();
+        let mut pipe =
+            ContactPipeline::new(&model, surfaces.to_vec(), None, ContactConfig::default());
+        let mut accel =
+            AccelerationFilter::new(n, CalibrateConfig::default().acceleration_filter_hz);
+        let mut ws = Workspace::new(&model);
+        let mut rows = JointRows::new(&model);
+        let mut inv_var = vec![0.0; n];
+        let mut fixed = slots.map(|s| vec![0.0; surfaces[s].samples.len()]);
+        let mut best_at: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+        let (mut sliding, mut wrong, mut t_det) = (0.0, 0usize, None);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut z = Vec::new();
+        for (k, s) in log.samples.iter().enumerate() {
+            let e = est
+                .step(s.t, s.q.as_slice(), Some(s.dq.as_slice()), s.tau.as_slice())
+                .unwrap();
+            let tau = e.tau_ext.as_slice().to_vec();
+            let ddq = accel.update(s.t, s.dq.as_slice()).to_vec();
+            let c = pipe
+                .step(s.t, s.q.as_slice(), s.dq.as_slice(), &tau)
+                .clone();
+            let f = Vector3::from(log.force[k]);
+            if f.norm() >= 5.0 && t_det.is_none() && c.collision > 0 {
+                t_det = Some(s.t);
+            }
+            match t_det {
+                Some(td) if s.t >= td + 0.02 && f.norm() >= 0.99 * 20.0 => {}
+                _ => continue,
+            }
+            let th = pipe.thresholds().unwrap();
+            let floor2 = RELATIVE_RESIDUAL_ERROR.powi(2) * tau.iter().map(|v| v * v).sum::<f64>();
+            for j in 0..n {
+                let sg = 1.2533 * th.joint[j].scale.at(s.dq[j], ddq[j]);
+                inv_var[j] = 1.0 / (sg * sg + floor2);
+            }
+            sensorless::dynamics::forward_kinematics(&model, &mut ws, s.q.as_slice());
+            rows.update(&model, &ws);
+            let mut costs: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+            for i in 0..2 {
+                let body = surfaces[slots[i]].body;
+                let x = *ws.world_from_body(body);
+                let fit = rows.fit(body, &x.rot, &x.trans, &tau, &inv_var);
+                costs[i] = surfaces[slots[i]]
+                    .samples
+                    .iter()
+                    .map(|p| fit.fit(&p.point, &p.normal, 0.5).cost)
+                    .collect();
+                let (arg, _) =
+                    costs[i]
+                        .iter()
+                        .enumerate()
+                        .fold(
+                            (0, f64::INFINITY),
+                            |a, (j, &v)| if v < a.1 { (j, v) } else { a },
+                        );
+                best_at[i].push(arg);
+            }
+            let best = |i: usize| costs[i].iter().cloned().fold(f64::INFINITY, f64::min);
+            let unit = (best(0).min(best(1)) / 2.0).max(1.0);
+            for i in 0..2 {
+                for (a, c) in fixed[i].iter_mut().zip(&costs[i]) {
+                    *a += c / unit;
+                }
+            }
+            sliding += (best(0) - best(1)) / unit;
+            wrong += usize::from(c.body != Some(truth));
+            z.push(tau[joint] * inv_var[joint].sqrt());
+            lo = lo.min(s.q[joint]);
+            hi = hi.max(s.q[joint]);
+        }
+        let least = |v: &[f64]| v.iter().cloned().fold(f64::INFINITY, f64::min);
+        let travel = |i: usize| {
+            let pts = &surfaces[slots[i]].samples;
+            let p0 = pts[best_at[i][0]].point;
+            best_at[i]
+                .iter()
+                .map(|&a| (pts[a].point - p0).norm())
+                .fold(0.0, f64::max)
+        };
+        let m = z.len() as f64;
+        let zmean = z.iter().sum::<f64>() / m;
+        let zrms = (z.iter().map(|v| v * v).sum::<f64>() / m).sqrt();
+        let name = |b: usize| model.bodies()[b].name.clone();
+        eprintln!(
+            "{link} pick {pick}, q̇ noise {noise:.0e}: {} samples, {wrong} wrong; joint {} moves {:.3} rad; its residual {zmean:.2} σ mean, {zrms:.2} σ RMS; Σ best cost {} − {}: {sliding:.0}; least fixed-sample sum {} {:.0}, {} {:.0}; best sample travels {:.1} mm on {}, {:.1} mm on {}",
+            z.len(),
+            joint + 1,
+            hi - lo,
+            name(parent),
+            name(child),
+            name(parent),
+            least(&fixed[0]),
+            name(child),
+            least(&fixed[1]),
+            travel(0) * 1e3,
+            name(parent),
+            travel(1) * 1e3,
+            name(child),
+        );
+    }
 }

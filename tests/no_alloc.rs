@@ -524,26 +524,16 @@ fn panda_with_surfaces() -> (
 fn contact_pipeline_allocates_nothing_on_the_panda() {
     use sensorless::contact::localize::JointRows;
     use sensorless::contact::thresholds::Thresholds;
-    use sensorless::contact::visibility::Visibility;
     use sensorless::contact::{point_force_torques, ContactConfig, ContactPipeline, FilterKind};
-    let (model, geo, surfaces) = panda_with_surfaces();
+    let (model, _geo, surfaces) = panda_with_surfaces();
     let last = surfaces.last().unwrap();
     let (body, sp) = (last.body, last.samples[7]);
     let n = model.dof();
-    // `estimate --contacts` runs without the visibility test; the library's opt-in with it
-    for (filter, visible) in [
-        (FilterKind::Particle, false),
-        (FilterKind::Descent, false),
-        (FilterKind::Particle, true),
-        (FilterKind::Descent, true),
-    ] {
+    for filter in [FilterKind::Particle, FilterKind::Descent] {
         let mut cfg = ContactConfig::default();
         cfg.localize.filter = filter;
         let th = Thresholds::constant(&model.coord_names(), 0.02, 0.1, 0.3);
         let mut pipe = ContactPipeline::new(&model, surfaces.clone(), Some(th), cfg);
-        if visible {
-            pipe = pipe.with_visibility(Visibility::new(&model, &geo, Default::default()));
-        }
         let mut ws = Workspace::new(&model);
         let mut rows = JointRows::new(&model);
         let mut tau = vec![0.0; n];
@@ -558,46 +548,12 @@ fn contact_pipeline_allocates_nothing_on_the_panda() {
                 tau.fill(0.0);
             }
             assert_no_alloc(
-                &format!("ContactPipeline::step {filter:?}, visibility {visible} (tick {k})"),
+                &format!("ContactPipeline::step {filter:?} (tick {k})"),
                 || {
                     pipe.step(t, &q, &qd, &tau);
                 },
             );
         }
-    }
-}
-
-/// The visibility test's ray casts against the Panda's collision meshes, on a surface point
-/// whose pushing rays all pass through another link (every ray cast to its end) and on one
-/// whose first ray is free.
-#[test]
-fn visibility_test_allocates_nothing_on_the_panda() {
-    use sensorless::contact::visibility::Visibility;
-    let (model, geo, surfaces) = panda_with_surfaces();
-    let vis = Visibility::new(&model, &geo, Default::default());
-    let mut ws = Workspace::new(&model);
-    let (_, q, _, _) = sample(&model, &mut ws, 0);
-    sensorless::dynamics::forward_kinematics(&model, &mut ws, &q);
-    let (mut hidden, mut free) = (None, None);
-    for surf in &surfaces {
-        let x = *ws.world_from_body(surf.body);
-        for s in &surf.samples {
-            let p = x.rot * s.point + x.trans;
-            let f = x.rot * (-s.normal * 20.0);
-            if vis.occluded(&ws, &p, &f) {
-                hidden.get_or_insert((p, f));
-            } else {
-                free.get_or_insert((p, f));
-            }
-        }
-    }
-    let (hidden, free) = (hidden.expect("a hidden point"), free.expect("a free point"));
-    for (what, (p, f), expect) in [("hidden", hidden, true), ("free", free, false)] {
-        let mut said = !expect;
-        assert_no_alloc(&format!("Visibility::occluded ({what})"), || {
-            said = vis.occluded(&ws, &p, &f);
-        });
-        assert_eq!(said, expect, "{what}");
     }
 }
 

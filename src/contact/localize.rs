@@ -528,14 +528,6 @@ pub struct Localizer {
     penalty_shared: f64,
     penalty_dof: f64,
     rng: u64,
-    /// Per sample of every surface (from `excluded_offset[slot]`): found physically impossible
-    /// for the current contact (occluded, [`super::visibility`]); such samples pay
-    /// [`super::visibility::OCCLUDED_PENALTY`].
-    excluded: Vec<bool>,
-    excluded_offset: Vec<usize>,
-    any_excluded: bool,
-    /// Whether the last [`Localizer::update`] searched every sample (a new contact or set).
-    searched: bool,
     /// The samples evaluated in the current [`Localizer::update`].
     memo: EvalMemo,
 }
@@ -560,10 +552,6 @@ impl Localizer {
             penalty_shared: 0.0,
             penalty_dof: 0.0,
             rng: 0x9E37_79B9_7F4A_7C15,
-            excluded: Vec::new(),
-            excluded_offset: Vec::new(),
-            any_excluded: false,
-            searched: false,
             memo: EvalMemo::new(),
         }
     }
@@ -601,54 +589,6 @@ impl Localizer {
         self.all.reserve(samples.saturating_sub(self.all.len()));
     }
 
-    /// Makes room to mark samples of `surfaces` (the ones [`Localizer::update`] is given)
-    /// occluded ([`Localizer::exclude`]).
-    pub fn reserve_exclusion(&mut self, surfaces: &[LinkSurface]) {
-        self.excluded_offset.clear();
-        let mut total = 0;
-        for s in surfaces {
-            self.excluded_offset.push(total);
-            total += s.samples.len();
-        }
-        self.excluded = vec![false; total];
-        self.any_excluded = false;
-    }
-
-    /// Marks the samples of surface `slot` within `radius` of sample `sample` physically
-    /// impossible for the current contact (until [`Localizer::reset`]): they pay
-    /// [`super::visibility::OCCLUDED_PENALTY`] from the next evaluation on. A no-op without
-    /// [`Localizer::reserve_exclusion`].
-    pub fn exclude(&mut self, surfaces: &[LinkSurface], slot: usize, sample: usize, radius: f64) {
-        let Some(&off) = self.excluded_offset.get(slot) else {
-            return;
-        };
-        let samples = &surfaces[slot].samples;
-        let c = samples[sample].point;
-        let r2 = radius * radius;
-        for (i, s) in samples.iter().enumerate() {
-            if (s.point - c).norm_squared() <= r2 {
-                if let Some(e) = self.excluded.get_mut(off + i) {
-                    *e = true;
-                    self.any_excluded = true;
-                }
-            }
-        }
-    }
-
-    /// Whether the last [`Localizer::update`] searched every sample of the candidates (a new
-    /// contact, or a new set of candidate links): its witnesses are new.
-    pub fn searched(&self) -> bool {
-        self.searched
-    }
-
-    /// The witnesses (surface slot, sample, force in the body frame): distinct points that
-    /// explained the torques as well as the best when the search began.
-    pub fn witnesses(&self) -> impl Iterator<Item = (usize, usize, Vector3<f64>)> + '_ {
-        self.witnesses
-            .iter()
-            .map(|w| (w.slot as usize, w.sample as usize, w.force))
-    }
-
     /// The settings.
     pub fn config(&self) -> &LocalizeConfig {
         &self.cfg
@@ -659,10 +599,6 @@ impl Localizer {
         self.particles.clear();
         self.active.clear();
         self.witnesses.clear();
-        if self.any_excluded {
-            self.excluded.fill(false);
-            self.any_excluded = false;
-        }
     }
 
     #[inline]
@@ -727,16 +663,11 @@ impl Localizer {
         self.priced(fits, slot, sample, &pf)
     }
 
-    /// The particle of the fit `pf` at a sample: its cost with the surface's prior penalty (and
-    /// the occlusion's, [`Localizer::exclude`]).
+    /// The particle of the fit `pf` at a sample: its cost with the surface's prior penalty.
     #[inline]
     fn priced(&self, fits: &[WrenchFit], slot: u16, sample: u32, pf: &PointFit) -> Particle {
         let f = &fits[slot as usize];
-        let mut cost = pf.cost + f.penalty * self.penalty_scale;
-        if self.any_excluded && self.excluded[self.excluded_offset[slot as usize] + sample as usize]
-        {
-            cost += super::visibility::OCCLUDED_PENALTY * self.penalty_scale;
-        }
+        let cost = pf.cost + f.penalty * self.penalty_scale;
         Particle {
             slot,
             sample,
@@ -784,7 +715,6 @@ impl Localizer {
         let same_set = self.active.len() == slots.len()
             && self.active.iter().zip(slots).all(|(a, b)| a == b)
             && !self.particles.is_empty();
-        self.searched = !same_set;
         if !same_set {
             self.active.clear();
             self.active.extend_from_slice(slots);

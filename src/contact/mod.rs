@@ -11,10 +11,7 @@
 //! 4. **identify** ([`localize`]): the point on that body's collision surface (or a child's) and
 //!    the force there, in the friction cone, that best explain `τ̂_ext`, filtered over time by
 //!    a contact particle filter or a warm-started descent, with a report of how many distinct
-//!    points explain the torques as well; with the robot's collision shapes
-//!    ([`ContactPipeline::with_visibility`]), a point no object could have pushed (the ray
-//!    along `−f̂` passes through another link, [`visibility`]) is set aside: on the isolated
-//!    link and its children this decides between links the torques cannot tell apart.
+//!    points explain the torques as well.
 //!
 //! Entry point: [`ContactPipeline::new`] then [`ContactPipeline::step`] once per sample; it
 //! allocates nothing per tick once its thresholds are known.
@@ -22,7 +19,6 @@
 pub mod localize;
 pub mod surface;
 pub mod thresholds;
-pub mod visibility;
 
 use crate::dynamics::{forward_kinematics, Workspace};
 use crate::model::Model;
@@ -30,7 +26,6 @@ use localize::{JointRows, LocalizeConfig, Localizer, WrenchFit};
 use nalgebra::Vector3;
 use surface::LinkSurface;
 use thresholds::{CalibrateConfig, JointSeries, Thresholds};
-use visibility::Visibility;
 
 pub use localize::FilterKind;
 
@@ -308,13 +303,6 @@ pub struct ContactPipeline {
     levels: Vec<[f64; 2]>,
     /// Body of the last estimate while the contact lasts.
     held: Option<usize>,
-    /// The robot's collision shapes as obstacles to a pushing object (None: no test).
-    visibility: Option<Visibility>,
-    /// The last estimate found visible: surface slot, point and force direction (body frame),
-    /// time; an estimate near it is not tested again until [`visibility::RECHECK_S`] later.
-    visible_at: Option<(usize, Vector3<f64>, Vector3<f64>, f64)>,
-    /// Scratch: the witnesses to test (slot, sample, force in the body frame).
-    witness_scratch: Vec<(usize, usize, Vector3<f64>)>,
 }
 
 impl ContactPipeline {
@@ -393,24 +381,7 @@ impl ContactPipeline {
             auto_report: None,
             levels: vec![[0.0; 2]; n],
             held: None,
-            visibility: None,
-            visible_at: None,
-            witness_scratch: Vec::with_capacity(localize::WITNESSES),
         }
-    }
-
-    /// With the visibility test of the candidate points on `visibility` (the robot's collision
-    /// shapes, [`visibility`]): a point whose pushing rays all enter a link pays
-    /// [`visibility::OCCLUDED_PENALTY`], so that of two points on one line of action the one an
-    /// object can reach is reported (`visibility::tests::the_parents_point_behind_the_child_is_set_aside`).
-    /// Opt-in: `estimate --contacts` and `simulate` do not use it. On the 80 Panda pushes of
-    /// `contact_pipeline::isolation_over_many_pushes` the three pushes below 95 % without it
-    /// (noisy link 3 pick 209 and link 7 pick 207, clean link 4 pick 203) stay below with it,
-    /// and one more clean push falls below (link 6, pick 202): see the README.
-    pub fn with_visibility(mut self, visibility: Visibility) -> Self {
-        self.localizer.reserve_exclusion(&self.surfaces);
-        self.visibility = Some(visibility);
-        self
     }
 
     /// The thresholds in force (`None` while the default ones are still being learnt).
@@ -490,15 +461,14 @@ impl ContactPipeline {
         if level == 0 {
             self.localizer.reset();
             self.held = None;
-            self.visible_at = None;
             return &self.out;
         }
-        self.isolate_and_locate(t, q, tau_ext);
+        self.isolate_and_locate(q, tau_ext);
         &self.out
     }
 
     /// Isolation (χ² test on the joints downstream of each body) and localization.
-    fn isolate_and_locate(&mut self, t: f64, q: &[f64], tau_ext: &[f64]) {
+    fn isolate_and_locate(&mut self, q: &[f64], tau_ext: &[f64]) {
         let n = self.model.dof();
         let nb = self.model.nbodies();
         // isolation: among the bodies whose downstream joints look like noise, the one with the
@@ -576,29 +546,13 @@ impl ContactPipeline {
         }
         self.localizer
             .set_penalty_basis(shared, explained.saturating_sub(5).max(1) as f64);
-        let Some(mut loc) = self
+        let Some(loc) = self
             .localizer
             .update(&self.surfaces, &self.fits, &self.candidates)
         else {
             self.out.body = Some(iso_body);
             return;
         };
-        if self.visibility.is_some() {
-            for round in 0..visibility::MAX_ROUNDS {
-                if !self.set_aside_occluded(t, &loc, round == 0) {
-                    break;
-                }
-                // the filter again, with the occluded points penalised: an equally good point
-                // that can be reached (a witness on the child) takes over
-                match self
-                    .localizer
-                    .update(&self.surfaces, &self.fits, &self.candidates)
-                {
-                    Some(l) => loc = l,
-                    None => break,
-                }
-            }
-        }
         let body = self.surfaces[loc.slot].body;
         let x = *self.ws.world_from_body(body);
         let p: Vector3<f64> = x.rot * loc.point + x.trans;
@@ -618,61 +572,6 @@ impl ContactPipeline {
         self.out.candidates = loc.candidates;
         self.out.spread = loc.spread;
         self.out.force_spread = loc.force_spread;
-    }
-
-    /// The visibility test of the estimate `loc` (and, on the tick of a new search, of the
-    /// witnesses): marks the occluded ones in the localizer. Returns whether any was.
-    fn set_aside_occluded(&mut self, t: f64, loc: &localize::Located, witnesses: bool) -> bool {
-        let Some(vis) = self.visibility.as_ref() else {
-            return false;
-        };
-        let mut marked = false;
-        if witnesses && self.localizer.searched() {
-            self.witness_scratch.clear();
-            self.witness_scratch.extend(self.localizer.witnesses());
-            for i in 0..self.witness_scratch.len() {
-                let (slot, sample, force) = self.witness_scratch[i];
-                if slot == loc.slot && sample == loc.sample {
-                    continue;
-                }
-                let surf = &self.surfaces[slot];
-                let x = self.ws.world_from_body(surf.body);
-                let p = x.rot * surf.samples[sample].point + x.trans;
-                if vis.occluded(&self.ws, &p, &(x.rot * force)) {
-                    self.localizer.exclude(
-                        &self.surfaces,
-                        slot,
-                        sample,
-                        visibility::EXCLUSION_RADIUS,
-                    );
-                    marked = true;
-                }
-            }
-        }
-        let dir = loc.force.normalize();
-        let known = self.visible_at.is_some_and(|(slot, p, d, at)| {
-            slot == loc.slot
-                && t - at < visibility::RECHECK_S
-                && (p - loc.point).norm() < visibility::RECHECK_DISTANCE
-                && d.dot(&dir) > visibility::RECHECK_COS
-        });
-        if !known {
-            let body = self.surfaces[loc.slot].body;
-            let x = self.ws.world_from_body(body);
-            let p = x.rot * loc.point + x.trans;
-            if vis.occluded(&self.ws, &p, &(x.rot * loc.force)) {
-                self.localizer.exclude(
-                    &self.surfaces,
-                    loc.slot,
-                    loc.sample,
-                    visibility::EXCLUSION_RADIUS,
-                );
-                marked = true;
-            } else {
-                self.visible_at = Some((loc.slot, loc.point, dir, t));
-            }
-        }
-        marked
     }
 
     /// Collects the first `default_window_s` of motion, then calibrates on it.

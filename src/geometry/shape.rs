@@ -5,7 +5,7 @@ use crate::model::CollisionGeometry;
 use crate::spatial::Transform;
 use nalgebra::{Matrix3, Vector3};
 use parry3d_f64::math::Vector;
-use parry3d_f64::query::{PointQuery, PointQueryWithLocation, Ray, RayCullingMode};
+use parry3d_f64::query::{PointQuery, PointQueryWithLocation, Ray};
 use parry3d_f64::shape::{SharedShape, TriMesh, TriMeshFlags};
 
 /// How mesh files are turned into parry shapes.
@@ -417,28 +417,6 @@ impl Shape {
                 shape: 0,
             },
         })
-    }
-
-    /// Whether the ray `origin + t·dir`, `0 ≤ t ≤ max_t` (body frame), enters the shape: crosses
-    /// its surface from outside (a mesh: a front face; a primitive: a hit past 0). A ray from
-    /// inside leaves without entering (collision shapes are envelopes that overlap at the
-    /// joints: a point of one link inside its neighbour's envelope is not proof that nothing
-    /// can touch it). No point, no normal: the cheap query of an occlusion test
-    /// (`crate::contact::visibility`).
-    pub fn ray_enters(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, max_t: f64) -> bool {
-        let o = self.to_local(origin);
-        let d = self.parry_to_shape().transpose() * (self.pose.rot.transpose() * dir);
-        let ray = Ray::new(to_parry(&o), to_parry(&d));
-        match self.shape.as_trimesh() {
-            Some(mesh) => mesh
-                .cast_local_ray_with_culling(&ray, max_t, RayCullingMode::IgnoreBackfaces)
-                .is_some(),
-            // convex: a solid cast from inside meets at 0, and never enters afterwards
-            None => self
-                .shape
-                .cast_local_ray(&ray, max_t, true)
-                .is_some_and(|t| t > 0.0),
-        }
     }
 
     /// A point drawn uniformly over this shape's surface, with its outward normal (body frame).
