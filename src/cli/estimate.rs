@@ -653,14 +653,18 @@ fn run_loop(
             line.clear();
             RoundTrip(e.t).push_to(&mut line);
             let nw = if wrench { 6 } else { 3 };
-            for v in e.wrench[..nw]
-                .iter()
-                .chain(e.tau_ext.iter())
-                .chain(e.theta.iter())
-                .chain([&e.sigma_min])
-            {
-                line.push(',');
-                RoundTrip(*v).push_to(&mut line);
+            let values = [
+                &e.wrench[..nw],
+                e.tau_ext.as_slice(),
+                e.theta.as_slice(),
+                std::slice::from_ref(&e.sigma_min),
+            ];
+            // plain loops over the slices (not an iterator chain over them)
+            for s in values {
+                for v in s {
+                    line.push(',');
+                    RoundTrip(*v).push_to(&mut line);
+                }
             }
             line.push_str(if e.contact { ",1," } else { ",0," });
             line.push_str(if e.learning { "1," } else { "0," });

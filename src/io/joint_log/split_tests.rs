@@ -340,6 +340,22 @@ fn commas_are_found_exactly() {
     }
 }
 
+/// The word-at-a-time ASCII test is std's, with a high bit at every offset of lines of every
+/// length.
+#[test]
+fn ascii_is_found_exactly() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    for len in 0..70 {
+        let line: Vec<u8> = (0..len).map(|_| rng.random_range(0..0x80u8)).collect();
+        assert!(is_ascii(&line));
+        for i in 0..len {
+            let mut bad = line.clone();
+            bad[i] |= 0x80;
+            assert!(!is_ascii(&bad), "{len} {i}");
+        }
+    }
+}
+
 const HEADER: &str = "t,q.shoulder,q.elbow,tau.shoulder,tau.elbow";
 
 #[test]
