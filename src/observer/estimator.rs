@@ -587,20 +587,8 @@ impl Estimator {
         tau: &[f64],
     ) -> Result<&Estimates, EstimateError> {
         self.check_sample(t, q, qd, tau)?;
+        self.load_velocity(t, q, qd);
         let k = self.samples;
-        let h = t - self.prev_t;
-        match qd {
-            Some(v) => self.qd_buf.copy_from_slice(v),
-            None => {
-                for j in 0..self.n {
-                    self.qd_buf[j] = if k == 0 {
-                        0.0
-                    } else {
-                        (q[j] - self.prev_q[j]) / h
-                    };
-                }
-            }
-        }
         if self.bandwidth.choosing() {
             if k == 0 {
                 // the inertia that turns velocity noise into torque noise (fault 3)
@@ -624,13 +612,89 @@ impl Estimator {
         Ok(&self.out)
     }
 
+    /// The sample's velocity into `qd_buf`: measured, or q's backward difference.
+    fn load_velocity(&mut self, t: f64, q: &[f64], qd: Option<&[f64]>) {
+        let (k, h) = (self.samples, t - self.prev_t);
+        match qd {
+            Some(v) => self.qd_buf.copy_from_slice(v),
+            None => {
+                for j in 0..self.n {
+                    self.qd_buf[j] = if k == 0 {
+                        0.0
+                    } else {
+                        (q[j] - self.prev_q[j]) / h
+                    };
+                }
+            }
+        }
+    }
+
+    /// One tick of every estimator of `bank` on the same sample, the estimators built alike
+    /// (the same model, map and settings) but for their forced cutoffs: the model side of the
+    /// tick (`p` and `β`, or the mapped regressors, at `(q, q̇)`: the dynamics, which no cutoff
+    /// changes) is evaluated once, by the first, and copied into the others; each one's filter
+    /// banks, gate, adapter and force then run as in [`Estimator::step`], so that every
+    /// estimator's estimates ([`Estimator::estimates`]) are bit for bit those of its own `step`
+    /// (tested). `identify --json` calibrates `tau_ext_sd` at twelve cutoffs over one pass
+    /// this way (issue 17). While any of them is still choosing its cutoff, each steps on its
+    /// own. Allocates nothing.
+    ///
+    /// # Errors
+    /// As [`Estimator::step`], from the first estimator that refuses the sample.
+    ///
+    /// # Panics
+    /// If the estimators differ in joints or adapted parameters (a programming error).
+    pub fn step_bank(
+        bank: &mut [Estimator],
+        t: f64,
+        q: &[f64],
+        qd: Option<&[f64]>,
+        tau: &[f64],
+    ) -> Result<(), EstimateError> {
+        if bank.iter().any(|e| e.bandwidth.choosing()) {
+            for e in bank.iter_mut() {
+                e.step(t, q, qd, tau)?;
+            }
+            return Ok(());
+        }
+        let Some((first, rest)) = bank.split_first_mut() else {
+            return Ok(());
+        };
+        for e in std::iter::once(&mut *first).chain(rest.iter_mut()) {
+            e.check_sample(t, q, qd, tau)?;
+            e.load_velocity(t, q, qd);
+        }
+        first
+            .observer
+            .load(&first.model, &mut first.ws, q, &first.qd_buf);
+        for e in rest.iter_mut() {
+            e.observer.load_from(&first.observer);
+        }
+        first.tick_loaded(t, q, tau)?;
+        for e in rest.iter_mut() {
+            e.tick_loaded(t, q, tau)?;
+        }
+        Ok(())
+    }
+
+    /// What the last [`Estimator::step`] (or [`Estimator::step_bank`]) produced.
+    pub fn estimates(&self) -> &Estimates {
+        &self.out
+    }
+
     /// The block diagram on one sample (q̇ in `qd_buf`): model side → DOB → residual → gate →
     /// adapter → τ̂_ext (eq. 20) → force (eq. 21).
     fn tick(&mut self, t: f64, q: &[f64], tau: &[f64]) -> Result<(), EstimateError> {
+        // model side: Y_p·A, Y_β·A (or p, β) at (q, q̇)
+        self.observer
+            .load(&self.model, &mut self.ws, q, &self.qd_buf);
+        self.tick_loaded(t, q, tau)
+    }
+
+    /// [`Self::tick`] after the model side is loaded (by it, or by [`Self::step_bank`]).
+    fn tick_loaded(&mut self, t: f64, q: &[f64], tau: &[f64]) -> Result<(), EstimateError> {
         let (k, h) = (self.samples, t - self.prev_t);
         let qd = std::mem::take(&mut self.qd_buf);
-        // model side: Y_p·A, Y_β·A (or p, β) at (q, q̇)
-        self.observer.load(&self.model, &mut self.ws, q, &qd);
         // DOB (eq. 2, Fig. 1) and the observer estimator's filter banks (eq. 15, Fig. 3)
         if k == 0 {
             self.start(t, q, &qd, tau);

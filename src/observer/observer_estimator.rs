@@ -119,6 +119,18 @@ impl ObserverEstimator {
             .compute_into(model, ws, q, qd, pa, p0, ba, b0, true);
     }
 
+    /// The model side [`load`](Self::load)ed into `other`, an observer estimator of the same
+    /// model and map (at any cutoff), copied: what `load` at the same `(q, q̇)` gives, bit for
+    /// bit, without the dynamics (several cutoffs over one log share one evaluation,
+    /// [`super::Estimator::step_bank`]). Allocates nothing.
+    ///
+    /// # Panics
+    /// If the two differ in joints or parameters (a programming error).
+    pub fn load_from(&mut self, other: &ObserverEstimator) {
+        self.cur_p.copy_from_slice(&other.cur_p);
+        self.cur_b.copy_from_slice(&other.cur_b);
+    }
+
     /// The model side given directly as the momentum `p` and `β` of a fixed-parameter model
     /// (only when θ is empty): for signals computed elsewhere.
     ///

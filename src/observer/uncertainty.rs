@@ -288,12 +288,14 @@ pub fn fit_level(cutoff_hz: f64, n: usize, tau_ext: &[f64], speed: &[f64]) -> Cu
             let var = c0 + c1 * speed[i * n + j].powi(2);
             tau_ext[i * n + j].abs() / var.max(1e-300).sqrt()
         }));
-        ratio.sort_by(f64::total_cmp);
-        if let Some(&r) = ratio.get(
-            (((1.0 - TRAINING_EXCEED_SHARE) * rows as f64).ceil() as usize)
-                .saturating_sub(1)
-                .min(rows.saturating_sub(1)),
-        ) {
+        // the quantile: the entry a full sort puts at its index (a total order, so the same
+        // value), selected in linear time (issue 17: the sort was a sixth of the calibration)
+        let at = (((1.0 - TRAINING_EXCEED_SHARE) * rows as f64).ceil() as usize)
+            .saturating_sub(1)
+            .min(rows.saturating_sub(1));
+        let quantile =
+            (at < ratio.len()).then(|| *ratio.select_nth_unstable_by(at, f64::total_cmp).1);
+        if let Some(r) = quantile {
             let k2 = (r / 3.0).powi(2);
             if k2.is_finite() && k2 > 0.0 {
                 c0 *= k2;
@@ -361,6 +363,80 @@ pub fn free_motion_level(
         remember(&mut prev, row.t, q);
     }
     Ok((taus.len() >= 100 * n).then(|| fit_level(hz, n, &taus, &speeds)))
+}
+
+/// The speed of every joint at every row of [`free_motion_level`] (row-major, `n` per row):
+/// what [`fit_level`] weighs the squares by, the same at every cutoff.
+pub fn free_motion_speeds(samples: &[Sample], delay_s: f64, n: usize) -> Vec<f64> {
+    let Some(first) = samples.first() else {
+        return Vec::new();
+    };
+    let mut delay = ChannelDelay::new(delay_s);
+    let mut row = first.clone();
+    let mut prev = None;
+    let mut speeds = Vec::with_capacity(samples.len() * n);
+    for s in samples {
+        row.clone_from(s);
+        delay.apply(&mut row);
+        let (q, dq) = (row.q.as_slice(), row.has_dq.then(|| row.dq.as_slice()));
+        speeds.extend((0..n).map(|j| speed(j, row.t, q, dq, &prev)));
+        remember(&mut prev, row.t, q);
+    }
+    speeds
+}
+
+/// [`free_motion_level`] at several cutoffs in one pass over the rows: `bank[i]` built with
+/// `hz[i]` forced (and otherwise alike), stepped together by [`Estimator::step_bank`], so that
+/// each row's dynamics are evaluated once for all of them (issue 17: the dynamics were half of
+/// `identify --json`'s calibration on a 30-joint tree); `speeds` from [`free_motion_speeds`].
+/// The levels are those of [`free_motion_level`] one cutoff at a time, bit for bit (tested).
+/// Memory: one τ̂_ext per row, joint and cutoff.
+///
+/// # Errors
+/// What an estimator reports, naming the row's time.
+///
+/// # Panics
+/// If `bank` and `hz` differ in length, or `speeds` is not the rows' (programming errors).
+pub fn free_motion_levels_shared(
+    samples: &[Sample],
+    delay_s: f64,
+    hz: &[f64],
+    mut bank: Vec<Estimator>,
+    speeds: &[f64],
+) -> Result<Vec<Option<CutoffLevel>>, String> {
+    assert_eq!(
+        bank.len(),
+        hz.len(),
+        "free_motion_levels_shared: one cutoff per estimator"
+    );
+    let (Some(first), Some(n)) = (samples.first(), bank.first().map(|e| e.model().dof())) else {
+        return Ok(vec![None; hz.len()]);
+    };
+    assert_eq!(
+        speeds.len(),
+        samples.len() * n,
+        "free_motion_levels_shared: speeds"
+    );
+    let mut delay = ChannelDelay::new(delay_s);
+    let mut row = first.clone();
+    let mut taus: Vec<Vec<f64>> = (0..bank.len())
+        .map(|_| Vec::with_capacity(samples.len() * n))
+        .collect();
+    for s in samples {
+        row.clone_from(s);
+        delay.apply(&mut row);
+        let dq = row.has_dq.then(|| row.dq.as_slice());
+        Estimator::step_bank(&mut bank, row.t, row.q.as_slice(), dq, row.tau.as_slice())
+            .map_err(|e| format!("t = {}: {e}", row.t))?;
+        for (est, tau) in bank.iter().zip(taus.iter_mut()) {
+            tau.extend_from_slice(est.estimates().tau_ext.as_slice());
+        }
+    }
+    Ok(hz
+        .iter()
+        .zip(&taus)
+        .map(|(&hz, tau)| (tau.len() >= 100 * n).then(|| fit_level(hz, n, tau, speeds)))
+        .collect())
 }
 
 /// `σ_j(q̇)` at each estimator row: allocation-free once built.
@@ -519,5 +595,112 @@ mod tests {
             "{:?}",
             l.mean_square
         );
+    }
+
+    /// One pass feeding every cutoff ([`free_motion_levels_shared`], [`Estimator::step_bank`])
+    /// gives each cutoff's τ̂_ext on every row, and so its level, bit for bit as that cutoff's
+    /// own run: fixed parameters with measured velocities, and an adapting map (whose mapped
+    /// regressors the bank shares, RLS learning on every row) with differenced ones, a delay in
+    /// both. The cutoffs' levels differ, so a bank that shared the filters too would fail.
+    #[test]
+    fn a_shared_pass_gives_each_cutoff_its_own_run_bit_for_bit() {
+        use crate::model::{BuildOptions, Model};
+        use crate::observer::EstimatorConfig;
+        let link = |name: &str, parent: &str, z: f64, axis: &str| {
+            format!(
+                "<link name=\"{name}\"><inertial><origin xyz=\"0.02 0.01 0.1\"/><mass value=\"1.2\"/>\
+                 <inertia ixx=\"0.01\" ixy=\"0.001\" ixz=\"0\" iyy=\"0.012\" iyz=\"0\" izz=\"0.005\"/>\
+                 </inertial></link><joint name=\"j_{name}\" type=\"revolute\"><parent link=\"{parent}\"/>\
+                 <child link=\"{name}\"/><origin xyz=\"0 0 {z}\"/><axis xyz=\"{axis}\"/>\
+                 <limit lower=\"-3\" upper=\"3\" effort=\"100\" velocity=\"5\"/>\
+                 <dynamics damping=\"0.1\" friction=\"0.05\"/></joint>"
+            )
+        };
+        let urdf = format!(
+            "<robot name=\"arm\"><link name=\"base\"/>{}{}{}</robot>",
+            link("a", "base", 0.1, "0 0 1"),
+            link("b", "a", 0.3, "0 1 0"),
+            link("c", "b", 0.3, "0 1 0"),
+        );
+        let model = Model::from_urdf_str(&urdf, "arm.urdf", &BuildOptions::default()).unwrap();
+        let n = model.dof();
+        let samples = |has_dq: bool| -> Vec<Sample> {
+            (0..700)
+                .map(|k| {
+                    let mut s = Sample::new(n);
+                    s.t = k as f64 * 1e-3;
+                    s.has_dq = has_dq;
+                    for j in 0..n {
+                        let w = 2.0 + j as f64;
+                        s.q[j] = 0.5 * (w * s.t + j as f64).sin();
+                        s.dq[j] = 0.5 * w * (w * s.t + j as f64).cos();
+                        s.tau[j] = (3.0 * s.t + j as f64).cos() + 0.1 * ((k * (j + 3)) % 7) as f64;
+                    }
+                    s
+                })
+                .collect()
+        };
+        let hz = [2.0, 7.0, 25.0];
+        for (adapt, has_dq) in [(Vec::new(), true), (vec!["masses".to_string()], false)] {
+            let rows = samples(has_dq);
+            let build = |hz: f64| {
+                let cfg = EstimatorConfig {
+                    cutoff_hz: Some(hz),
+                    adapt: adapt.clone(),
+                    ..EstimatorConfig::default()
+                };
+                Estimator::new(&model, &cfg).unwrap()
+            };
+            // row by row: the bank's estimates are each estimator's own
+            let mut bank: Vec<Estimator> = hz.iter().map(|&h| build(h)).collect();
+            let mut own: Vec<Estimator> = hz.iter().map(|&h| build(h)).collect();
+            let mut learnt = 0;
+            for s in &rows {
+                let dq = s.has_dq.then(|| s.dq.as_slice());
+                let (q, tau) = (s.q.as_slice(), s.tau.as_slice());
+                Estimator::step_bank(&mut bank, s.t, q, dq, tau).unwrap();
+                for (b, o) in bank.iter().zip(own.iter_mut()) {
+                    let o = o.step(s.t, q, dq, tau).unwrap();
+                    let b = b.estimates();
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(b.tau_ext.as_slice()),
+                        bits(o.tau_ext.as_slice()),
+                        "t {}",
+                        s.t
+                    );
+                    assert_eq!(
+                        bits(b.theta.as_slice()),
+                        bits(o.theta.as_slice()),
+                        "t {}",
+                        s.t
+                    );
+                    learnt += usize::from(o.learning);
+                }
+            }
+            assert_eq!(learnt > 0, !adapt.is_empty(), "{adapt:?}: adaptation ran");
+            // the levels: one pass against one run per cutoff
+            let delay = 0.002;
+            let speeds = free_motion_speeds(&rows, delay, n);
+            let bank = hz.iter().map(|&h| build(h)).collect();
+            let shared = free_motion_levels_shared(&rows, delay, &hz, bank, &speeds).unwrap();
+            let mut seen = Vec::new();
+            for (i, &h) in hz.iter().enumerate() {
+                let one = free_motion_level(&rows, delay, h, build(h))
+                    .unwrap()
+                    .unwrap();
+                let got = shared[i].as_ref().unwrap();
+                let bits = |l: &CutoffLevel| {
+                    let v = [&l.variance_at_rest, &l.variance_per_speed2, &l.mean_square];
+                    (
+                        l.cutoff_hz.to_bits(),
+                        v.map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()),
+                    )
+                };
+                assert_eq!(bits(got), bits(&one), "{adapt:?}, {h} Hz");
+                seen.push(one.mean_square[0]);
+            }
+            assert!(seen[0] != seen[1] && seen[1] != seen[2], "{seen:?}");
+        }
     }
 }

@@ -33,11 +33,20 @@ pub(super) fn fit_uncertainty(
     Ok(Some(TauExtSd::new(model)))
 }
 
+/// The most cutoffs one pass of [`free_motion_levels`] serves: each holds τ̂_ext at every row
+/// and joint (on a 30-joint tree over 60 000 rows, 14 MB), and with two threads three per pass
+/// keep the calibration's memory near that of two single-cutoff runs (issue 17) while each
+/// row's dynamics are evaluated 4 times instead of 12.
+const CUTOFFS_PER_PASS: usize = 3;
+
 /// The sd's table per cutoff for the fit `file` of `model` (`identify --json`): `estimate
 /// --fit`'s own estimator, at each cutoff of the calibration grid forced, run over `samples`
-/// (the fit's window) with the fit's delay ([`crate::observer::uncertainty::free_motion_level`]),
-/// the cutoffs in parallel on rayon's pool (they are independent; the table is the same as
-/// one after the other).
+/// (the fit's window) with the fit's delay ([`crate::observer::uncertainty::free_motion_level`]).
+/// The cutoffs are split into contiguous groups of at most [`CUTOFFS_PER_PASS`], run in
+/// parallel on rayon's pool, each group's estimators stepped together over the rows so that
+/// they share each row's dynamics
+/// ([`crate::observer::uncertainty::free_motion_levels_shared`]): the table is bit for bit the
+/// one of one cutoff after the other, whatever the number of threads.
 ///
 /// # Errors
 /// The fit cannot be applied, or the estimator refuses a row (a message).
@@ -48,20 +57,38 @@ pub(crate) fn free_motion_levels(
 ) -> Result<Vec<CutoffLevel>, String> {
     use rayon::prelude::*;
     let cutoffs: Vec<f64> = crate::observer::uncertainty::calibration_cutoffs().collect();
+    let per_group = cutoffs
+        .len()
+        .div_ceil(rayon::current_num_threads().max(1))
+        .clamp(1, CUTOFFS_PER_PASS);
+    let n = model.dof();
+    let speeds = crate::observer::uncertainty::free_motion_speeds(samples, file.delay_s, n);
+    let build = |hz: f64| {
+        let mut cfg = EstimatorConfig {
+            cutoff_hz: Some(hz),
+            ..EstimatorConfig::default()
+        };
+        let fitted = super::apply_fit_file(model.clone(), &mut cfg, file, "the fit", false)
+            .map_err(|(CliError::Input(e) | CliError::Failure(e))| e)?;
+        Estimator::new(&fitted, &cfg).map_err(|e| e.to_string())
+    };
     let levels = cutoffs
-        .par_iter()
-        .map(|&hz| {
-            let mut cfg = EstimatorConfig {
-                cutoff_hz: Some(hz),
-                ..EstimatorConfig::default()
-            };
-            let fitted = super::apply_fit_file(model.clone(), &mut cfg, file, "the fit", false)
-                .map_err(|(CliError::Input(e) | CliError::Failure(e))| e)?;
-            let est = Estimator::new(&fitted, &cfg).map_err(|e| e.to_string())?;
-            crate::observer::uncertainty::free_motion_level(samples, file.delay_s, hz, est)
+        .par_chunks(per_group)
+        .map(|group| {
+            let bank = group
+                .iter()
+                .map(|&hz| build(hz))
+                .collect::<Result<Vec<_>, String>>()?;
+            crate::observer::uncertainty::free_motion_levels_shared(
+                samples,
+                file.delay_s,
+                group,
+                bank,
+                &speeds,
+            )
         })
         .collect::<Result<Vec<_>, String>>()?;
-    Ok(levels.into_iter().flatten().collect())
+    Ok(levels.into_iter().flatten().flatten().collect())
 }
 
 /// Per joint: rows (from `--rms-from` on) whose |τ̂_ext| exceeds 3·`tau_ext_sd`, and the sd's
