@@ -327,8 +327,8 @@ struct Ctx<'a> {
     i0: usize,
     setup: &'a Setup<'a>,
     pattern: &'a [Vec<usize>],
-    /// Per θ column: the joints whose pattern holds it, and its place there.
-    by_col: &'a [Vec<(usize, usize)>],
+    /// Per joint, its pattern's places in the column-major `dof × np` regressors (`c·dof + j`).
+    entries: &'a [Vec<usize>],
 }
 
 /// One thread's buffers for forming equation rows: the regressors of the sample before the
@@ -378,7 +378,6 @@ impl RowFormer {
             return;
         }
         let (win, setup) = (&cx.samples[cx.i0..], cx.setup);
-        let n = cx.pattern.len();
         let from = if self.last == Some(a) { a + 1 } else { a };
         for r in from..=b {
             let s = &win[r];
@@ -398,18 +397,14 @@ impl RowFormer {
                 let h = s.t - win[k].t;
                 let (cp, cb) = (self.ypa.as_slice(), self.yba.as_slice());
                 let (pp, pb) = (self.prev_p.as_slice(), self.prev_b.as_slice());
-                // θ column by θ column: the regressors' entries of a column are contiguous
-                // (column-major `dof × np`), a joint's row is not
-                for (c, list) in cx.by_col.iter().enumerate() {
-                    for &(j, e) in list {
-                        let i = c * n + j;
-                        let rows = cx.pattern[j].len() + 1 + setup.delays.len();
-                        cols[j][rows * (k - a) + e] = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
-                    }
-                }
-                for (j, pat) in cx.pattern.iter().enumerate() {
+                for (j, (pat, at)) in cx.pattern.iter().zip(cx.entries).enumerate() {
                     let rows = pat.len() + 1 + setup.delays.len();
                     let col = &mut cols[j][rows * (k - a)..rows * (k - a + 1)];
+                    // the joint's pattern entries, written in order: `at` holds each one's
+                    // place in the column-major `dof × np` regressors
+                    for (v, &i) in col.iter_mut().zip(at.iter()) {
+                        *v = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
+                    }
                     col[pat.len()] =
                         (self.ypb[j] - self.prev_pb[j]) - 0.5 * h * (self.prev_bb[j] + self.ybb[j]);
                     for (d, &delay) in setup.delays.iter().enumerate() {
@@ -516,9 +511,9 @@ impl JointSums {
         }
         let aw = DMatrixView::from_slice_with_strides(aw, np_j, kl, 1, np_j);
         gemm_upper(&mut self.nj, &a, &at);
-        // Σ (w a) aᵀ in full: its two triangles differ by rounding (gemm_upper's docs), and
-        // the residual's speed model of a noise-free log is rounding-sized itself
-        self.nw.gemm(1.0, &aw, &at, 1.0);
+        // Σ (w a) aᵀ by its upper strips too, the lower triangle mirrored: the full product's
+        // two triangles differ by rounding only (gemm_upper's docs)
+        gemm_upper(&mut self.nw, &aw, &at);
         self.w1 += w.sum();
         self.w2 += w.norm_squared();
         let core = DMatrixView::from_slice_with_strides(core_cols, rows, kl, 1, rows);
@@ -568,7 +563,7 @@ pub(super) fn accumulate(
     i1: usize,
     setup: &Setup,
 ) -> ([Segment; 2], f64, Vec<ChunkSums>) {
-    let (n, np, nd) = (model.dof(), setup.map.len(), setup.delays.len());
+    let (n, nd) = (model.dof(), setup.delays.len());
     let win = &samples[i0..=i1];
     let m = win.len() - 1;
     let mut steps: Vec<f64> = win.windows(2).map(|w| w[1].t - w[0].t).collect();
@@ -588,19 +583,18 @@ pub(super) fn accumulate(
     let keep_chunks = chunk.bytes() * m.div_ceil(core) <= CHUNK_SUMS_BUDGET;
     let mut chunks = Vec::new();
 
-    let mut by_col: Vec<Vec<(usize, usize)>> = vec![Vec::new(); np];
-    for (j, pat) in pattern.iter().enumerate() {
-        for (a, &c) in pat.iter().enumerate() {
-            by_col[c].push((j, a));
-        }
-    }
+    let entries: Vec<Vec<usize>> = pattern
+        .iter()
+        .enumerate()
+        .map(|(j, pat)| pat.iter().map(|&c| c * n + j).collect())
+        .collect();
     let cx = Ctx {
         model,
         samples,
         i0,
         setup,
         pattern: &pattern,
-        by_col: &by_col,
+        entries: &entries,
     };
     let nthreads = threads().max(1);
     let mut formers: Vec<RowFormer> = (0..nthreads)
@@ -805,7 +799,8 @@ const UPPER_STRIP: usize = 16;
 /// matrixmultiply: a product that small is done in one call, as before), and for `a = b` the
 /// mirrored entry `Σ_k fma(a_pk, a_qk)` is the lower one bit for bit. For `Σ (w a) aᵀ` the
 /// lower triangle of a full product differs from the upper by rounding (`(w·a_p)·a_q` against
-/// `(w·a_q)·a_p`), so [`accumulate`] keeps the full product there (bit for bit as before).
+/// `(w·a_q)·a_p`): the strips give the full product's upper triangle, mirrored (exactly
+/// symmetric).
 fn gemm_upper(
     c: &mut DMatrix<f64>,
     a: &DMatrixView<'_, f64, Dyn, Dyn>,
