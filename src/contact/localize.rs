@@ -136,61 +136,92 @@ impl WrenchFit {
             }
         }
         // the constrained minimum lies on the cone's boundary (or at 0): search its rays
-        // d(θ) = −n·c + (cos θ·t₁ + sin θ·t₂)·μc, each at its best magnitude, over θ
-        let best_along = |d: &Vector3<f64>| {
-            let den = d.dot(&(m * d));
-            let lam = if den > 0.0 {
-                (d.dot(&bv) / den).max(0.0)
-            } else {
-                0.0
-            };
-            let f = d * lam;
-            (self.cost_of(&m, &bv, &f), f)
-        };
+        // d(θ) = −n·c + (cos θ·t₁ + sin θ·t₂)·μc, each at its best magnitude, over θ. With
+        // d = U v, v = (1, cos θ, sin θ), U = [−n·c, t₁·μc, t₂·μc], the best magnitude
+        // max(0, dᵀb / dᵀMd) along d lowers the cost from τ̂ᵀΣ⁻¹τ̂ by (dᵀb)² / dᵀMd when dᵀb > 0
+        // (else 0, at f = 0): with G = UᵀMU and a = Uᵀb, formed once, a ray costs two small
+        // products (the value depends on d's direction only: the cone's axis −n is v = e₁).
         let (t1, t2) = tangents(n);
         let c = 1.0 / (1.0 + mu * mu).sqrt();
-        let ray = |th: f64| -n * c + (t1 * th.cos() + t2 * th.sin()) * (mu * c);
-        let (mut cost, mut force) = best_along(&-n);
-        let mut best_th = 0.0;
-        let mut best_c = f64::INFINITY;
+        let u = Matrix3::from_columns(&[-n * c, t1 * (mu * c), t2 * (mu * c)]);
+        let g = u.tr_mul(&(m * u));
+        let a = u.tr_mul(&bv);
+        let gain = |v: &Vector3<f64>| {
+            let num = a.dot(v);
+            let den = v.dot(&(g * v));
+            if num > 0.0 && den > 0.0 {
+                num * num / den
+            } else {
+                0.0
+            }
+        };
+        let ray = |th: f64| {
+            let (s, c) = th.sin_cos();
+            Vector3::new(1.0, c, s)
+        };
+        let mut best_v = Vector3::x();
+        let mut best_gain = gain(&best_v);
+        // the 8 rays θ = kπ/4, (cos θ, sin θ) written out
         const RAYS: usize = 8;
         let step = std::f64::consts::TAU / RAYS as f64;
-        for k in 0..RAYS {
-            let th = k as f64 * step;
-            let (ck, _) = best_along(&ray(th));
-            if ck < best_c {
-                best_c = ck;
-                best_th = th;
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let rays = [
+            (1.0, 0.0),
+            (h, h),
+            (0.0, 1.0),
+            (-h, h),
+            (-1.0, 0.0),
+            (-h, -h),
+            (0.0, -1.0),
+            (h, -h),
+        ];
+        let mut best_th = 0.0;
+        let mut ray_gain = f64::NEG_INFINITY;
+        for (k, &(ck, sk)) in rays.iter().enumerate() {
+            let gk = gain(&Vector3::new(1.0, ck, sk));
+            if gk > ray_gain {
+                ray_gain = gk;
+                best_th = k as f64 * step;
             }
         }
         // golden-section refinement over the bracket around the best ray
         let (mut lo, mut hi) = (best_th - step, best_th + step);
-        let g = 0.618_033_988_749_895;
-        let mut x1 = hi - g * (hi - lo);
-        let mut x2 = lo + g * (hi - lo);
-        let mut f1 = best_along(&ray(x1)).0;
-        let mut f2 = best_along(&ray(x2)).0;
+        let gr = 0.618_033_988_749_895;
+        let mut x1 = hi - gr * (hi - lo);
+        let mut x2 = lo + gr * (hi - lo);
+        let mut f1 = gain(&ray(x1));
+        let mut f2 = gain(&ray(x2));
         for _ in 0..8 {
-            if f1 < f2 {
+            if f1 > f2 {
                 hi = x2;
                 x2 = x1;
                 f2 = f1;
-                x1 = hi - g * (hi - lo);
-                f1 = best_along(&ray(x1)).0;
+                x1 = hi - gr * (hi - lo);
+                f1 = gain(&ray(x1));
             } else {
                 lo = x1;
                 x1 = x2;
                 f1 = f2;
-                x2 = lo + g * (hi - lo);
-                f2 = best_along(&ray(x2)).0;
+                x2 = lo + gr * (hi - lo);
+                f2 = gain(&ray(x2));
             }
         }
-        let (cr, fr) = best_along(&ray(0.5 * (lo + hi)));
-        if cr < cost {
-            cost = cr;
-            force = fr;
+        let v = ray(0.5 * (lo + hi));
+        let gv = gain(&v);
+        if gv > best_gain {
+            (best_gain, best_v) = (gv, v);
         }
-        PointFit { cost, force }
+        if best_gain <= 0.0 {
+            return PointFit {
+                cost: self.tt,
+                force: Vector3::zeros(),
+            };
+        }
+        let force = u * best_v * (a.dot(&best_v) / best_v.dot(&(g * best_v)));
+        PointFit {
+            cost: self.tt - best_gain,
+            force,
+        }
     }
 }
 
