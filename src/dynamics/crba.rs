@@ -15,11 +15,11 @@ fn v3(v: &Vector3<f64>) -> V3 {
     [v.x, v.y, v.z]
 }
 
-/// `acc += X·ic` for `X` the pose of a child's aligned frame in its parent's
+/// `base + X·ic` for `X` the pose of a child's aligned frame in its parent's
 /// ([`SpatialInertia::transformed`], then `add`): the joint rotation (planar for an aligned
 /// axis), then the parallel-axis shift written with `h = m·c` (no division by the mass).
 #[inline(always)]
-fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) {
+fn add_transformed(base: &SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) -> SpatialInertia {
     let p = &x.trans;
     let m = ic.mass;
     let hr = x.rot.apply(&v3(&ic.h));
@@ -40,9 +40,11 @@ fn add_transformed(acc: &mut SpatialInertia, ic: &SpatialInertia, x: &AlignedPos
     let xy = rr[(0, 1)] - sh(0, 1);
     let xz = rr[(0, 2)] - sh(0, 2);
     let yz = rr[(1, 2)] - sh(1, 2);
-    acc.mass += m;
-    acc.h += Vector3::new(hr[0] + mp[0], hr[1] + mp[1], hr[2] + mp[2]);
-    acc.inertia += Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz);
+    SpatialInertia {
+        mass: base.mass + m,
+        h: base.h + Vector3::new(hr[0] + mp[0], hr[1] + mp[1], hr[2] + mp[2]),
+        inertia: base.inertia + Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz),
+    }
 }
 
 /// `S·f` for the joint axis of an aligned body (one component for `±e_k`).
@@ -200,10 +202,10 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     let sc = &mut ws.sc[..nb];
     aligned_sin_cos(aligned, q, sc);
     let ic = &mut ws.ic[..nb];
-    // subtree of body i: bodies i..end[i]
+    // subtree of body i: bodies i..end[i]; a body has children once end[i] > i + 1, and only
+    // then is its composite inertia in ic[i] (a leaf's is its own, read from the model)
     let end = &mut ws.mark[..nb];
-    for (i, (c, e)) in ic.iter_mut().zip(end.iter_mut()).enumerate() {
-        *c = aligned[i].inertia;
+    for (i, e) in end.iter_mut().enumerate() {
         *e = i + 1;
     }
     let forces = &mut ws.f[..nb];
@@ -211,13 +213,23 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     ms.fill(0.0);
     for i in (0..nb).rev() {
         let ai = &aligned[i];
-        let f = inertia_times_axis(&ic[i], ai, ai.multiplier);
+        let (head, tail) = ic.split_at_mut(i); // p < i
+        let ici = if end[i] > i + 1 {
+            &tail[0]
+        } else {
+            &ai.inertia
+        };
+        let f = inertia_times_axis(ici, ai, ai.multiplier);
         ms[ai.coord * n + ai.coord] += ai.multiplier * s_dot(ai, &f);
         forces[i] = Force::new(f.0.into(), f.1.into());
         let Some(p) = ai.parent else { continue };
         let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
-        let (head, tail) = ic.split_at_mut(i); // p < i
-        add_transformed(&mut head[p], &tail[0], &x);
+        let base = if end[p] > p + 1 {
+            &head[p]
+        } else {
+            &aligned[p].inertia
+        };
+        head[p] = add_transformed(base, ici, &x);
         let sub = i..end[i];
         end[p] = end[p].max(sub.end);
         let ap = &aligned[p];
