@@ -364,6 +364,10 @@ pub struct MappedMomentumRegressors {
     /// Per body: whether its parts are combined from the 10 rows (many parts, e.g. the inertial
     /// map) rather than from one wrench per part (few parts, e.g. the masses map).
     by_rows: Vec<bool>,
+    /// Per body combined from its rows: whether each of its parts is one of the body's 10
+    /// parameters with coefficient 1 into a θ column (the inertial map, the base map's
+    /// independent entries), whose values are then the rows' entries themselves.
+    unit_rows: Vec<bool>,
     /// Per part: momentum and gravity wrenches at the current state.
     h: Vec<Force>,
     g: Vec<Force>,
@@ -452,6 +456,14 @@ impl MappedMomentumRegressors {
             }
             ranges.push((start, parts.len()));
         }
+        let unit_rows = ranges
+            .iter()
+            .map(|&(s, e)| {
+                outs[s..e]
+                    .iter()
+                    .all(|o| o.col != OFFSET && o.first.1 == 1.0 && o.rest.0 == o.rest.1)
+            })
+            .collect();
         let np_parts = parts.len();
         // body k's parts reach the rows of the joints that support it (k and its ancestors,
         // the pairs of for_each_support_pair); a joint parameter only its own row
@@ -479,6 +491,7 @@ impl MappedMomentumRegressors {
             outs,
             coefs,
             by_rows,
+            unit_rows,
             joints,
             h: vec![Force::ZERO; np_parts],
             g: vec![Force::ZERO; np_parts],
@@ -617,7 +630,7 @@ impl MappedMomentumRegressors {
         yp_offset.fill(0.0);
         yb_offset.fill(0.0);
         let (outs, coefs, ranges, h, g) = (&self.outs, &self.coefs, &self.ranges, &self.h, &self.g);
-        let by_rows = &self.by_rows;
+        let (by_rows, unit_rows) = (&self.by_rows, &self.unit_rows);
         let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
         for_each_support_pair(model, ws, |j, k, ws| {
             let bj = &model.bodies[j];
@@ -634,7 +647,16 @@ impl MappedMomentumRegressors {
                     ybt[col + r] += vb;
                 }
             };
-            if by_rows[k] {
+            if by_rows[k] && unit_rows[k] {
+                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
+                // `put` of `0 + 1·row_c`: the entry itself (a −0 made +0 there, and a zero
+                // term leaves the sums, reset to +0, as they are: the same bits)
+                for out in &outs[start..end] {
+                    let c = out.first.0;
+                    ypt[out.col + r] += mult * rp[c];
+                    ybt[out.col + r] += mult * rb[c];
+                }
+            } else if by_rows[k] {
                 momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
                 for out in &outs[start..end] {
                     // Σ c·row_k from zero, in the coefficients' order

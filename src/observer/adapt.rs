@@ -53,23 +53,95 @@ fn norm_squared(x: &[f64]) -> f64 {
     res
 }
 
+/// Lanes of the vector unit the covariance's columns are stored in whole multiples of (AVX2:
+/// four `f64`): the storage of `P` has [`padded`]`(p)` rows, those beyond `p` zero, so that the
+/// rank-one updates of its columns run in whole vectors with no scalar tail (`p = 43`, the
+/// Panda's base parameters, would leave 3 of every 43 entries to scalar code).
+const LANES: usize = 4;
+
+/// `np` rounded up to whole [`LANES`].
+fn padded(np: usize) -> usize {
+    np.div_ceil(LANES) * LANES
+}
+
+/// Lanes `i0..i0 + B` (rows `4·i0..4·(i0 + B)`) of every column of the covariance update
+/// `P −= w·wᵀ`, and of `out = P_new·x` summed over the columns in order. Row-block by row-block
+/// rather than column by column, so that a block's `w` and `out` stay in registers across the
+/// columns (loaded and stored once, not once per column).
+#[inline(always)]
+fn update_lanes<const B: usize>(
+    cols: &mut [[f64; LANES]],
+    i0: usize,
+    w: &[f64],
+    x: &[f64],
+    out: &mut [[f64; LANES]],
+) {
+    let lanes = w.len() / LANES;
+    let wl: [[f64; LANES]; B] =
+        std::array::from_fn(|b| std::array::from_fn(|l| w[LANES * (i0 + b) + l]));
+    let mut acc = [[0.0; LANES]; B];
+    for ((col, &wj), &xj) in cols.chunks_exact_mut(lanes).zip(w).zip(x) {
+        for ((c, wl), acc) in col[i0..i0 + B].iter_mut().zip(&wl).zip(acc.iter_mut()) {
+            let mut v = *c;
+            for l in 0..LANES {
+                v[l] -= wl[l] * wj;
+                acc[l] += v[l] * xj;
+            }
+            *c = v;
+        }
+    }
+    out[i0..i0 + B].copy_from_slice(&acc);
+}
+
+/// `P −= w·wᵀ` over the columns of `p` (column-major, `padded` rows each), and `out = P_new·x`
+/// summed column by column from zero, in the same pass over `P` (the next row's `Pφ`).
+///
+/// The sums are `axpy_columns`'s (the columns in order) with the products of the columns where
+/// `x_j = 0` added rather than skipped: each is a ±0 (`P` is finite), and a sum started from +0
+/// is never −0, so adding one changes no bit; every entry of `P` gets `c − w_i·w_j` as before.
+#[inline(always)]
+fn update_columns(p: &mut [f64], w: &[f64], x: &[f64], out: &mut [f64]) {
+    let lanes = w.len() / LANES;
+    let (cols, out) = (p.as_chunks_mut::<LANES>().0, out.as_chunks_mut::<LANES>().0);
+    // blocks of 4 lanes (16 rows: 4 of `w`, 4 sums and the 2 broadcasts fit the 16 AVX2
+    // registers), then 2, then 1
+    let mut i0 = 0;
+    while i0 + 4 <= lanes {
+        update_lanes::<4>(cols, i0, w, x, out);
+        i0 += 4;
+    }
+    if i0 + 2 <= lanes {
+        update_lanes::<2>(cols, i0, w, x, out);
+        i0 += 2;
+    }
+    if i0 < lanes {
+        update_lanes::<1>(cols, i0, w, x, out);
+    }
+}
+
 /// The state and scratch one RLS step works on, borrowed from the [`Adapter`].
 struct RlsRows<'a> {
     /// `Y_f` (n × p, column-major).
     yf: &'a [f64],
-    /// The covariance (p × p, column-major, symmetric).
+    /// The covariance (p × p, symmetric), column-major with [`padded`]`(p)` rows per column
+    /// (the rows beyond `p` zero).
     p: &'a mut [f64],
     theta: &'a mut [f64],
-    /// A row of Y_f, its `Pφ`, the covariance's update vector, `Y_f·Pφ`.
+    /// A row of Y_f (`p`), its `Pφ` and the covariance's update vector (`padded(p)`, zero
+    /// beyond `p`), `Y_f·Pφ` (`n`).
     phi: &'a mut [f64],
     pphi: &'a mut [f64],
     w: &'a mut [f64],
     row_change: &'a mut [f64],
+    /// Per column of `Y_f`, one past its last non-zero row (`p`).
+    rows_end: &'a mut [usize],
 }
 
 impl RlsRows<'_> {
     /// The `n` rows of `Y_f` one after the other (recursive least squares, one scalar measurement
-    /// at a time), `resid` the errors at θ, updated as θ moves; `noise(r)` is row `r`'s variance.
+    /// at a time), `resid` the errors at θ: row `r`'s error is brought to the θ of the rows before
+    /// it as θ moves and read at its turn (the rows before `r` are not updated further; the
+    /// caller recomputes the errors at the next sample); `noise(r)` is row `r`'s variance.
     ///
     /// On an x86-64 CPU with AVX2 (detected at run time) the same loops are compiled for it: four
     /// entries per instruction instead of two, each entry's multiplications and additions the
@@ -97,6 +169,11 @@ impl RlsRows<'_> {
 
     /// [`run`](Self::run) for any CPU (inlined into [`run_avx2`](Self::run_avx2), which
     /// compiles it for AVX2).
+    ///
+    /// A joint's row of `Y_f` is zero on the parameters of the bodies it does not carry, so
+    /// the products with those entries are skipped (`φᵀPφ` over the non-zero `φ_j`, `Y_f·Pφ`
+    /// over each column's rows up to its last non-zero one): each sum starts from +0 and a
+    /// skipped term is a ±0, which leaves every such sum's bits as they were.
     #[inline(always)]
     fn run_portable(self, n: usize, resid: &mut [f64], noise: impl Fn(usize) -> f64) {
         let Self {
@@ -107,8 +184,12 @@ impl RlsRows<'_> {
             pphi,
             w,
             row_change,
+            rows_end,
         } = self;
         let np = theta.len();
+        for (end, col) in rows_end.iter_mut().zip(yfs.chunks_exact(n)) {
+            *end = col.iter().rposition(|y| *y != 0.0).map_or(0, |i| i + 1);
+        }
         let load_row = |r: usize, phi: &mut [f64]| {
             for (k, x) in phi.iter_mut().enumerate() {
                 *x = yfs[r + k * n];
@@ -119,16 +200,30 @@ impl RlsRows<'_> {
         axpy_columns(p, phi, pphi);
         for r in 0..n {
             // k = Pφ/(σ² + φᵀPφ)
-            let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
+            let mut quad = 0.0;
+            for (a, b) in phi.iter().zip(pphi.iter()) {
+                if *a != 0.0 {
+                    quad += a * b;
+                }
+            }
             let inv = 1.0 / (noise(r) + quad);
             let gain = resid[r] * inv;
             for (t, k) in theta.iter_mut().zip(pphi.iter()) {
                 *t += k * gain;
             }
-            // the error of every row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
-            axpy_columns(yfs, pphi, row_change);
-            for (res, d) in resid.iter_mut().zip(row_change.iter()) {
-                *res -= d * gain;
+            // the error of every later row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
+            if r + 1 < n {
+                row_change[r + 1..].fill(0.0);
+                for ((col, &end), k) in yfs.chunks_exact(n).zip(&*rows_end).zip(&pphi[..np]) {
+                    if end > r + 1 && *k != 0.0 {
+                        for (o, c) in row_change[r + 1..end].iter_mut().zip(&col[r + 1..end]) {
+                            *o += c * k;
+                        }
+                    }
+                }
+                for (res, d) in resid[r + 1..].iter_mut().zip(&row_change[r + 1..]) {
+                    *res -= d * gain;
+                }
             }
             // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
             // w_i·w_j, so P stays exactly symmetric. In the same pass over P, the next
@@ -143,19 +238,7 @@ impl RlsRows<'_> {
             } else {
                 phi.fill(0.0);
             }
-            pphi.fill(0.0);
-            for ((col, wj), xj) in p.chunks_exact_mut(np).zip(w.iter()).zip(phi.iter()) {
-                if *xj == 0.0 {
-                    for (c, wi) in col.iter_mut().zip(w.iter()) {
-                        *c -= wi * wj;
-                    }
-                } else {
-                    for ((c, wi), o) in col.iter_mut().zip(w.iter()).zip(pphi.iter_mut()) {
-                        *c -= wi * wj;
-                        *o += *c * xj;
-                    }
-                }
-            }
+            update_columns(p, w, phi, pphi);
         }
     }
 }
@@ -181,13 +264,16 @@ pub struct Adapter {
     method: Method,
     gamma: f64,
     forgetting: f64,
+    /// The RLS covariance, [`padded`]`(len)` rows (zero beyond `len`) by `len` columns.
     p: DMatrix<f64>,
     p0_trace: f64,
+    /// RLS scratch: `Pφ` and the covariance's update vector (`padded(len)`), a row of Y_f
+    /// (`len`), Y_f·Pφ (`dof`), each column's rows (`len`).
     pphi: DVector<f64>,
-    /// RLS scratch: a row of Y_f, the covariance's update vector, Y_f·Pφ.
     phi: DVector<f64>,
     w: DVector<f64>,
     row_change: DVector<f64>,
+    rows_end: Vec<usize>,
     excitation: DVector<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
@@ -214,8 +300,12 @@ impl Adapter {
         let scale = DVector::from_fn(np, |j, _| {
             map.kind[j].scale(theta0[j].abs().max(map.nominal[j].abs()))
         });
-        let p = DMatrix::from_diagonal(&scale.map(|s| s * s));
-        let p0_trace = p.trace();
+        let ld = padded(np);
+        let mut p = DMatrix::zeros(ld, np);
+        for j in 0..np {
+            p[(j, j)] = scale[j] * scale[j];
+        }
+        let p0_trace = trace(&p);
         let nin = map.offset.len();
         Self {
             theta: theta0,
@@ -225,10 +315,11 @@ impl Adapter {
             forgetting,
             p,
             p0_trace,
-            pphi: DVector::zeros(np),
+            pphi: DVector::zeros(ld),
             phi: DVector::zeros(np),
-            w: DVector::zeros(np),
+            w: DVector::zeros(ld),
             row_change: DVector::zeros(n),
+            rows_end: vec![0; np],
             excitation: DVector::zeros(np),
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
@@ -249,7 +340,8 @@ impl Adapter {
         self.theta.is_empty()
     }
 
-    /// The RLS covariance (for snapshots).
+    /// The RLS covariance's storage (for snapshots): `len × len`, with its columns padded by
+    /// zero rows to a whole number of vector lanes (the rank-one updates run in whole vectors).
     pub fn covariance(&self) -> &DMatrix<f64> {
         &self.p
     }
@@ -273,7 +365,9 @@ impl Adapter {
     }
 
     /// One adaptation step over `h` seconds. `yf` is `n × p`, `resid` the prediction error
-    /// `τ̃` at the current θ (updated in place as θ moves, RLS row by row). No allocation.
+    /// `τ̃` at the current θ (RLS, row by row: each row's error is brought to θ as the rows
+    /// before it move it, and used up; on return it is not the error at the new θ). No
+    /// allocation.
     pub fn step(&mut self, h: f64, yf: &DMatrix<f64>, resid: &mut [f64]) {
         let np = self.theta.len();
         let n = yf.nrows();
@@ -315,7 +409,7 @@ impl Adapter {
             }
             Method::Rls => {
                 if self.forgetting < 1.0 {
-                    let tr = self.p.trace();
+                    let tr = trace(&self.p);
                     // forgetting without excitation would blow P up: cap its trace at the start's
                     if tr < self.p0_trace {
                         self.p /= self.forgetting.powf(h / 1e-3);
@@ -342,6 +436,7 @@ impl Adapter {
                     pphi: self.pphi.as_mut_slice(),
                     w: self.w.as_mut_slice(),
                     row_change: self.row_change.as_mut_slice(),
+                    rows_end: &mut self.rows_end,
                 };
                 rows.run(n, resid, |r| noise.max(denoms[r]));
             }
@@ -392,6 +487,12 @@ impl Adapter {
             }
         }
     }
+}
+
+/// The trace of the covariance's `len × len` part (nalgebra's `trace`: the diagonal summed in
+/// order from zero).
+fn trace(p: &DMatrix<f64>) -> f64 {
+    (0..p.ncols()).fold(0.0, |s, j| s + p[(j, j)])
 }
 
 /// The bodies of the map's inertial entries, each with its mass floor (a thousandth of its
@@ -586,13 +687,15 @@ mod tests {
     }
 
     /// The textbook row-by-row RLS with whole matrices (Ljung & Söderström 1983, §2.2: one
-    /// scalar measurement at a time), for comparison.
+    /// scalar measurement at a time), for comparison: `used[r]` receives the error row `r`
+    /// was updated with.
     fn reference(
         p: &mut DMatrix<f64>,
         yf: &DMatrix<f64>,
         noise: &[f64],
         theta: &mut DVector<f64>,
         resid: &mut DVector<f64>,
+        used: &mut [f64],
     ) {
         for r in 0..yf.nrows() {
             let phi = yf.row(r).transpose();
@@ -600,24 +703,89 @@ mod tests {
             let denom = noise[r] + phi.dot(&pphi);
             let gain = &pphi / denom;
             let e = resid[r];
+            used[r] = e;
             *theta += &gain * e;
             *resid -= yf * &gain * e;
             *p -= &pphi * pphi.transpose() / denom;
         }
     }
 
-    /// Buffers of one RLS state: P, θ, and the scratch.
+    /// The RLS pass as it was before the skipped zero products and the padded, row-blocked
+    /// covariance updates (every product formed, one column of `P` at a time, `p × p` storage, every row's
+    /// error updated): what [`RlsRows::run_portable`] must give bit for bit.
+    fn dense_rows(
+        yfs: &[f64],
+        n: usize,
+        p: &mut [f64],
+        theta: &mut [f64],
+        resid: &mut [f64],
+        used: &mut [f64],
+        noise: impl Fn(usize) -> f64,
+    ) {
+        let np = theta.len();
+        let (mut phi, mut pphi, mut w) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+        let mut row_change = vec![0.0; n];
+        let load_row = |r: usize, phi: &mut [f64]| {
+            for (k, x) in phi.iter_mut().enumerate() {
+                *x = yfs[r + k * n];
+            }
+        };
+        load_row(0, &mut phi);
+        axpy_columns(p, &phi, &mut pphi);
+        for r in 0..n {
+            let quad: f64 = phi.iter().zip(pphi.iter()).map(|(a, b)| a * b).sum();
+            let inv = 1.0 / (noise(r) + quad);
+            used[r] = resid[r];
+            let gain = resid[r] * inv;
+            for (t, k) in theta.iter_mut().zip(pphi.iter()) {
+                *t += k * gain;
+            }
+            axpy_columns(yfs, &pphi, &mut row_change);
+            for (res, d) in resid.iter_mut().zip(row_change.iter()) {
+                *res -= d * gain;
+            }
+            let scale = inv.sqrt();
+            for (wi, k) in w.iter_mut().zip(pphi.iter()) {
+                *wi = k * scale;
+            }
+            if r + 1 < n {
+                load_row(r + 1, &mut phi);
+            } else {
+                phi.fill(0.0);
+            }
+            pphi.fill(0.0);
+            for ((col, wj), xj) in p.chunks_exact_mut(np).zip(w.iter()).zip(phi.iter()) {
+                for ((c, wi), o) in col.iter_mut().zip(w.iter()).zip(pphi.iter_mut()) {
+                    *c -= wi * wj;
+                    if *xj != 0.0 {
+                        *o += *c * xj;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Buffers of one RLS state: P (padded rows), θ, and the scratch.
     struct State {
         p: DMatrix<f64>,
         theta: DVector<f64>,
         scratch: [Vec<f64>; 4],
+        rows_end: Vec<usize>,
     }
 
     impl State {
-        fn new(p: DMatrix<f64>, theta: DVector<f64>, n: usize) -> Self {
+        fn new(p: &DMatrix<f64>, theta: DVector<f64>, n: usize) -> Self {
             let np = theta.len();
-            let scratch = [vec![0.0; np], vec![0.0; np], vec![0.0; np], vec![0.0; n]];
-            Self { p, theta, scratch }
+            let ld = padded(np);
+            let mut padded_p = DMatrix::zeros(ld, np);
+            padded_p.rows_mut(0, np).copy_from(p);
+            let scratch = [vec![0.0; np], vec![0.0; ld], vec![0.0; ld], vec![0.0; n]];
+            Self {
+                p: padded_p,
+                theta,
+                scratch,
+                rows_end: vec![0; np],
+            }
         }
 
         fn rows<'a>(&'a mut self, yf: &'a DMatrix<f64>) -> RlsRows<'a> {
@@ -630,15 +798,61 @@ mod tests {
                 pphi,
                 w,
                 row_change,
+                rows_end: &mut self.rows_end,
+            }
+        }
+    }
+
+    /// The row-block update gives the one-column-at-a-time loop's `P` and `P·x` bit for bit
+    /// (odd and even lane counts, zero and non-zero `x_j`, padding rows kept zero).
+    #[test]
+    fn blocked_update_is_the_column_loop_bit_for_bit() {
+        let mut rng = Rng(11);
+        for np in 0..12 {
+            let ld = padded(np);
+            let p0 = DMatrix::from_fn(np, np, |_, _| rng.next() * 1e2);
+            let w: Vec<f64> = (0..ld)
+                .map(|i| if i < np { rng.next() } else { 0.0 })
+                .collect();
+            let x: Vec<f64> = (0..np)
+                .map(|j| if j % 3 == 1 { 0.0 } else { rng.next() })
+                .collect();
+            let (mut p_dense, mut out_dense) = (p0.clone(), vec![0.0; np]);
+            for ((col, wj), xj) in p_dense
+                .as_mut_slice()
+                .chunks_exact_mut(np.max(1))
+                .zip(&w)
+                .zip(&x)
+            {
+                for ((c, wi), o) in col.iter_mut().zip(&w).zip(out_dense.iter_mut()) {
+                    *c -= wi * wj;
+                    if *xj != 0.0 {
+                        *o += *c * xj;
+                    }
+                }
+            }
+            let mut p = DMatrix::zeros(ld, np);
+            p.rows_mut(0, np).copy_from(&p0);
+            let mut out = vec![f64::NAN; ld];
+            update_columns(p.as_mut_slice(), &w, &x, &mut out);
+            for j in 0..np {
+                for i in 0..ld {
+                    let want = if i < np { p_dense[(i, j)] } else { 0.0 };
+                    assert_eq!(p[(i, j)].to_bits(), want.to_bits(), "np {np}: P[{i}, {j}]");
+                }
+            }
+            for i in 0..ld {
+                let want = if i < np { out_dense[i] } else { 0.0 };
+                assert_eq!(out[i].to_bits(), want.to_bits(), "np {np}: (P·x)[{i}]");
             }
         }
     }
 
     /// Over 300 random steps of regressors shaped like a chain's (row r zero on the parameters of
-    /// the bodies before joint r, and some entries zero), the adapter's RLS pass keeps θ, P and
-    /// the errors within 1e-12 (relative to the largest entry of each) of the textbook form and P
-    /// exactly symmetric, and its AVX2 build (where the CPU has it) gives the portable build's
-    /// numbers bit for bit.
+    /// the bodies before joint r, and some entries zero), the adapter's RLS pass gives the dense
+    /// pass's P, θ and the error each row was updated with bit for bit, keeps them within 1e-12
+    /// (relative to the largest entry of each) of the textbook form and P exactly symmetric, and
+    /// its AVX2 build (where the CPU has it) gives the portable build's numbers bit for bit.
     #[test]
     fn rls_rows_equal_the_textbook_form_and_the_portable_build() {
         let (n, np) = (7, 30);
@@ -648,8 +862,9 @@ mod tests {
         let truth = DVector::from_fn(np, |_, _| rng.next());
         let mut p_ref = p0.clone();
         let mut th_ref = theta0.clone();
-        let mut fast = State::new(p0.clone(), theta0.clone(), n);
-        let mut portable = State::new(p0, theta0, n);
+        let mut fast = State::new(&p0, theta0.clone(), n);
+        let mut portable = State::new(&p0, theta0.clone(), n);
+        let (mut p_dense, mut th_dense) = (p0.clone(), theta0);
         let noise: Vec<f64> = (0..n).map(|r| 0.5 * (1.0 + r as f64)).collect();
         let mut worst: f64 = 0.0;
         for k in 0..300 {
@@ -665,14 +880,54 @@ mod tests {
             let e_before = e_ref.amax();
             let mut e_fast = e_ref.as_slice().to_vec();
             let mut e_port = e_fast.clone();
-            reference(&mut p_ref, &yf, &noise, &mut th_ref, &mut e_ref);
+            let mut e_dense = e_fast.clone();
+            let (mut used_ref, mut used_dense) = (vec![0.0; n], vec![0.0; n]);
+            reference(
+                &mut p_ref,
+                &yf,
+                &noise,
+                &mut th_ref,
+                &mut e_ref,
+                &mut used_ref,
+            );
             fast.rows(&yf).run(n, &mut e_fast, |r| noise[r]);
             portable
                 .rows(&yf)
                 .run_portable(n, &mut e_port, |r| noise[r]);
+            let ps = p_dense.as_mut_slice();
+            let th = th_dense.as_mut_slice();
+            dense_rows(
+                yf.as_slice(),
+                n,
+                ps,
+                th,
+                &mut e_dense,
+                &mut used_dense,
+                |r| noise[r],
+            );
             assert_eq!(fast.p, portable.p, "step {k}: P of the two builds");
             assert_eq!(fast.theta, portable.theta, "step {k}: θ of the two builds");
             assert_eq!(e_fast, e_port, "step {k}: errors of the two builds");
+            // the skipped products and the blocked updates change no bit: P, θ and the error
+            // each row was updated with (a row's error is left as it used it)
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let p_np = fast.p.rows(0, np).into_owned();
+            assert_eq!(
+                bits(p_np.as_slice()),
+                bits(p_dense.as_slice()),
+                "step {k}: P"
+            );
+            assert!(fast
+                .p
+                .rows(np, fast.p.nrows() - np)
+                .iter()
+                .all(|v| *v == 0.0));
+            assert_eq!(
+                bits(fast.theta.as_slice()),
+                bits(th_dense.as_slice()),
+                "step {k}: θ"
+            );
+            assert_eq!(bits(&e_fast), bits(&used_dense), "step {k}: errors used");
             let rel = |a: f64, b: f64, size: f64| (a - b).abs() / size;
             let (th_size, p_size) = (th_ref.amax(), p_ref.amax());
             // the errors after the step are differences of numbers of their size before it
@@ -685,7 +940,7 @@ mod tests {
                 }
             }
             for r in 0..n {
-                worst = worst.max(rel(e_fast[r], e_ref[r], e_size));
+                worst = worst.max(rel(e_fast[r], used_ref[r], e_size));
             }
             assert!(worst < 1e-12, "step {k}: relative difference {worst:e}");
         }

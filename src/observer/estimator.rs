@@ -707,11 +707,13 @@ impl Estimator {
         let adapting = !self.adapter.is_empty();
         // contact gate on the residual of the delayed snapshot, or of θ₀ where that is lower:
         // a push is seen at least as well as without adaptation, whatever θ̂ did (fault 2)
-        let r_nominal = self.observer.residual_norm(&self.theta0);
-        // without adapted parameters the snapshot is θ₀ (both empty): the same residual
-        let r_gate = match adapting {
-            true => self.observer.residual_norm(self.gate.reference_theta()),
-            false => r_nominal,
+        // without adapted parameters the snapshot is θ₀ (both empty): the same residual;
+        // with them, both norms in one pass over Y_f
+        let (r_nominal, r_gate) = if adapting {
+            (self.observer).residual_norms(&self.theta0, self.gate.reference_theta())
+        } else {
+            let r = self.observer.residual_norm(&self.theta0);
+            (r, r)
         };
         let gate = self.gate.update(h, k == 0, r_gate.min(r_nominal));
         if gate.onset && self.learn_auto && adapting {

@@ -247,6 +247,21 @@ impl ObserverEstimator {
         });
         rn.sqrt()
     }
+
+    /// `(‖τ̃(a)‖, ‖τ̃(b)‖)`: two [`residual_norm`](Self::residual_norm)s in one pass over `Y_f`
+    /// (the same numbers, bit for bit).
+    pub fn residual_norms(&self, a: &DVector<f64>, b: &DVector<f64>) -> (f64, f64) {
+        let qt = self.q_tau.output();
+        let mut rn = [0.0; 2];
+        let thetas = [a.as_slice(), b.as_slice()];
+        affine_rows_many(self.yf.as_slice(), &self.yf0, thetas, |j, m| {
+            for (r, m) in rn.iter_mut().zip(m) {
+                let e = qt[j] - m;
+                *r += e * e;
+            }
+        });
+        (rn[0].sqrt(), rn[1].sqrt())
+    }
 }
 
 /// `each(j, y0[j] + Σ_c Y[j, c]·θ[c])` for every row `j` in order, `Y` column-major with
@@ -256,13 +271,31 @@ impl ObserverEstimator {
 /// the vector unit together (the tick runs three or four of these over the 7 × 70 `Y_f`).
 #[inline]
 fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize, f64)) {
+    affine_rows_many(y, y0, [theta], |j, [m]| each(j, m));
+}
+
+/// [`affine_rows`] for `K` parameter vectors at once, `each(j, [row j's sum at each θ])`: one
+/// pass over `Y` for all, each sum the one [`affine_rows`] forms (the same operations in the
+/// same order).
+#[inline]
+fn affine_rows_many<const K: usize>(
+    y: &[f64],
+    y0: &[f64],
+    thetas: [&[f64]; K],
+    mut each: impl FnMut(usize, [f64; K]),
+) {
     let n = y0.len();
-    debug_assert_eq!(y.len(), n * theta.len(), "affine_rows: Y is not n × len(θ)");
-    if theta.is_empty() {
+    let np = thetas.first().map_or(0, |t| t.len());
+    debug_assert!(
+        thetas.iter().all(|t| t.len() == np),
+        "affine_rows: θ lengths"
+    );
+    debug_assert_eq!(y.len(), n * np, "affine_rows: Y is not n × len(θ)");
+    if np == 0 {
         // Nothing adapted (the fixed tick, `estimate` without `--adapt`): the sum is `y0` itself,
         // without the blocks' set-up.
         for (j, &v) in y0.iter().enumerate() {
-            each(j, v);
+            each(j, [v; K]);
         }
         return;
     }
@@ -270,38 +303,45 @@ fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize,
     while j0 < n {
         let left = n - j0;
         if left >= 4 {
-            affine_block::<4>(y, y0, theta, j0, &mut each);
+            affine_block::<4, K>(y, y0, thetas, j0, &mut each);
             j0 += 4;
         } else if left >= 2 {
-            affine_block::<2>(y, y0, theta, j0, &mut each);
+            affine_block::<2, K>(y, y0, thetas, j0, &mut each);
             j0 += 2;
         } else {
-            affine_block::<1>(y, y0, theta, j0, &mut each);
+            affine_block::<1, K>(y, y0, thetas, j0, &mut each);
             j0 += 1;
         }
     }
 }
 
-/// Rows `j0..j0 + B` of [`affine_rows`].
+/// Rows `j0..j0 + B` of [`affine_rows_many`].
 #[inline(always)]
-fn affine_block<const B: usize>(
+fn affine_block<const B: usize, const K: usize>(
     y: &[f64],
     y0: &[f64],
-    theta: &[f64],
+    thetas: [&[f64]; K],
     j0: usize,
-    each: &mut impl FnMut(usize, f64),
+    each: &mut impl FnMut(usize, [f64; K]),
 ) {
     let n = y0.len();
-    let mut acc = [0.0; B];
-    acc.copy_from_slice(&y0[j0..j0 + B]);
-    for (col, &t) in y.chunks_exact(n).zip(theta) {
+    let np = thetas[0].len();
+    let thetas = thetas.map(|t| &t[..np]);
+    let mut acc = [[0.0; B]; K];
+    for a in acc.iter_mut() {
+        a.copy_from_slice(&y0[j0..j0 + B]);
+    }
+    for (c, col) in y.chunks_exact(n).enumerate().take(np) {
         let col: &[f64; B] = col[j0..j0 + B].try_into().expect("a block of B rows");
-        for (a, &v) in acc.iter_mut().zip(col) {
-            *a += v * t;
+        for (a, theta) in acc.iter_mut().zip(thetas) {
+            let t = theta[c];
+            for (a, &v) in a.iter_mut().zip(col) {
+                *a += v * t;
+            }
         }
     }
-    for (i, &a) in acc.iter().enumerate() {
-        each(j0 + i, a);
+    for i in 0..B {
+        each(j0 + i, std::array::from_fn(|k| acc[k][i]));
     }
 }
 
@@ -328,7 +368,8 @@ mod tests {
     }
 
     /// The blocked product gives the row-by-row `y0[j] + Σ_c Y[j, c]·θ[c]` bit for bit, over
-    /// row counts around the block sizes and column counts from none up.
+    /// row counts around the block sizes and column counts from none up, for one θ and for two
+    /// at once.
     #[test]
     fn affine_rows_is_the_row_by_row_product_bit_for_bit() {
         for n in 0..11 {
@@ -339,14 +380,24 @@ mod tests {
                 let y: Vec<f64> = (0..n * np).map(|i| f(i, 0.7)).collect();
                 let y0: Vec<f64> = (0..n).map(|i| f(i, 1.9)).collect();
                 let theta: Vec<f64> = (0..np).map(|i| f(i, 2.3)).collect();
+                let theta2: Vec<f64> = (0..np).map(|i| f(i, 3.1)).collect();
                 let mut got = vec![f64::NAN; n];
+                let mut got2 = vec![[f64::NAN; 2]; n];
                 affine_rows(&y, &y0, &theta, |j, v| got[j] = v);
+                affine_rows_many(&y, &y0, [&theta, &theta2], |j, v| got2[j] = v);
                 for j in 0..n {
-                    let mut m = y0[j];
+                    let (mut m, mut m2) = (y0[j], y0[j]);
                     for c in 0..np {
                         m += y[c * n + j] * theta[c];
+                        m2 += y[c * n + j] * theta2[c];
                     }
                     assert_eq!(got[j].to_bits(), m.to_bits(), "n {n}, np {np}, row {j}");
+                    assert_eq!(got2[j][0].to_bits(), m.to_bits(), "n {n}, np {np}, row {j}");
+                    assert_eq!(
+                        got2[j][1].to_bits(),
+                        m2.to_bits(),
+                        "n {n}, np {np}, row {j}"
+                    );
                 }
             }
         }
@@ -440,6 +491,13 @@ mod tests {
             }
             let norm = (r0[0] * r0[0] + r0[1] * r0[1]).sqrt();
             assert!((mapped.residual_norm(&theta) - norm).abs() <= 1e-12 * (1.0 + norm));
+            let other = &theta + &delta;
+            let both = mapped.residual_norms(&theta, &other);
+            let each = (mapped.residual_norm(&theta), mapped.residual_norm(&other));
+            assert_eq!(
+                (both.0.to_bits(), both.1.to_bits()),
+                (each.0.to_bits(), each.1.to_bits())
+            );
         }
     }
 }
