@@ -670,9 +670,10 @@ impl Estimator {
         for e in rest.iter_mut() {
             e.observer.load_from(&first.observer);
         }
-        first.tick_loaded(t, q, tau)?;
+        first.tick_loaded(t, q, tau, None)?;
         for e in rest.iter_mut() {
-            e.tick_loaded(t, q, tau)?;
+            // the frame Jacobian too is the first one's (the same model, frame and q)
+            e.tick_loaded(t, q, tau, Some(&first.force))?;
         }
         Ok(())
     }
@@ -688,11 +689,18 @@ impl Estimator {
         // model side: Y_p·A, Y_β·A (or p, β) at (q, q̇)
         self.observer
             .load(&self.model, &mut self.ws, q, &self.qd_buf);
-        self.tick_loaded(t, q, tau)
+        self.tick_loaded(t, q, tau, None)
     }
 
-    /// [`Self::tick`] after the model side is loaded (by it, or by [`Self::step_bank`]).
-    fn tick_loaded(&mut self, t: f64, q: &[f64], tau: &[f64]) -> Result<(), EstimateError> {
+    /// [`Self::tick`] after the model side is loaded (by it, or by [`Self::step_bank`]);
+    /// `jacobian_of`: a force estimator whose frame Jacobian at `q` is already formed.
+    fn tick_loaded(
+        &mut self,
+        t: f64,
+        q: &[f64],
+        tau: &[f64],
+        jacobian_of: Option<&ForceEstimator>,
+    ) -> Result<(), EstimateError> {
         let (k, h) = (self.samples, t - self.prev_t);
         let qd = std::mem::take(&mut self.qd_buf);
         // DOB (eq. 2, Fig. 1) and the observer estimator's filter banks (eq. 15, Fig. 3)
@@ -765,7 +773,10 @@ impl Estimator {
         }
         // force at the frame (eq. 21)
         let tau_ext = self.out.tau_ext.as_slice();
-        self.out.wrench = *self.force.estimate(&self.model, &mut self.ws, q, tau_ext);
+        self.out.wrench = match jacobian_of {
+            Some(f) => *self.force.estimate_with_jacobian_of(f, tau_ext),
+            None => *self.force.estimate(&self.model, &mut self.ws, q, tau_ext),
+        };
         self.out.sigma_min = self.force.sigma_min();
         // never a wrong number quietly: finite inputs can still overflow (1e200 rad/s)
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());

@@ -60,7 +60,25 @@ impl ForceEstimator {
         tau_ext: &[f64],
     ) -> &[f64; 6] {
         frame_jacobian(model, ws, q, self.frame, &mut self.jac);
-        let n = model.dof();
+        self.solve(model.dof(), tau_ext)
+    }
+
+    /// [`Self::estimate`] with the Jacobian of `other`, an estimator of the same model and
+    /// frame that has just estimated at this configuration: the same result bit for bit,
+    /// without the kinematics (estimators stepped together on one sample,
+    /// [`super::Estimator::step_bank`]). Allocates nothing.
+    pub fn estimate_with_jacobian_of(
+        &mut self,
+        other: &ForceEstimator,
+        tau_ext: &[f64],
+    ) -> &[f64; 6] {
+        debug_assert_eq!(self.frame, other.frame, "estimate_with_jacobian_of: frames");
+        self.jac.copy_from(&other.jac);
+        self.solve(self.jac.ncols(), tau_ext)
+    }
+
+    /// The force (or wrench) from the Jacobian in `jac` (`n` joints) and `tau_ext`.
+    fn solve(&mut self, n: usize, tau_ext: &[f64]) -> &[f64; 6] {
         self.out = [0.0; 6];
         match self.kind {
             ForceKind::Point => {

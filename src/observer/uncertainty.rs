@@ -675,6 +675,8 @@ mod tests {
                         "t {}",
                         s.t
                     );
+                    assert_eq!(bits(&b.wrench), bits(&o.wrench), "t {}", s.t);
+                    assert_eq!(b.sigma_min.to_bits(), o.sigma_min.to_bits(), "t {}", s.t);
                     learnt += usize::from(o.learning);
                 }
             }
