@@ -29,7 +29,6 @@ mod kinematics;
 pub mod params;
 mod regressor;
 mod rnea;
-mod sincos;
 
 pub use aba::forward_dynamics;
 pub use crba::{kinetic_energy, mass_matrix, potential_energy};
@@ -183,7 +182,7 @@ impl AlignedPose {
 /// ([`JointRotation::right_mul`], 12 products instead of building a rotation and a 27-product
 /// composition), a prismatic one only moves the origin. The sine and cosine are taken here, not
 /// ahead in one loop as the mass matrix does ([`aligned_sin_cos`]): that was 11 % slower here
-/// (UR5, timed, with `libm::sincos` called).
+/// (UR5, timed).
 #[inline(always)]
 pub(crate) fn carry_world_pose(
     w: &Transform,
@@ -305,11 +304,10 @@ pub(crate) fn check_len(model: &Model, v: &[f64], what: &str) {
 }
 
 /// `(sin q, cos q)` of a joint angle: the `libm` crate's (musl's, within 1 ulp), with
-/// 40 % fewer instructions than the system library's call (callgrind, Panda mass matrix), its
-/// paths for `|q| ≤ 3π/4` inlined (`sincos.rs`, the same bits).
+/// 40 % fewer instructions than the system library's call (callgrind, Panda mass matrix).
 #[inline(always)]
 pub(crate) fn sin_cos(q: f64) -> (f64, f64) {
-    sincos::sin_cos(q)
+    libm::sincos(q)
 }
 
 /// The joint angle of each aligned body of `aligned`, `multiplier·q[coord] + offset`, as its sine
