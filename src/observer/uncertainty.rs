@@ -340,29 +340,12 @@ pub fn free_motion_level(
     samples: &[Sample],
     delay_s: f64,
     hz: f64,
-    mut est: Estimator,
+    est: Estimator,
 ) -> Result<Option<CutoffLevel>, String> {
-    let Some(first) = samples.first() else {
-        return Ok(None);
-    };
-    let n = est.model().dof();
-    let mut delay = ChannelDelay::new(delay_s);
-    let mut row = first.clone();
-    let mut prev = None;
-    let (mut taus, mut speeds) = (Vec::new(), Vec::new());
-    for s in samples {
-        row.clone_from(s);
-        delay.apply(&mut row);
-        let q = row.q.as_slice();
-        let dq = row.has_dq.then(|| row.dq.as_slice());
-        let e = est
-            .step(row.t, q, dq, row.tau.as_slice())
-            .map_err(|e| format!("t = {}: {e}", row.t))?;
-        taus.extend_from_slice(e.tau_ext.as_slice());
-        speeds.extend((0..n).map(|j| speed(j, row.t, q, dq, &prev)));
-        remember(&mut prev, row.t, q);
-    }
-    Ok((taus.len() >= 100 * n).then(|| fit_level(hz, n, &taus, &speeds)))
+    // a bank of one: the same pass as several cutoffs' (there is one loop over the rows)
+    let speeds = free_motion_speeds(samples, delay_s, est.model().dof());
+    let mut level = free_motion_levels_shared(samples, delay_s, &[hz], vec![est], &speeds)?;
+    Ok(level.pop().flatten())
 }
 
 /// The speed of every joint at every row of [`free_motion_level`] (row-major, `n` per row):
