@@ -6,7 +6,7 @@ set -eu
 iters=${1:-200}
 [ $# -gt 0 ] && shift
 paths=${*:-rnea crba aba regressor momentum_regressors momentum jacobian}
-bin=${PROFILE_BIN:-$(ls -t target/release/deps/profile-* | grep -v '\.d$' | head -1)}
+bin=${PROFILE_BIN:-$(ls -t "${CARGO_TARGET_DIR:-target}"/release/deps/profile-* | grep -v '\.d$' | head -1)}
 tmp=$(mktemp -d)
 ir() {
     valgrind --tool=callgrind --callgrind-out-file="$tmp/out" "$bin" "$1" "$2" "$3" 2>&1 \

@@ -6,7 +6,9 @@
 set -eu
 cd "$(dirname "$0")/.."
 parts=${*:-ratios callgrind ticks tickcounts io fleet}
-bin=./target/release/sensorless
+# Cargo's target directory, wherever CARGO_TARGET_DIR puts it.
+target=${CARGO_TARGET_DIR:-target}
+bin=$target/release/sensorless
 panda=tests/fixtures/reference/urdf/panda.urdf
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
