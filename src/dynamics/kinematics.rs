@@ -67,8 +67,7 @@ pub fn frame_jacobian(
         let a = &aligned[i];
         let (done, rest) = xw.split_at_mut(i); // parent < i
         let w = a.parent.map_or(&Transform::IDENTITY, |p| &done[p]);
-        // fields written one by one: a whole `Transform` went through a stack copy
-        (rest[0].rot, rest[0].trans) = carry_world_pose(w, a, a.multiplier * q[a.coord] + a.offset);
+        carry_world_pose(w, a, a.multiplier * q[a.coord] + a.offset, &mut rest[0]);
     }
     // the URDF body frame of the tip from its aligned frame, then the frame's placement
     let xt = &xw[tip];

@@ -177,31 +177,31 @@ impl AlignedPose {
 }
 
 /// `w ∘ X(q)`: the world pose `w` of a body's parent aligned frame carried across the joint of
-/// the aligned body `a` at joint angle `q` (the fields of the world pose of `a`'s aligned frame).
+/// the aligned body `a` at joint angle `q`, written into `out` (the world pose of `a`'s aligned
+/// frame; in place, where a returned pose went through two stack copies).
 /// The joint is dispatched once: an axis-aligned revolute joint mixes two columns of `w.rot`
 /// ([`JointRotation::right_mul`], 12 products instead of building a rotation and a 27-product
 /// composition), a prismatic one only moves the origin. The sine and cosine are taken here, not
 /// ahead in one loop as the mass matrix does ([`aligned_sin_cos`]): that was 11 % slower here
 /// (UR5, timed).
 #[inline(always)]
-pub(crate) fn carry_world_pose(
-    w: &Transform,
-    a: &AlignedBody,
-    q: f64,
-) -> (Matrix3<f64>, Vector3<f64>) {
+pub(crate) fn carry_world_pose(w: &Transform, a: &AlignedBody, q: f64, out: &mut Transform) {
     match a.kind {
         JointKind::Revolute => {
             // about −e_k by q is about +e_k by −q
             let (s, c) = sin_cos(q);
-            let rot = match a.axis_kind {
+            out.rot = match a.axis_kind {
                 AxisKind::X => JointRotation::X { c, s: s * a.axis.x }.right_mul(&w.rot),
                 AxisKind::Y => JointRotation::Y { c, s: s * a.axis.y }.right_mul(&w.rot),
                 AxisKind::Z => JointRotation::Z { c, s: s * a.axis.z }.right_mul(&w.rot),
                 AxisKind::General => w.rot * Transform::rotation_about_sin_cos(&a.axis, s, c),
             };
-            (rot, w.act_point(&a.trans))
+            out.trans = w.act_point(&a.trans);
         }
-        JointKind::Prismatic => (w.rot, w.act_point(&(a.trans + a.axis * q))),
+        JointKind::Prismatic => {
+            out.rot = w.rot;
+            out.trans = w.act_point(&(a.trans + a.axis * q));
+        }
     }
 }
 
