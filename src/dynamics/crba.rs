@@ -5,7 +5,7 @@ use super::{
     AlignedPose, Workspace,
 };
 use crate::model::{AlignedBody, AxisKind, JointKind, Model};
-use crate::spatial::{Force, JointRotation, SpatialInertia};
+use crate::spatial::{Force, JointRotation, Motion, SpatialInertia};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 type V3 = [f64; 3];
@@ -26,17 +26,18 @@ fn add_transformed(base: &SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) 
     let rr = x.rot.conjugate_symmetric(&ic.inertia);
     let mp = [m * p[0], m * p[1], m * p[2]];
     // the shift δ_ab (2 h·p + m p·p) − (h_a p_b + p_a h_b + m p_a p_b) is, with g = h + m p / 2,
-    // δ_ab 2 g·p − (g_a p_b + p_a g_b): a third fewer products
+    // δ_ab 2 g·p − (g_a p_b + p_a g_b): a third fewer products; on the diagonal the `a` terms
+    // cancel, 2 (g_b p_b + g_c p_c)
     let g = [
         hr[0] + 0.5 * mp[0],
         hr[1] + 0.5 * mp[1],
         hr[2] + 0.5 * mp[2],
     ];
-    let d = 2.0 * (g[0] * p[0] + g[1] * p[1] + g[2] * p[2]);
+    let gp = [g[0] * p[0], g[1] * p[1], g[2] * p[2]];
     let sh = |a: usize, b: usize| g[a] * p[b] + p[a] * g[b];
-    let xx = rr[(0, 0)] + d - sh(0, 0);
-    let yy = rr[(1, 1)] + d - sh(1, 1);
-    let zz = rr[(2, 2)] + d - sh(2, 2);
+    let xx = rr[(0, 0)] + 2.0 * (gp[1] + gp[2]);
+    let yy = rr[(1, 1)] + 2.0 * (gp[0] + gp[2]);
+    let zz = rr[(2, 2)] + 2.0 * (gp[0] + gp[1]);
     let xy = rr[(0, 1)] - sh(0, 1);
     let xz = rr[(0, 2)] - sh(0, 2);
     let yz = rr[(1, 2)] - sh(1, 2);
@@ -158,8 +159,9 @@ impl Columns<'_> {
     /// The entries `S_p·(X f)` of a root parent's row, whose columns go no further: the
     /// parent's joint motion is carried into the child's frame once (`X⁻¹ S_p`, power being
     /// frame-independent) and paired with each force where it is.
+    /// Returns `X⁻¹ S_p`.
     #[inline(always)]
-    fn pair_with_root(&mut self, x: &AlignedPose, sp: &(V3, V3)) {
+    fn pair_with_root(&mut self, x: &AlignedPose, sp: &(V3, V3)) -> (V3, V3) {
         // X⁻¹ (v, ω) = (Rᵀ(v − t × ω), Rᵀ ω) (Transform::inv_act_motion)
         let tw = cross3(&x.trans, &sp.1);
         let lin = x
@@ -171,6 +173,7 @@ impl Columns<'_> {
             let v = dot3(&lin, &v3(&f.lin)) + dot3(&ang, &v3(&f.ang));
             self.add(k, v);
         }
+        (lin, ang)
     }
 }
 
@@ -221,29 +224,35 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         };
         let f = inertia_times_axis(ici, ai, ai.multiplier);
         ms[ai.coord * n + ai.coord] += ai.multiplier * s_dot(ai, &f);
-        forces[i] = Force::new(f.0.into(), f.1.into());
         let Some(p) = ai.parent else { continue };
+        forces[i] = Force::new(f.0.into(), f.1.into());
         let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
-        let base = if end[p] > p + 1 {
-            &head[p]
-        } else {
-            &aligned[p].inertia
-        };
-        head[p] = add_transformed(base, ici, &x);
         let sub = i..end[i];
-        end[p] = end[p].max(sub.end);
         let ap = &aligned[p];
         let mut cols = Columns {
             bodies: &aligned[sub.clone()],
-            forces: &mut forces[sub],
+            forces: &mut forces[sub.clone()],
             m: &mut *ms,
             n,
             parent_coord: ap.coord,
         };
         if ap.parent.is_none() {
-            cols.pair_with_root(&x, &subspace(ap, ap.multiplier));
+            // a root's composite inertia would only give its diagonal entry S_pᵀ I_p^c S_p: the
+            // subtree's share is sᵀ I_i^c s with s = X⁻¹ S_p where the subtree is (the root's
+            // own share comes at its turn, end[p] left alone), 50 products instead of the
+            // 90 of carrying the whole inertia
+            let s = cols.pair_with_root(&x, &subspace(ap, ap.multiplier));
+            let s = Motion::new(s.0.into(), s.1.into());
+            ms[ap.coord * n + ap.coord] += s.dot(&ici.mul_motion(&s));
             continue;
         }
+        let base = if end[p] > p + 1 {
+            &head[p]
+        } else {
+            &ap.inertia
+        };
+        head[p] = add_transformed(base, ici, &x);
+        end[p] = end[p].max(sub.end);
         let t = &x.trans;
         match x.rot {
             JointRotation::Identity => cols.carry(|v| *v, t, ap),
@@ -267,24 +276,22 @@ fn inertia_times_axis(i: &SpatialInertia, b: &AlignedBody, x: f64) -> (V3, V3) {
     let a = &b.axis;
     let h = &i.h;
     match b.kind {
-        JointKind::Revolute => {
-            let (lin, ang) = match b.axis_kind {
-                AxisKind::X => (
-                    Vector3::new(0.0, -a.x * h.z, a.x * h.y),
-                    i.inertia.column(0) * a.x,
-                ),
-                AxisKind::Y => (
-                    Vector3::new(a.y * h.z, 0.0, -a.y * h.x),
-                    i.inertia.column(1) * a.y,
-                ),
-                AxisKind::Z => (
-                    Vector3::new(-a.z * h.y, a.z * h.x, 0.0),
-                    i.inertia.column(2) * a.z,
-                ),
-                AxisKind::General => (a.cross(h), i.inertia * a),
-            };
-            (v3(&(lin * x)), v3(&(ang * x)))
-        }
+        // for a = ±e_k, a_k·x is exact: the axis and the multiplier in one product per entry
+        JointKind::Revolute => match b.axis_kind {
+            AxisKind::X => {
+                let ax = a.x * x;
+                ([0.0, -ax * h.z, ax * h.y], v3(&(i.inertia.column(0) * ax)))
+            }
+            AxisKind::Y => {
+                let ay = a.y * x;
+                ([ay * h.z, 0.0, -ay * h.x], v3(&(i.inertia.column(1) * ay)))
+            }
+            AxisKind::Z => {
+                let az = a.z * x;
+                ([-az * h.y, az * h.x, 0.0], v3(&(i.inertia.column(2) * az)))
+            }
+            AxisKind::General => (v3(&(a.cross(h) * x)), v3(&(i.inertia * a * x))),
+        },
         JointKind::Prismatic => (v3(&(a * (i.mass * x))), v3(&(h.cross(a) * x))),
     }
 }
