@@ -44,7 +44,22 @@ fn add_transformed(base: &SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) 
     SpatialInertia {
         mass: base.mass + m,
         h: base.h + Vector3::new(hr[0] + mp[0], hr[1] + mp[1], hr[2] + mp[2]),
-        inertia: base.inertia + Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz),
+        // both inertias are symmetric: six sums, not nine
+        inertia: {
+            let b = &base.inertia;
+            let (bxy, bxz, byz) = (b[(0, 1)] + xy, b[(0, 2)] + xz, b[(1, 2)] + yz);
+            Matrix3::new(
+                b[(0, 0)] + xx,
+                bxy,
+                bxz,
+                bxy,
+                b[(1, 1)] + yy,
+                byz,
+                bxz,
+                byz,
+                b[(2, 2)] + zz,
+            )
+        },
     }
 }
 
@@ -204,20 +219,16 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     let aligned = &model.aligned[..nb];
     let sc = &mut ws.sc[..nb];
     aligned_sin_cos(aligned, q, sc);
+    // the composite inertia of a body with children (but a root's, see below) is in ic[i], a
+    // leaf's is its own, read from the model
     let ic = &mut ws.ic[..nb];
-    // subtree of body i: bodies i..end[i]; a body has children once end[i] > i + 1, and only
-    // then is its composite inertia in ic[i] (a leaf's is its own, read from the model)
-    let end = &mut ws.mark[..nb];
-    for (i, e) in end.iter_mut().enumerate() {
-        *e = i + 1;
-    }
     let forces = &mut ws.f[..nb];
     let ms = m.as_mut_slice();
     ms.fill(0.0);
     for i in (0..nb).rev() {
         let ai = &aligned[i];
         let (head, tail) = ic.split_at_mut(i); // p < i
-        let ici = if end[i] > i + 1 {
+        let ici = if ai.parent.is_some() && ai.subtree_end > i + 1 {
             &tail[0]
         } else {
             &ai.inertia
@@ -227,7 +238,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         let Some(p) = ai.parent else { continue };
         forces[i] = Force::new(f.0.into(), f.1.into());
         let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
-        let sub = i..end[i];
+        let sub = i..ai.subtree_end;
         let ap = &aligned[p];
         let mut cols = Columns {
             bodies: &aligned[sub.clone()],
@@ -239,20 +250,21 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         if ap.parent.is_none() {
             // a root's composite inertia would only give its diagonal entry S_pᵀ I_p^c S_p: the
             // subtree's share is sᵀ I_i^c s with s = X⁻¹ S_p where the subtree is (the root's
-            // own share comes at its turn, end[p] left alone), 50 products instead of the
-            // 90 of carrying the whole inertia
+            // own share comes at its turn), 50 products instead of the 90 of carrying the
+            // whole inertia
             let s = cols.pair_with_root(&x, &subspace(ap, ap.multiplier));
             let s = Motion::new(s.0.into(), s.1.into());
             ms[ap.coord * n + ap.coord] += s.dot(&ici.mul_motion(&s));
             continue;
         }
-        let base = if end[p] > p + 1 {
-            &head[p]
-        } else {
+        // the first of p's children to come (the last in order, whose subtree ends where p's
+        // does) starts p's composite inertia from p's own
+        let base = if sub.end == ap.subtree_end {
             &ap.inertia
+        } else {
+            &head[p]
         };
         head[p] = add_transformed(base, ici, &x);
-        end[p] = end[p].max(sub.end);
         let t = &x.trans;
         match x.rot {
             JointRotation::Identity => cols.carry(|v| *v, t, ap),

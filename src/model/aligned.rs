@@ -48,6 +48,9 @@ pub(crate) struct AlignedBody {
     pub trans: Vector3<f64>,
     /// The body's inertia about its origin in `F_i` axes.
     pub inertia: SpatialInertia,
+    /// One past the last body of this body's subtree: the bodies are in depth-first pre-order
+    /// (parent < child), so the subtree is `i..subtree_end`.
+    pub subtree_end: usize,
 }
 
 /// The aligned frames of `bodies` (topological order, `parent < i`).
@@ -98,7 +101,13 @@ fn align_at(bodies: &[Body], turns: &[f64]) -> Vec<AlignedBody> {
             inertia: b
                 .inertia
                 .transformed(&Transform::new(frame_from_body, Vector3::zeros())),
+            subtree_end: out.len() + 1,
         });
+    }
+    for i in (0..out.len()).rev() {
+        if let Some(p) = out[i].parent {
+            out[p].subtree_end = out[p].subtree_end.max(out[i].subtree_end);
+        }
     }
     out
 }
