@@ -798,5 +798,22 @@ fn line_of_action_through_the_next_axis_what_the_motion_tells() {
             travel(1) * 1e3,
             name(child),
         );
+        // what the measurement backs: over the scored samples the joint between the two
+        // candidate links turns less than 0.09 rad (measured 0.009, 0.086, 0.039 rad): the motion
+        // hardly moves one link against the other, and a contact held fixed in its link
+        // cannot tell them apart by moving
+        assert!(
+            hi - lo < 0.09,
+            "{link} pick {pick}: joint {} turns {:.3} rad",
+            joint + 1,
+            hi - lo
+        );
+        assert!(!z.is_empty(), "{link} pick {pick}: no sample scored");
+        // and that joint carries nothing beyond its noise (measured 1.11, 0.20, 0.00 σ RMS)
+        assert!(
+            zrms < 3.0,
+            "{link} pick {pick}: joint {} at {zrms:.2} σ RMS",
+            joint + 1
+        );
     }
 }
