@@ -32,7 +32,7 @@ fn axpy_columns(a: &[f64], x: &[f64], out: &mut [f64]) {
 /// ones it gave through nalgebra): eight interleaved partial sums over the blocks of eight,
 /// added as `(s0 + s4) + (s1 + s5) + (s2 + s6) + (s3 + s7)` into the running total, then the
 /// remaining entries one by one (nalgebra 0.35, `base/blas.rs`, `dotx`).
-#[inline]
+#[cfg(test)]
 fn norm_squared(x: &[f64]) -> f64 {
     let blocks = x.chunks_exact(8);
     let rest = blocks.remainder();
@@ -65,22 +65,28 @@ fn padded(np: usize) -> usize {
 }
 
 /// Lanes `i0..i0 + B` (rows `4·i0..4·(i0 + B)`) of every column of the covariance update
-/// `P −= w·wᵀ`, and of `out = P_new·x` summed over the columns in order. Row-block by row-block
-/// rather than column by column, so that a block's `w` and `out` stay in registers across the
-/// columns (loaded and stored once, not once per column).
+/// `P −= w·wᵀ`, and of `out = P_new·x` summed over the columns `lo..hi` in order. Row-block by
+/// row-block rather than column by column, so that a block's `w` and `out` stay in registers
+/// across the columns (loaded and stored once, not once per column). The columns outside
+/// `lo..hi` (where `x_j = 0`) are only updated.
 #[inline(always)]
 fn update_lanes<const B: usize>(
     cols: &mut [[f64; LANES]],
     i0: usize,
     w: &[f64],
     x: &[f64],
+    (lo, hi): (usize, usize),
     out: &mut [[f64; LANES]],
 ) {
     let lanes = w.len() / LANES;
+    let np = x.len();
     let wl: [[f64; LANES]; B] =
         std::array::from_fn(|b| std::array::from_fn(|l| w[LANES * (i0 + b) + l]));
+    let (head, rest) = cols[..np * lanes].split_at_mut(lo * lanes);
+    let (mid, tail) = rest.split_at_mut((hi - lo) * lanes);
+    update_only(head, lanes, i0, &wl, &w[..lo]);
     let mut acc = [[0.0; LANES]; B];
-    for ((col, &wj), &xj) in cols.chunks_exact_mut(lanes).zip(w).zip(x) {
+    for ((col, &wj), &xj) in mid.chunks_exact_mut(lanes).zip(&w[lo..hi]).zip(&x[lo..hi]) {
         for ((c, wl), acc) in col[i0..i0 + B].iter_mut().zip(&wl).zip(acc.iter_mut()) {
             let mut v = *c;
             for l in 0..LANES {
@@ -90,32 +96,110 @@ fn update_lanes<const B: usize>(
             *c = v;
         }
     }
+    update_only(tail, lanes, i0, &wl, &w[hi..np]);
     out[i0..i0 + B].copy_from_slice(&acc);
 }
+
+/// Lanes `i0..i0 + B` of `P −= w·wᵀ` over the columns of `cols` (`lanes` lanes each), `wl` the
+/// block's `w`, `w` the columns' multipliers: [`update_lanes`] where `x_j = 0`.
+#[inline(always)]
+fn update_only<const B: usize>(
+    cols: &mut [[f64; LANES]],
+    lanes: usize,
+    i0: usize,
+    wl: &[[f64; LANES]; B],
+    w: &[f64],
+) {
+    for (col, &wj) in cols.chunks_exact_mut(lanes).zip(w) {
+        for (c, wl) in col[i0..i0 + B].iter_mut().zip(wl) {
+            let mut v = *c;
+            for l in 0..LANES {
+                v[l] -= wl[l] * wj;
+            }
+            *c = v;
+        }
+    }
+}
+
+/// Most lanes one pass over the columns of `P` carries ([`update_lanes`]): 4 lanes of `w`, 4
+/// sums and the 2 broadcasts fit the 16 AVX2 registers.
+const MAX_BLOCK: usize = 4;
 
 /// `P −= w·wᵀ` over the columns of `p` (column-major, `padded` rows each), and `out = P_new·x`
 /// summed column by column from zero, in the same pass over `P` (the next row's `Pφ`).
 ///
-/// The sums are `axpy_columns`'s (the columns in order) with the products of the columns where
-/// `x_j = 0` added rather than skipped: each is a ±0 (`P` is finite), and a sum started from +0
-/// is never −0, so adding one changes no bit; every entry of `P` gets `c − w_i·w_j` as before.
+/// The sums are `axpy_columns`'s (the columns in order, the products of the columns where
+/// `x_j = 0` skipped) but for the zero `x_j` between the first and the last non-zero one, whose
+/// products are added rather than skipped: each is a ±0 (`P` is finite), and a sum started from
+/// +0 is never −0, so adding one changes no bit; every entry of `P` gets `c − w_i·w_j` as before.
 #[inline(always)]
 fn update_columns(p: &mut [f64], w: &[f64], x: &[f64], out: &mut [f64]) {
     let lanes = w.len() / LANES;
     let (cols, out) = (p.as_chunks_mut::<LANES>().0, out.as_chunks_mut::<LANES>().0);
-    // blocks of 4 lanes (16 rows: 4 of `w`, 4 sums and the 2 broadcasts fit the 16 AVX2
-    // registers), then 2, then 1
+    // the columns whose products can be non-zero: from the first to the last non-zero x_j
+    // (with one or two lanes, as the masses map has, the search costs more than it saves)
+    let range = if lanes <= 2 {
+        (0, x.len())
+    } else {
+        let lo = x.iter().position(|v| *v != 0.0).unwrap_or(x.len());
+        (lo, x.iter().rposition(|v| *v != 0.0).map_or(lo, |i| i + 1))
+    };
+    // blocks of 4 lanes (16 rows), then the 1 to 3 left in one block (one pass over the
+    // columns, not two: the Panda's 11 lanes of base parameters in 3 passes)
     let mut i0 = 0;
-    while i0 + 4 <= lanes {
-        update_lanes::<4>(cols, i0, w, x, out);
-        i0 += 4;
+    while i0 + MAX_BLOCK <= lanes {
+        update_lanes::<MAX_BLOCK>(cols, i0, w, x, range, out);
+        i0 += MAX_BLOCK;
     }
-    if i0 + 2 <= lanes {
-        update_lanes::<2>(cols, i0, w, x, out);
-        i0 += 2;
+    match lanes - i0 {
+        3 => update_lanes::<3>(cols, i0, w, x, range, out),
+        2 => update_lanes::<2>(cols, i0, w, x, range, out),
+        1 => update_lanes::<1>(cols, i0, w, x, range, out),
+        _ => {}
     }
-    if i0 < lanes {
-        update_lanes::<1>(cols, i0, w, x, out);
+}
+
+/// `each(i, Σ_c Y[i, c]·k[c])` for the rows `i` from `from` to `n` of `Y` (`n` rows,
+/// column-major), each sum over the columns in order from +0: by blocks of 4, 2 and 1 rows
+/// walked by columns, a block's rows contiguous in each column (one vector of four), rather than
+/// column by column over each column's non-zero rows (whose loop overhead, with 1 to 6 rows a
+/// column on a 7-joint arm, cost more than the products).
+#[inline(always)]
+fn later_rows(y: &[f64], n: usize, from: usize, k: &[f64], mut each: impl FnMut(usize, f64)) {
+    let mut j0 = from;
+    while j0 < n {
+        let left = n - j0;
+        if left >= 4 {
+            rows_block::<4>(y, n, j0, k, &mut each);
+            j0 += 4;
+        } else if left >= 2 {
+            rows_block::<2>(y, n, j0, k, &mut each);
+            j0 += 2;
+        } else {
+            rows_block::<1>(y, n, j0, k, &mut each);
+            j0 += 1;
+        }
+    }
+}
+
+/// Rows `j0..j0 + B` of [`later_rows`].
+#[inline(always)]
+fn rows_block<const B: usize>(
+    y: &[f64],
+    n: usize,
+    j0: usize,
+    k: &[f64],
+    each: &mut impl FnMut(usize, f64),
+) {
+    let mut acc = [0.0; B];
+    for (col, &kc) in y.chunks_exact(n).zip(k) {
+        let col: &[f64; B] = col[j0..j0 + B].try_into().expect("a block of B rows");
+        for (a, &v) in acc.iter_mut().zip(col) {
+            *a += v * kc;
+        }
+    }
+    for (i, a) in acc.into_iter().enumerate() {
+        each(j0 + i, a);
     }
 }
 
@@ -128,13 +212,10 @@ struct RlsRows<'a> {
     p: &'a mut [f64],
     theta: &'a mut [f64],
     /// A row of Y_f (`p`), its `Pφ` and the covariance's update vector (`padded(p)`, zero
-    /// beyond `p`), `Y_f·Pφ` (`n`).
+    /// beyond `p`).
     phi: &'a mut [f64],
     pphi: &'a mut [f64],
     w: &'a mut [f64],
-    row_change: &'a mut [f64],
-    /// Per column of `Y_f`, one past its last non-zero row (`p`).
-    rows_end: &'a mut [usize],
 }
 
 impl RlsRows<'_> {
@@ -171,9 +252,11 @@ impl RlsRows<'_> {
     /// compiles it for AVX2).
     ///
     /// A joint's row of `Y_f` is zero on the parameters of the bodies it does not carry, so
-    /// the products with those entries are skipped (`φᵀPφ` over the non-zero `φ_j`, `Y_f·Pφ`
-    /// over each column's rows up to its last non-zero one): each sum starts from +0 and a
-    /// skipped term is a ±0, which leaves every such sum's bits as they were.
+    /// the products with those entries are skipped (`φᵀPφ` over the non-zero `φ_j`, the
+    /// covariance's `P·φ` over the columns from the first to the last non-zero `φ_j`): each sum
+    /// starts from +0 and a skipped term is a ±0, which leaves every such sum's bits as they
+    /// were. `Y_f·Pφ` is formed for the rows still to come only, by blocks of rows
+    /// ([`later_rows`]).
     #[inline(always)]
     fn run_portable(self, n: usize, resid: &mut [f64], noise: impl Fn(usize) -> f64) {
         let Self {
@@ -183,13 +266,8 @@ impl RlsRows<'_> {
             phi,
             pphi,
             w,
-            row_change,
-            rows_end,
         } = self;
         let np = theta.len();
-        for (end, col) in rows_end.iter_mut().zip(yfs.chunks_exact(n)) {
-            *end = col.iter().rposition(|y| *y != 0.0).map_or(0, |i| i + 1);
-        }
         let load_row = |r: usize, phi: &mut [f64]| {
             for (k, x) in phi.iter_mut().enumerate() {
                 *x = yfs[r + k * n];
@@ -212,19 +290,9 @@ impl RlsRows<'_> {
                 *t += k * gain;
             }
             // the error of every later row at the new θ: τ̃ −= Y_f·(θ_new − θ_old)
-            if r + 1 < n {
-                row_change[r + 1..].fill(0.0);
-                for ((col, &end), k) in yfs.chunks_exact(n).zip(&*rows_end).zip(&pphi[..np]) {
-                    if end > r + 1 && *k != 0.0 {
-                        for (o, c) in row_change[r + 1..end].iter_mut().zip(&col[r + 1..end]) {
-                            *o += c * k;
-                        }
-                    }
-                }
-                for (res, d) in resid[r + 1..].iter_mut().zip(&row_change[r + 1..]) {
-                    *res -= d * gain;
-                }
-            }
+            // (the rows after r only, over every column: a product with a structural zero
+            // is a ±0, which a sum started from +0 ignores)
+            later_rows(yfs, n, r + 1, &pphi[..np], |i, d| resid[i] -= d * gain);
             // P −= PφφᵀP/denom as w·wᵀ, w = Pφ/√denom: every entry gets the product
             // w_i·w_j, so P stays exactly symmetric. In the same pass over P, the next
             // row's Pφ from the updated columns (the sum `axpy_columns` forms, in its
@@ -239,6 +307,154 @@ impl RlsRows<'_> {
                 phi.fill(0.0);
             }
             update_columns(p, w, phi, pphi);
+        }
+    }
+}
+
+/// One step of the normalised gradient law over the state it changes, borrowed from the
+/// [`Adapter`].
+///
+/// Per parameter `j`: the running mean `e_j` of `‖Y_f,j‖²` (time constant 0.5 s, started at the
+/// first value), `g_j = Y_f,jᵀ·τ̃`, the step `h·γ·g_j/(e_j + 10⁻⁶·max e + 10⁻³⁰⁰)` clamped to
+/// ±2 % of the parameter's scale. Every parameter's numbers are those of the column-by-column
+/// loop it replaces (`‖Y_f,j‖²` summed as nalgebra's `norm_squared`; `g_j` as
+/// `Iterator::sum` of the products in row order; unit-tested bit for bit), but formed four
+/// parameters at a time, one vector per row of their four columns ([`column_sums`]; 70
+/// parameters on the Panda's inertial map, 7 rows each: the column loop spent more on its loop
+/// than on its sums).
+struct GradientLaw<'a> {
+    /// `Y_f` (n × p, column-major).
+    yf: &'a [f64],
+    resid: &'a [f64],
+    excitation: &'a mut [f64],
+    scale: &'a [f64],
+    theta: &'a mut [f64],
+    /// `‖Y_f,j‖²` and `g` (p each).
+    scratch: &'a mut [f64],
+}
+
+/// `sq[c..c + L] = ‖Y_f,j‖²` (summed as nalgebra's `norm_squared` sums it: eight partial sums over the
+/// blocks of eight rows, added pairwise into the total from +0, then the remaining rows one by
+/// one) and `g[c..c + L] = Y_f,jᵀ·τ̃` (the products in row order from −0, as `Iterator::sum`
+/// adds them) for the `L` columns from `c` of `Y_f` (`n` rows, column-major): row `r` of the `L`
+/// columns is one vector, every lane its column's sums in their order.
+#[inline(always)]
+fn column_sums<const L: usize>(
+    yf: &[f64],
+    n: usize,
+    c: usize,
+    resid: &[f64],
+    sq: &mut [f64],
+    g: &mut [f64],
+) {
+    let cols: [&[f64]; L] = std::array::from_fn(|l| &yf[(c + l) * n..(c + l + 1) * n]);
+    let resid = &resid[..n];
+    let row = |r: usize| -> [f64; L] { std::array::from_fn(|l| cols[l][r]) };
+    let blocks = n / 8;
+    let mut s = [0.0; L];
+    let mut gs = [-0.0; L];
+    if blocks > 0 {
+        let mut part = [[0.0; L]; 8];
+        for r in 0..8 * blocks {
+            let v = row(r);
+            let (p, e) = (&mut part[r % 8], resid[r]);
+            for l in 0..L {
+                p[l] += v[l] * v[l];
+                gs[l] += v[l] * e;
+            }
+        }
+        for t in 0..4 {
+            for l in 0..L {
+                s[l] += part[t][l] + part[t + 4][l];
+            }
+        }
+    }
+    for (r, &e) in resid.iter().enumerate().skip(8 * blocks) {
+        let v = row(r);
+        for l in 0..L {
+            s[l] += v[l] * v[l];
+            gs[l] += v[l] * e;
+        }
+    }
+    sq[c..c + L].copy_from_slice(&s);
+    g[c..c + L].copy_from_slice(&gs);
+}
+
+impl GradientLaw<'_> {
+    /// The scratch length for `np` parameters.
+    fn scratch_len(np: usize) -> usize {
+        2 * np
+    }
+
+    /// Runs the step (`n` rows, over `h` seconds, rate `gamma`).
+    fn run(self, n: usize, h: f64, gamma: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            unsafe { self.run_avx2(n, h, gamma) };
+            return;
+        }
+        self.run_portable(n, h, gamma);
+    }
+
+    /// [`run`](Self::run) compiled for AVX2 (element-wise operations only, no fused
+    /// multiply–add: the portable build's numbers bit for bit).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(self, n: usize, h: f64, gamma: f64) {
+        self.run_portable(n, h, gamma);
+    }
+
+    /// [`run`](Self::run) for any CPU (inlined into [`run_avx2`](Self::run_avx2)).
+    #[inline(always)]
+    fn run_portable(self, n: usize, h: f64, gamma: f64) {
+        let Self {
+            yf,
+            resid,
+            excitation,
+            scale,
+            theta,
+            scratch,
+        } = self;
+        let np = theta.len();
+        let (sq, g) = scratch.split_at_mut(np);
+        // four columns at a time: row r of the four in one vector
+        let mut c = 0;
+        while c + 4 <= np {
+            column_sums::<4>(yf, n, c, resid, sq, g);
+            c += 4;
+        }
+        while c < np {
+            column_sums::<1>(yf, n, c, resid, sq, g);
+            c += 1;
+        }
+        let a = (-h / 0.5).exp();
+        let mut dmax: f64 = 0.0;
+        for (e, &c2) in excitation.iter_mut().zip(&*sq) {
+            *e = if *e == 0.0 {
+                c2
+            } else {
+                a * *e + (1.0 - a) * c2
+            };
+            dmax = dmax.max(*e);
+        }
+        let rate = h * gamma;
+        let floor = 1e-6 * dmax;
+        let steps = theta.iter_mut().zip(&*g).zip(&*excitation).zip(scale);
+        for (((t, &gj), &e), &s) in steps {
+            let d = rate * gj / (e + floor + 1e-300);
+            // `f64::clamp` (the scale is positive)
+            let (lo, hi) = (-0.02 * s, 0.02 * s);
+            *t += if d < lo {
+                lo
+            } else if d > hi {
+                hi
+            } else {
+                d
+            };
         }
     }
 }
@@ -268,17 +484,20 @@ pub struct Adapter {
     p: DMatrix<f64>,
     p0_trace: f64,
     /// RLS scratch: `Pφ` and the covariance's update vector (`padded(len)`), a row of Y_f
-    /// (`len`), Y_f·Pφ (`dof`), each column's rows (`len`).
+    /// (`len`).
     pphi: DVector<f64>,
     phi: DVector<f64>,
     w: DVector<f64>,
-    row_change: DVector<f64>,
-    rows_end: Vec<usize>,
     excitation: DVector<f64>,
+    /// Gradient-law scratch ([`GradientLaw::scratch`]; empty under RLS).
+    grad_scratch: Vec<f64>,
     pi_scratch: DVector<f64>,
     block: [f64; PARAMS_PER_BODY],
     /// The bodies the map adapts inertial entries of, with their mass floors.
     inertial_bodies: Vec<(usize, f64)>,
+    /// `A`'s entries `(index in π, column, coefficient)` in the order `ParamMap::to_full` adds
+    /// them (empty without inertial entries): `π = b + A·θ` in one flat loop.
+    full_entries: Vec<(usize, usize, f64)>,
     /// Floor of the measurement variance of one joint's torque in RLS ((N m)²).
     pub rls_noise: f64,
     /// Running mean of each joint's squared prediction error: RLS's measurement variance, so
@@ -318,12 +537,15 @@ impl Adapter {
             pphi: DVector::zeros(ld),
             phi: DVector::zeros(np),
             w: DVector::zeros(ld),
-            row_change: DVector::zeros(n),
-            rows_end: vec![0; np],
             excitation: DVector::zeros(np),
+            grad_scratch: match method {
+                Method::Gradient => vec![0.0; GradientLaw::scratch_len(np)],
+                Method::Rls => Vec::new(),
+            },
             pi_scratch: DVector::zeros(nin),
             block: [0.0; PARAMS_PER_BODY],
             inertial_bodies: inertial_bodies(&map),
+            full_entries: full_entries(&map),
             rls_noise: 1e-4,
             resid_var: DVector::zeros(n),
             map,
@@ -338,6 +560,12 @@ impl Adapter {
     /// Whether nothing is adapted.
     pub fn is_empty(&self) -> bool {
         self.theta.is_empty()
+    }
+
+    /// Whether the law changes the covariance (RLS; the gradient law leaves it as
+    /// [`new`](Self::new) or [`reset`](Self::reset) set it).
+    pub fn uses_covariance(&self) -> bool {
+        self.method == Method::Rls
     }
 
     /// The RLS covariance's storage (for snapshots): `len × len`, with its columns padded by
@@ -379,33 +607,15 @@ impl Adapter {
                 // Γ per parameter: γ over a running mean of ‖Y_f,j‖² (Jacobi-preconditioned
                 // gradient): every parameter converges at a rate set by γ alone, whatever its
                 // units or how weakly the motion excites it.
-                let a = (-h / 0.5).exp();
-                let mut dmax: f64 = 0.0;
-                // Y_f column by column (contiguous: column-major)
-                // (over slices: the same operations as nalgebra's iterators, which cost many
-                // more instructions per entry here)
-                let cols = yf.as_slice().chunks_exact(n);
-                let excitation = self.excitation.as_mut_slice();
-                for (e, col) in excitation.iter_mut().zip(cols.clone()) {
-                    let c2 = norm_squared(col);
-                    *e = if *e == 0.0 {
-                        c2
-                    } else {
-                        a * *e + (1.0 - a) * c2
-                    };
-                    dmax = dmax.max(*e);
-                }
-                let steps = (self.pphi.as_mut_slice().iter_mut())
-                    .zip(&*excitation)
-                    .zip(self.scale.as_slice());
-                for (((step, e), s), col) in steps.zip(cols) {
-                    let g: f64 = col.iter().zip(resid.iter()).map(|(y, r)| y * r).sum();
-                    let d = h * self.gamma * g / (e + 1e-6 * dmax + 1e-300);
-                    *step = d.clamp(-0.02 * s, 0.02 * s);
-                }
-                for (t, d) in (self.theta.as_mut_slice().iter_mut()).zip(self.pphi.as_slice()) {
-                    *t += d;
-                }
+                let law = GradientLaw {
+                    yf: yf.as_slice(),
+                    resid,
+                    excitation: self.excitation.as_mut_slice(),
+                    scale: self.scale.as_slice(),
+                    theta: self.theta.as_mut_slice(),
+                    scratch: &mut self.grad_scratch,
+                };
+                law.run(n, h, self.gamma);
             }
             Method::Rls => {
                 if self.forgetting < 1.0 {
@@ -435,8 +645,6 @@ impl Adapter {
                     phi: self.phi.as_mut_slice(),
                     pphi: self.pphi.as_mut_slice(),
                     w: self.w.as_mut_slice(),
-                    row_change: self.row_change.as_mut_slice(),
-                    rows_end: &mut self.rows_end,
                 };
                 rows.run(n, resid, |r| noise.max(denoms[r]));
             }
@@ -465,8 +673,10 @@ impl Adapter {
             }
         }
         if touched_inertial {
-            self.map
-                .to_full(self.theta.as_slice(), &mut self.pi_scratch);
+            // π = b + A·θ as `ParamMap::to_full` forms it (the same sums in the same order), over
+            // the flattened entries rather than the columns' lists
+            let (pi, offset) = (self.pi_scratch.as_mut_slice(), self.map.offset.as_slice());
+            flat_to_full(&self.full_entries, offset, self.theta.as_slice(), pi);
             let mut changed = false;
             for &(b, floor) in &self.inertial_bodies {
                 self.block.copy_from_slice(
@@ -493,6 +703,32 @@ impl Adapter {
 /// order from zero).
 fn trace(p: &DMatrix<f64>) -> f64 {
     (0..p.ncols()).fold(0.0, |s, j| s + p[(j, j)])
+}
+
+/// `A`'s entries of `map` as `(index in π, column, coefficient)`, in `ParamMap::to_full`'s order
+/// (columns in order, each column's entries in order); empty when the map has no inertial entry
+/// (nothing for [`Adapter::project`] to form `π` for).
+fn full_entries(map: &ParamMap) -> Vec<(usize, usize, f64)> {
+    if !map
+        .kind
+        .iter()
+        .any(|k| matches!(k, ThetaKind::Inertial(..)))
+    {
+        return Vec::new();
+    }
+    let entries = map.columns.iter().enumerate();
+    entries
+        .flat_map(|(j, col)| col.iter().map(move |&(i, c)| (i, j, c)))
+        .collect()
+}
+
+/// `π = b + A·θ` over the entries of [`full_entries`]: `ParamMap::to_full`'s operations in its
+/// order (`π = b`, then `π_i += c·θ_j` entry by entry), in one flat loop.
+fn flat_to_full(entries: &[(usize, usize, f64)], offset: &[f64], theta: &[f64], pi: &mut [f64]) {
+    pi.copy_from_slice(offset);
+    for &(i, j, c) in entries {
+        pi[i] += c * theta[j];
+    }
 }
 
 /// The bodies of the map's inertial entries, each with its mass floor (a thousandth of its
@@ -769,27 +1005,25 @@ mod tests {
     struct State {
         p: DMatrix<f64>,
         theta: DVector<f64>,
-        scratch: [Vec<f64>; 4],
-        rows_end: Vec<usize>,
+        scratch: [Vec<f64>; 3],
     }
 
     impl State {
-        fn new(p: &DMatrix<f64>, theta: DVector<f64>, n: usize) -> Self {
+        fn new(p: &DMatrix<f64>, theta: DVector<f64>) -> Self {
             let np = theta.len();
             let ld = padded(np);
             let mut padded_p = DMatrix::zeros(ld, np);
             padded_p.rows_mut(0, np).copy_from(p);
-            let scratch = [vec![0.0; np], vec![0.0; ld], vec![0.0; ld], vec![0.0; n]];
+            let scratch = [vec![0.0; np], vec![0.0; ld], vec![0.0; ld]];
             Self {
                 p: padded_p,
                 theta,
                 scratch,
-                rows_end: vec![0; np],
             }
         }
 
         fn rows<'a>(&'a mut self, yf: &'a DMatrix<f64>) -> RlsRows<'a> {
-            let [phi, pphi, w, row_change] = &mut self.scratch;
+            let [phi, pphi, w] = &mut self.scratch;
             RlsRows {
                 yf: yf.as_slice(),
                 p: self.p.as_mut_slice(),
@@ -797,25 +1031,32 @@ mod tests {
                 phi,
                 pphi,
                 w,
-                row_change,
-                rows_end: &mut self.rows_end,
             }
         }
     }
 
     /// The row-block update gives the one-column-at-a-time loop's `P` and `P·x` bit for bit
-    /// (odd and even lane counts, zero and non-zero `x_j`, padding rows kept zero).
+    /// (lane counts from 0 to 18, so every block of 4 lanes and every remainder; zero
+    /// and non-zero `x_j`, leading and trailing runs of zeros, an `x` all zero; padding rows
+    /// kept zero).
     #[test]
     fn blocked_update_is_the_column_loop_bit_for_bit() {
         let mut rng = Rng(11);
-        for np in 0..12 {
+        for (np, pattern) in (0..72).flat_map(|np| (0..4).map(move |k| (np, k))) {
             let ld = padded(np);
             let p0 = DMatrix::from_fn(np, np, |_, _| rng.next() * 1e2);
             let w: Vec<f64> = (0..ld)
                 .map(|i| if i < np { rng.next() } else { 0.0 })
                 .collect();
+            let zero = |j: usize| match pattern {
+                0 => j % 3 == 1,
+                // a chain's rows: the parameters of the bodies before the joint are zero
+                1 => j < np / 2 || j % 5 == 2,
+                2 => j >= np / 3 && !j.is_multiple_of(4),
+                _ => true,
+            };
             let x: Vec<f64> = (0..np)
-                .map(|j| if j % 3 == 1 { 0.0 } else { rng.next() })
+                .map(|j| if zero(j) { 0.0 } else { rng.next() })
                 .collect();
             let (mut p_dense, mut out_dense) = (p0.clone(), vec![0.0; np]);
             for ((col, wj), xj) in p_dense
@@ -862,8 +1103,8 @@ mod tests {
         let truth = DVector::from_fn(np, |_, _| rng.next());
         let mut p_ref = p0.clone();
         let mut th_ref = theta0.clone();
-        let mut fast = State::new(&p0, theta0.clone(), n);
-        let mut portable = State::new(&p0, theta0.clone(), n);
+        let mut fast = State::new(&p0, theta0.clone());
+        let mut portable = State::new(&p0, theta0.clone());
         let (mut p_dense, mut th_dense) = (p0.clone(), theta0);
         let noise: Vec<f64> = (0..n).map(|r| 0.5 * (1.0 + r as f64)).collect();
         let mut worst: f64 = 0.0;
@@ -947,6 +1188,159 @@ mod tests {
         // the steps did learn: θ near the truth the noise allows
         let err = (&fast.theta - &truth).amax();
         assert!(err < 0.05, "θ error {err}");
+    }
+
+    /// The gradient law as it was, column by column (`norm_squared`, `Iterator::sum`,
+    /// `f64::clamp`): what [`GradientLaw`] must give bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    fn gradient_columns(
+        yf: &[f64],
+        n: usize,
+        resid: &[f64],
+        excitation: &mut [f64],
+        scale: &[f64],
+        theta: &mut [f64],
+        h: f64,
+        gamma: f64,
+    ) {
+        let a = (-h / 0.5).exp();
+        let mut dmax: f64 = 0.0;
+        let cols = yf.chunks_exact(n);
+        for (e, col) in excitation.iter_mut().zip(cols.clone()) {
+            let c2 = norm_squared(col);
+            *e = if *e == 0.0 {
+                c2
+            } else {
+                a * *e + (1.0 - a) * c2
+            };
+            dmax = dmax.max(*e);
+        }
+        let mut steps = vec![0.0; theta.len()];
+        for (((step, e), s), col) in steps.iter_mut().zip(&*excitation).zip(scale).zip(cols) {
+            let g: f64 = col.iter().zip(resid.iter()).map(|(y, r)| y * r).sum();
+            let d = h * gamma * g / (e + 1e-6 * dmax + 1e-300);
+            *step = d.clamp(-0.02 * s, 0.02 * s);
+        }
+        for (t, d) in theta.iter_mut().zip(&steps) {
+            *t += d;
+        }
+    }
+
+    /// The gradient law's four-columns-at-a-time step gives the column loop's θ and excitation
+    /// bit for bit: 1 to 12 rows (blocks of eight rows and none), 0 to 13 parameters (whole
+    /// blocks of four columns and a tail), zero columns and zero rows, θ entries of ±0, steps
+    /// that clamp and steps that do not, over several steps (the first, where the excitation
+    /// starts, and later ones), and the AVX2 build the portable one.
+    #[test]
+    fn gradient_law_is_the_column_loop_bit_for_bit() {
+        let mut rng = Rng(0x5eed);
+        for (n, np) in (1..=12).flat_map(|n| (0..=13).map(move |np| (n, np))) {
+            let scale: Vec<f64> = (0..np).map(|_| 0.1 + rng.next().abs()).collect();
+            let mut theta: Vec<f64> = (0..np)
+                .map(|j| match j % 5 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => rng.next(),
+                })
+                .collect();
+            let mut exc = vec![0.0; np];
+            let (mut theta_ref, mut exc_ref) = (theta.clone(), exc.clone());
+            let mut scratch = vec![f64::NAN; GradientLaw::scratch_len(np)];
+            for step in 0..6 {
+                let yf: Vec<f64> = (0..n * np)
+                    .map(|i| {
+                        let (r, c) = (i % n, i / n);
+                        if c % 4 == 3 || r == step % n || (r + c) % 7 == 0 {
+                            0.0
+                        } else {
+                            rng.next() * 10f64.powi((c % 5) as i32 - 2)
+                        }
+                    })
+                    .collect();
+                let resid: Vec<f64> = (0..n).map(|_| rng.next() * 5.0).collect();
+                let (h, gamma) = (1e-3 * (1.0 + step as f64), 0.5 + 40.0 * rng.next().abs());
+                gradient_columns(
+                    &yf,
+                    n,
+                    &resid,
+                    &mut exc_ref,
+                    &scale,
+                    &mut theta_ref,
+                    h,
+                    gamma,
+                );
+                let mut portable = (theta.clone(), exc.clone());
+                fn law<'a>(
+                    (yf, resid, scale): (&'a [f64], &'a [f64], &'a [f64]),
+                    theta: &'a mut [f64],
+                    excitation: &'a mut [f64],
+                    scratch: &'a mut [f64],
+                ) -> GradientLaw<'a> {
+                    GradientLaw {
+                        yf,
+                        resid,
+                        excitation,
+                        scale,
+                        theta,
+                        scratch,
+                    }
+                }
+                let inputs = (&yf[..], &resid[..], &scale[..]);
+                law(inputs, &mut theta, &mut exc, &mut scratch).run(n, h, gamma);
+                law(inputs, &mut portable.0, &mut portable.1, &mut scratch)
+                    .run_portable(n, h, gamma);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&theta),
+                    bits(&theta_ref),
+                    "n {n}, p {np}, step {step}: θ"
+                );
+                assert_eq!(bits(&exc), bits(&exc_ref), "n {n}, p {np}, step {step}: e");
+                assert_eq!(bits(&portable.0), bits(&theta), "n {n}, p {np}: builds");
+            }
+        }
+    }
+
+    /// The flattened `π = b + A·θ` of [`Adapter::project`] is `ParamMap::to_full`'s bit for bit
+    /// on a map of inertial entries with other entries after them (friction combined),
+    /// θ with ±0 entries and entries of mixed magnitudes; a map without inertial entries needs
+    /// none.
+    #[test]
+    fn flat_full_parameters_are_to_full_bit_for_bit() {
+        use crate::model::{BuildOptions, Model};
+        let urdf = r#"<robot name="two">
+          <link name="base"/>
+          <link name="a"><inertial><origin xyz="0 0 -0.3"/><mass value="1.5"/>
+            <inertia ixx="0.02" iyy="0.02" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <link name="b"><inertial><origin xyz="0 0 -0.2"/><mass value="0.7"/>
+            <inertia ixx="0.01" iyy="0.01" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <joint name="j1" type="continuous"><parent link="base"/><child link="a"/>
+            <axis xyz="1 0 0"/></joint>
+          <joint name="j2" type="continuous"><parent link="a"/><child link="b"/>
+            <origin xyz="0 0 -0.6"/><axis xyz="1 0 0"/></joint>
+        </robot>"#;
+        let model = Model::from_urdf_str(urdf, "two.urdf", &BuildOptions::default()).unwrap();
+        let maps = [ParamMap::inertial(&model), ParamMap::friction(&model)];
+        let map = ParamMap::combine(&model, &maps);
+        assert!(full_entries(&ParamMap::masses(&model)).is_empty());
+        assert!(full_entries(&maps[1]).is_empty());
+        let mut rng = Rng(3);
+        let entries = full_entries(&map);
+        for k in 0..50 {
+            let theta: Vec<f64> = (0..map.len())
+                .map(|j| match (j + k) % 6 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    m => rng.next() * 10f64.powi(m as i32 - 3),
+                })
+                .collect();
+            let mut want = DVector::zeros(map.offset.len());
+            map.to_full(&theta, &mut want);
+            let mut pi = DVector::from_element(map.offset.len(), f64::NAN);
+            flat_to_full(&entries, map.offset.as_slice(), &theta, pi.as_mut_slice());
+            let bits = |v: &DVector<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&pi), bits(&want), "draw {k}");
+        }
     }
 
     /// `norm_squared` sums as nalgebra does, bit for bit, at every length around its blocks of

@@ -711,15 +711,20 @@ impl Estimator {
             self.observer.update(h, &self.prev_tau);
         }
         // residual τ̃ = Q[τ] − Y_f θ − y_f0 (the M_n terms cancel: both sides filter them alike)
-        self.observer.residual(&self.adapter.theta, &mut self.resid);
         let adapting = !self.adapter.is_empty();
         // contact gate on the residual of the delayed snapshot, or of θ₀ where that is lower:
         // a push is seen at least as well as without adaptation, whatever θ̂ did (fault 2)
         // without adapted parameters the snapshot is θ₀ (both empty): the same residual;
-        // with them, both norms in one pass over Y_f
+        // with them, τ̃ and both norms in one pass over Y_f
         let (r_nominal, r_gate) = if adapting {
-            (self.observer).residual_norms(&self.theta0, self.gate.reference_theta())
+            self.observer.residual_and_norms(
+                &self.adapter.theta,
+                &self.theta0,
+                self.gate.reference_theta(),
+                &mut self.resid,
+            )
         } else {
+            self.observer.residual(&self.adapter.theta, &mut self.resid);
             let r = self.observer.residual_norm(&self.theta0);
             (r, r)
         };

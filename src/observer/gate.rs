@@ -102,7 +102,12 @@ impl ContactGate {
         if self.since >= SNAPSHOT_EVERY_S {
             self.since = 0.0;
             self.theta[self.head].copy_from(&adapter.theta);
-            self.cov[self.head].copy_from(adapter.covariance());
+            // the gradient law never changes the covariance: every snapshot of it is still the
+            // starting one (the copy would be 5 040 numbers every 10 ms on the Panda's
+            // inertial map, for nothing)
+            if adapter.uses_covariance() {
+                self.cov[self.head].copy_from(adapter.covariance());
+            }
             self.head = (self.head + 1) % SNAPSHOTS;
             self.count = (self.count + 1).min(SNAPSHOTS);
         }

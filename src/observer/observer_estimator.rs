@@ -262,6 +262,29 @@ impl ObserverEstimator {
         });
         (rn[0].sqrt(), rn[1].sqrt())
     }
+
+    /// [`residual`](Self::residual) at `theta` into `out` and
+    /// [`residual_norms`](Self::residual_norms) at `a` and `b`, in one pass over `Y_f` (the
+    /// same numbers, bit for bit: each row's three sums are the ones the separate passes form).
+    pub fn residual_and_norms(
+        &self,
+        theta: &DVector<f64>,
+        a: &DVector<f64>,
+        b: &DVector<f64>,
+        out: &mut [f64],
+    ) -> (f64, f64) {
+        let qt = self.q_tau.output();
+        let mut rn = [0.0; 2];
+        let thetas = [theta.as_slice(), a.as_slice(), b.as_slice()];
+        affine_rows_many(self.yf.as_slice(), &self.yf0, thetas, |j, [m, ma, mb]| {
+            out[j] = qt[j] - m;
+            for (r, m) in rn.iter_mut().zip([ma, mb]) {
+                let e = qt[j] - m;
+                *r += e * e;
+            }
+        });
+        (rn[0].sqrt(), rn[1].sqrt())
+    }
 }
 
 /// `each(j, y0[j] + Σ_c Y[j, c]·θ[c])` for every row `j` in order, `Y` column-major with
@@ -277,8 +300,45 @@ fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize,
 /// [`affine_rows`] for `K` parameter vectors at once, `each(j, [row j's sum at each θ])`: one
 /// pass over `Y` for all, each sum the one [`affine_rows`] forms (the same operations in the
 /// same order).
+///
+/// On an x86-64 CPU with AVX2 (detected at run time) the blocks are compiled for it: a block of
+/// four rows in one vector instead of two, each row's multiplications and additions the same and
+/// in the same order (element-wise; no fused multiply–add), so the same numbers bit for bit.
 #[inline]
 fn affine_rows_many<const K: usize>(
+    y: &[f64],
+    y0: &[f64],
+    thetas: [&[f64]; K],
+    each: impl FnMut(usize, [f64; K]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if !thetas[0].is_empty() && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked on the line above.
+        unsafe { affine_rows_many_avx2(y, y0, thetas, each) };
+        return;
+    }
+    affine_rows_many_portable(y, y0, thetas, each);
+}
+
+/// [`affine_rows_many`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn affine_rows_many_avx2<const K: usize>(
+    y: &[f64],
+    y0: &[f64],
+    thetas: [&[f64]; K],
+    each: impl FnMut(usize, [f64; K]),
+) {
+    affine_rows_many_portable(y, y0, thetas, each);
+}
+
+/// [`affine_rows_many`] for any CPU (inlined into [`affine_rows_many_avx2`], which compiles it
+/// for AVX2).
+#[inline(always)]
+fn affine_rows_many_portable<const K: usize>(
     y: &[f64],
     y0: &[f64],
     thetas: [&[f64]; K],
@@ -496,6 +556,15 @@ mod tests {
             let each = (mapped.residual_norm(&theta), mapped.residual_norm(&other));
             assert_eq!(
                 (both.0.to_bits(), both.1.to_bits()),
+                (each.0.to_bits(), each.1.to_bits())
+            );
+            // τ̃ and both norms in one pass: the separate passes' numbers bit for bit
+            let mut r2 = [f64::NAN; 2];
+            let all = mapped.residual_and_norms(&other, &theta, &other, &mut r2);
+            mapped.residual(&other, &mut r1);
+            assert_eq!(r2.map(f64::to_bits), r1.map(f64::to_bits), "k {k}: τ̃");
+            assert_eq!(
+                (all.0.to_bits(), all.1.to_bits()),
                 (each.0.to_bits(), each.1.to_bits())
             );
         }
