@@ -36,7 +36,9 @@ pub use kinematics::{
     forward_kinematics, frame_jacobian, frame_jdot_qd, frame_pose, frame_velocity,
 };
 pub use params::ParamMap;
-pub use regressor::{momentum_regressors, torque_regressor, MappedMomentumRegressors};
+pub use regressor::{
+    momentum_regressors, torque_regressor, MappedLayout, MappedMomentumRegressors,
+};
 pub use rnea::{
     coriolis_torques, friction_torques, gravity_torques, inverse_dynamics, momentum_and_beta,
 };

@@ -61,7 +61,7 @@ fn dynamics_row(u: &Motion, k: &BodyKin, out: &mut [f64; PARAMS_PER_BODY]) {
 /// `u · f_k` and `u' · f_k + u · g_k` for the body's 10 momentum wrenches `f_k = ∂(I·v)/∂π_k`
 /// and gravity wrenches `g_k = ∂(I·(g, 0))/∂π_k` (`v` the body's velocity, `g` gravity in its
 /// axes): rows of `Y_p` and `Y_β`.
-#[inline]
+#[inline(always)]
 fn momentum_rows(
     u: &Motion,
     ud: &Motion,
@@ -302,6 +302,45 @@ enum JointParam {
 /// [`PartOut::col`] of a part of the offset `b` (not a θ column).
 const OFFSET: usize = usize::MAX;
 
+/// [`Store::place`] of a part of the offset `b`.
+const OFFSET_PLACE: u32 = u32::MAX;
+
+/// One value a pair writes: part `part` at `place`.
+#[derive(Clone, Copy, Debug)]
+struct Store {
+    part: u32,
+    place: u32,
+}
+
+/// Values a pair of a unit-rows body writes, many at once: its body rows `c..c + len` at the
+/// places `place + i·stride` (a row layout's places of a body's θ columns are mostly
+/// consecutive, stride 1; the column-major ones `dof` apart).
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    c: usize,
+    len: usize,
+    place: usize,
+    stride: usize,
+}
+
+impl Run {
+    /// `dst[place + i·stride] += f(src[c + i])`.
+    #[inline(always)]
+    fn add(&self, dst: &mut [f64], src: &[f64; PARAMS_PER_BODY], f: impl Fn(f64) -> f64) {
+        let src = &src[self.c..self.c + self.len];
+        if self.stride == 1 {
+            for (d, &x) in dst[self.place..self.place + self.len].iter_mut().zip(src) {
+                *d += f(x);
+            }
+        } else {
+            let dst = dst[self.place..].iter_mut().step_by(self.stride);
+            for (d, &x) in dst.zip(src) {
+                *d += f(x);
+            }
+        }
+    }
+}
+
 /// What the inner loop of [`MappedMomentumRegressors`] needs of one part, in one place: where
 /// its values go, and its non-zero coefficients `(k, c)` over the body's 10 parameters (the
 /// first inline, as the one a part of the inertial or a subset map has), with which its value
@@ -364,16 +403,79 @@ pub struct MappedMomentumRegressors {
     /// Per body: whether its parts are combined from the 10 rows (many parts, e.g. the inertial
     /// map) rather than from one wrench per part (few parts, e.g. the masses map).
     by_rows: Vec<bool>,
-    /// Per body combined from its rows: whether each of its parts is one of the body's 10
-    /// parameters with coefficient 1 into a θ column (the inertial map, the base map's
-    /// independent entries), whose values are then the rows' entries themselves.
-    unit_rows: Vec<bool>,
     /// Per part: momentum and gravity wrenches at the current state.
     h: Vec<Force>,
     g: Vec<Force>,
-    /// The entries of the `dof × len` outputs (column-major indices) that can be non-zero: the
-    /// row sparsity [`MappedMomentumRegressors::compute_sparse`] zeroes instead of the whole.
-    touched: Vec<usize>,
+    /// The (joint, body) pairs in [`for_each_support_pair`]'s order, found once here rather
+    /// than by scanning the bodies after each joint at every call.
+    pairs: Vec<Pair>,
+    /// Per body: its joint's axis `S` in its own frame.
+    axes: Vec<Motion>,
+    /// Whether every body's multiplier is 1 (no mimic follower scales its rows): `1·x` is `x`,
+    /// so the products are then skipped, the same bits.
+    unit_mult: bool,
+    /// Where the column-major `dof × len` outputs of [`Self::compute`] take each value; its
+    /// `reset` list is the entries that can be non-zero, the row sparsity
+    /// [`Self::compute_sparse`] zeroes instead of the whole.
+    col_major: MappedLayout,
+}
+
+/// A (joint `j`, body `k`) pair of [`MappedMomentumRegressors`]: joint j supports body k.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    k: usize,
+    /// Body k's parent, whose carried axis k's is transformed from (`None` when `k == j`).
+    from: Option<usize>,
+    /// Joint j's coordinate (the output row) and multiplier.
+    row: usize,
+    mult: f64,
+    /// Whether body k's parts are combined from its rows (`by_rows`), and whether each is one
+    /// of the body's 10 parameters with coefficient 1 into a θ column (the inertial map, the
+    /// base map's independent entries), whose values are then the rows' entries themselves.
+    by_rows: bool,
+    unit_rows: bool,
+}
+
+/// Where [`MappedMomentumRegressors`] puts its values in an output: per pair the parts it
+/// stores and their places, the joint parameters' places, and the entries reset first. The
+/// column-major `dof × len` matrices are one layout; [`MappedMomentumRegressors::row_layout`]
+/// makes others (each row's chosen θ columns contiguous).
+#[derive(Clone, Debug, Default)]
+pub struct MappedLayout {
+    /// Per pair: its range of `stores`, and (a unit-rows body's) of `runs`.
+    pair_stores: Vec<(usize, usize)>,
+    pair_runs: Vec<(usize, usize)>,
+    /// A unit-rows body's stores, as runs.
+    runs: Vec<Run>,
+    /// What each pair writes; a place [`OFFSET_PLACE`] is `Y·b`'s entry of the pair's row.
+    stores: Vec<Store>,
+    /// Per entry of `MappedMomentumRegressors::joints`: its place, [`OFFSET`], or `None` when
+    /// the layout does not hold it.
+    joints: Vec<Option<usize>>,
+    /// Entries of an output.
+    len: usize,
+    /// The entries that can be non-zero (sorted): what the sparse reset zeroes.
+    reset: Vec<usize>,
+    /// Per row: its range of places (a row layout; empty for the column-major one).
+    rows: Vec<(usize, usize)>,
+}
+
+impl MappedLayout {
+    /// Entries of each output (`Y_p·A`, `Y_β·A`) in this layout.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the outputs have no entry.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The places of row `r`'s entries (a [`MappedMomentumRegressors::row_layout`]'s).
+    pub fn row(&self, r: usize) -> std::ops::Range<usize> {
+        let (a, b) = self.rows[r];
+        a..b
+    }
 }
 
 impl MappedMomentumRegressors {
@@ -456,7 +558,7 @@ impl MappedMomentumRegressors {
             }
             ranges.push((start, parts.len()));
         }
-        let unit_rows = ranges
+        let unit_rows: Vec<bool> = ranges
             .iter()
             .map(|&(s, e)| {
                 outs[s..e]
@@ -465,25 +567,29 @@ impl MappedMomentumRegressors {
             })
             .collect();
         let np_parts = parts.len();
-        // body k's parts reach the rows of the joints that support it (k and its ancestors,
-        // the pairs of for_each_support_pair); a joint parameter only its own row
-        let mut touched = Vec::new();
-        for (k, &(s, e)) in ranges.iter().enumerate() {
-            let mut j = Some(k);
-            while let Some(b) = j {
-                let r = model.bodies[b].coord;
-                touched.extend(parts[s..e].iter().filter_map(|p| p.0.map(|t| t * n + r)));
-                j = model.bodies[b].parent;
+        // the pairs of for_each_support_pair, in its order (the order the sums are formed in)
+        let nb = model.nbodies();
+        let mut pairs = Vec::new();
+        let mut mark = vec![usize::MAX; nb];
+        for j in 0..nb {
+            mark[j] = j;
+            let pair = |k: usize, from: Option<usize>| Pair {
+                k,
+                from,
+                row: model.bodies[j].coord,
+                mult: model.bodies[j].multiplier,
+                by_rows: by_rows[k],
+                unit_rows: by_rows[k] && unit_rows[k],
+            };
+            pairs.push(pair(j, None));
+            for k in (j + 1)..nb {
+                if let Some(p) = model.bodies[k].parent.filter(|&p| mark[p] == j) {
+                    mark[k] = j;
+                    pairs.push(pair(k, Some(p)));
+                }
             }
         }
-        touched.extend(
-            joints
-                .iter()
-                .filter_map(|&(t, k, _, _)| t.map(|t| t * n + k)),
-        );
-        touched.sort_unstable();
-        touched.dedup();
-        Self {
+        let mut mapped = Self {
             ntheta: map.len(),
             nparams: np,
             parts,
@@ -491,12 +597,129 @@ impl MappedMomentumRegressors {
             outs,
             coefs,
             by_rows,
-            unit_rows,
             joints,
             h: vec![Force::ZERO; np_parts],
             g: vec![Force::ZERO; np_parts],
-            touched,
+            pairs,
+            axes: model.bodies.iter().map(|b| b.subspace()).collect(),
+            unit_mult: model.bodies.iter().all(|b| b.multiplier == 1.0),
+            col_major: MappedLayout::default(),
+        };
+        // column-major `dof × len`: θ column t of row r at t·dof + r
+        mapped.col_major = mapped.layout(n * map.len(), Vec::new(), |r, t| Some(t * n + r));
+        mapped
+    }
+
+    /// The layout that puts row `r`'s value of θ column `t` at `place(r, t)` (`None`: not
+    /// kept), `len` entries, with the row ranges `rows`.
+    fn layout(
+        &self,
+        len: usize,
+        rows: Vec<(usize, usize)>,
+        place: impl Fn(usize, usize) -> Option<usize>,
+    ) -> MappedLayout {
+        assert!(
+            len < OFFSET_PLACE as usize,
+            "MappedMomentumRegressors: outputs too large"
+        );
+        let (mut pair_stores, mut stores) = (Vec::with_capacity(self.pairs.len()), Vec::new());
+        let (mut pair_runs, mut runs) = (Vec::with_capacity(self.pairs.len()), Vec::<Run>::new());
+        let mut reset = Vec::new();
+        for pair in &self.pairs {
+            let (s, e) = self.ranges[pair.k];
+            let start = stores.len();
+            for part in s..e {
+                let at = match self.parts[part].0 {
+                    None => OFFSET_PLACE,
+                    Some(t) => match place(pair.row, t) {
+                        Some(i) => {
+                            reset.push(i);
+                            i as u32
+                        }
+                        None => continue,
+                    },
+                };
+                stores.push(Store {
+                    part: part as u32,
+                    place: at,
+                });
+            }
+            pair_stores.push((start, stores.len()));
+            let first_run = runs.len();
+            if pair.unit_rows {
+                // each store a run of one, joined to the last when it continues it
+                for st in &stores[start..] {
+                    let (c, place) = (self.outs[st.part as usize].first.0, st.place as usize);
+                    match runs[first_run..].last_mut() {
+                        Some(r) if r.c + r.len == c && place > r.place => {
+                            if r.len == 1 {
+                                r.stride = place - r.place;
+                            }
+                            if r.place + r.len * r.stride == place {
+                                r.len += 1;
+                                continue;
+                            }
+                        }
+                        _ => {}
+                    }
+                    runs.push(Run {
+                        c,
+                        len: 1,
+                        place,
+                        stride: 1,
+                    });
+                }
+            }
+            pair_runs.push((first_run, runs.len()));
         }
+        let joints = self
+            .joints
+            .iter()
+            .map(|&(t, k, _, _)| match t {
+                None => Some(OFFSET),
+                Some(t) => place(k, t),
+            })
+            .collect::<Vec<_>>();
+        reset.extend(joints.iter().flatten().filter(|&&i| i != OFFSET));
+        reset.sort_unstable();
+        reset.dedup();
+        MappedLayout {
+            pair_stores,
+            pair_runs,
+            runs,
+            stores,
+            joints,
+            len,
+            reset,
+            rows,
+        }
+    }
+
+    /// A layout of the outputs of [`Self::compute_rows`] by rows: row `r`'s values of the θ
+    /// columns `columns[r]` (any order, each once) contiguous, in that order, rows one after
+    /// the other; the other columns are not kept (what a caller that knows them to be zero
+    /// leaves out). Entries a row cannot touch are zero.
+    ///
+    /// # Panics
+    /// If `columns` does not have one list per row or names a column twice in a row.
+    pub fn row_layout(&self, model: &Model, columns: &[Vec<usize>]) -> MappedLayout {
+        let n = model.dof();
+        assert_eq!(columns.len(), n, "row_layout: one column list per row");
+        let mut at = vec![vec![None; self.ntheta]; n];
+        let mut rows = Vec::with_capacity(n);
+        let mut len = 0;
+        for (r, cols) in columns.iter().enumerate() {
+            for (i, &t) in cols.iter().enumerate() {
+                assert!(
+                    at[r][t].is_none(),
+                    "row_layout: column {t} twice in row {r}"
+                );
+                at[r][t] = Some(len + i);
+            }
+            rows.push((len, len + cols.len()));
+            len += cols.len();
+        }
+        self.layout(len, rows, |r, t| at[r][t])
     }
 
     /// Number of θ entries (columns of the outputs).
@@ -590,16 +813,75 @@ impl MappedMomentumRegressors {
         sparse: bool,
     ) {
         let n = model.dof();
+        assert!(
+            ypt.len() == n * self.ntheta && ybt.len() == n * self.ntheta,
+            "MappedMomentumRegressors: outputs must have {n}x{} entries",
+            self.ntheta
+        );
+        self.prepare(model, ws, q, qd, yp_offset, yb_offset);
+        let lay = &self.col_major;
+        if sparse {
+            for &i in &lay.reset {
+                ypt[i] = 0.0;
+                ybt[i] = 0.0;
+            }
+        } else {
+            ypt.fill(0.0);
+            ybt.fill(0.0);
+        }
+        self.write(model, ws, lay, qd, ypt, yp_offset, ybt, yb_offset);
+    }
+
+    /// [`Self::compute`] into the outputs of a [`Self::row_layout`] (`layout.len()` entries
+    /// each): row r's values of its chosen θ columns, in their order. The same values as
+    /// [`Self::compute`]'s entries, bit for bit. No allocation.
+    ///
+    /// # Panics
+    /// If a size differs from the layout's or `dof`, or the model is not the one of
+    /// [`Self::new`] (programming errors).
+    #[allow(clippy::too_many_arguments)]
+    pub fn compute_rows(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        layout: &MappedLayout,
+        yp: &mut [f64],
+        yp_offset: &mut [f64],
+        yb: &mut [f64],
+        yb_offset: &mut [f64],
+    ) {
+        assert!(
+            yp.len() == layout.len
+                && yb.len() == layout.len
+                && layout.pair_stores.len() == self.pairs.len(),
+            "MappedMomentumRegressors: outputs must have the layout's {} entries",
+            layout.len
+        );
+        self.prepare(model, ws, q, qd, yp_offset, yb_offset);
+        yp.fill(0.0);
+        yb.fill(0.0);
+        self.write(model, ws, layout, qd, yp, yp_offset, yb, yb_offset);
+    }
+
+    /// The checks, the velocity pass, the wrenches of the bodies that are not combined from
+    /// their rows, and the offsets zeroed.
+    fn prepare(
+        &mut self,
+        model: &Model,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        yp_offset: &mut [f64],
+        yb_offset: &mut [f64],
+    ) {
+        let n = model.dof();
         check_len(model, q, "MappedMomentumRegressors q");
         check_len(model, qd, "MappedMomentumRegressors qd");
         assert!(
             model.nparams() == self.nparams && self.ranges.len() == model.nbodies(),
             "MappedMomentumRegressors: built for another model"
-        );
-        assert!(
-            ypt.len() == n * self.ntheta && ybt.len() == n * self.ntheta,
-            "MappedMomentumRegressors: outputs must have {n}x{} entries",
-            self.ntheta
         );
         assert!(
             yp_offset.len() == n && yb_offset.len() == n,
@@ -618,63 +900,92 @@ impl MappedMomentumRegressors {
                 self.g[p] = inertia.mul_motion(&gk);
             }
         }
-        if sparse {
-            for &i in &self.touched {
-                ypt[i] = 0.0;
-                ybt[i] = 0.0;
-            }
-        } else {
-            ypt.fill(0.0);
-            ybt.fill(0.0);
-        }
         yp_offset.fill(0.0);
         yb_offset.fill(0.0);
-        let (outs, coefs, ranges, h, g) = (&self.outs, &self.coefs, &self.ranges, &self.h, &self.g);
-        let (by_rows, unit_rows) = (&self.by_rows, &self.unit_rows);
+    }
+
+    /// Adds every pair's values and the joint parameters' into outputs of layout `lay` (after
+    /// [`Self::prepare`]): for each pair in turn, joint j's axis and its rate carried out to
+    /// body k (`ws.sm`, `ws.sm2`, as [`for_each_support_pair`]), then the parts' values.
+    #[allow(clippy::too_many_arguments)]
+    fn write(
+        &self,
+        model: &Model,
+        ws: &mut Workspace,
+        lay: &MappedLayout,
+        qd: &[f64],
+        ypt: &mut [f64],
+        yp_offset: &mut [f64],
+        ybt: &mut [f64],
+        yb_offset: &mut [f64],
+    ) {
+        let (outs, coefs, h, g) = (&self.outs, &self.coefs, &self.h, &self.g);
         let (mut rp, mut rb) = ([0.0; PARAMS_PER_BODY], [0.0; PARAMS_PER_BODY]);
-        for_each_support_pair(model, ws, |j, k, ws| {
-            let bj = &model.bodies[j];
-            let (s, sd) = (&ws.sm[k], &ws.sm2[k]);
-            let (r, mult) = (bj.coord, bj.multiplier);
-            let (start, end) = ranges[k];
-            let mut put = |col: usize, vp: f64, vb: f64| {
+        for (pi, (pair, &(a, b))) in self.pairs.iter().zip(&lay.pair_stores).enumerate() {
+            let k = pair.k;
+            let (s, sd) = match pair.from {
+                None => {
+                    let s = self.axes[k];
+                    (s, ws.v[k].cross_motion(&s))
+                }
+                Some(p) => {
+                    let x = &ws.xp[k];
+                    (x.inv_act_motion(&ws.sm[p]), x.inv_act_motion(&ws.sm2[p]))
+                }
+            };
+            ws.sm[k] = s;
+            ws.sm2[k] = sd;
+            let stores = &lay.stores[a..b];
+            if stores.is_empty() {
+                continue;
+            }
+            let (r, mult) = (pair.row, pair.mult);
+            let mut put = |place: u32, vp: f64, vb: f64| {
                 let (vp, vb) = (mult * vp, mult * vb);
-                if col == OFFSET {
+                if place == OFFSET_PLACE {
                     yp_offset[r] += vp;
                     yb_offset[r] += vb;
                 } else {
-                    ypt[col + r] += vp;
-                    ybt[col + r] += vb;
+                    ypt[place as usize] += vp;
+                    ybt[place as usize] += vb;
                 }
             };
-            if by_rows[k] && unit_rows[k] {
-                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
+            if pair.unit_rows {
+                momentum_rows(&s, &sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
                 // `put` of `0 + 1·row_c`: the entry itself (a −0 made +0 there, and a zero
-                // term leaves the sums, reset to +0, as they are: the same bits)
-                for out in &outs[start..end] {
-                    let c = out.first.0;
-                    ypt[out.col + r] += mult * rp[c];
-                    ybt[out.col + r] += mult * rb[c];
+                // term leaves the sums, reset to +0, as they are: the same bits); `1·x` is x
+                let (ra, rz) = lay.pair_runs[pi];
+                for run in &lay.runs[ra..rz] {
+                    if self.unit_mult {
+                        run.add(ypt, &rp, |x| x);
+                        run.add(ybt, &rb, |x| x);
+                    } else {
+                        run.add(ypt, &rp, |x| mult * x);
+                        run.add(ybt, &rb, |x| mult * x);
+                    }
                 }
-            } else if by_rows[k] {
-                momentum_rows(s, sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
-                for out in &outs[start..end] {
+            } else if pair.by_rows {
+                momentum_rows(&s, &sd, &ws.v[k], &ws.gb[k], &mut rp, &mut rb);
+                for st in stores {
                     // Σ c·row_k from zero, in the coefficients' order
+                    let out = &outs[st.part as usize];
                     let (c, x) = out.first;
                     let (mut vp, mut vb) = (0.0 + x * rp[c], 0.0 + x * rb[c]);
                     for &(c, x) in &coefs[out.rest.0..out.rest.1] {
                         vp += x * rp[c];
                         vb += x * rb[c];
                     }
-                    put(out.col, vp, vb);
+                    put(st.place, vp, vb);
                 }
             } else {
-                for p in start..end {
-                    put(outs[p].col, s.dot(&h[p]), sd.dot(&h[p]) + s.dot(&g[p]));
+                for st in stores {
+                    let p = st.part as usize;
+                    put(st.place, s.dot(&h[p]), sd.dot(&h[p]) + s.dot(&g[p]));
                 }
             }
-        });
-        for &(t, k, w, c) in &self.joints {
+        }
+        for (&(t, k, w, c), place) in self.joints.iter().zip(&lay.joints) {
+            let Some(place) = *place else { continue };
             // Y_p: armature·q̇; Y_β: −fv·q̇ − fc·tanh(q̇/ε) (momentum_regressors' joint columns)
             let (vp, vb) = match w {
                 JointParam::Armature => (qd[k], 0.0),
@@ -689,9 +1000,9 @@ impl MappedMomentumRegressors {
                 ),
             };
             match t {
-                Some(t) => {
-                    ypt[t * n + k] += c * vp;
-                    ybt[t * n + k] += c * vb;
+                Some(_) => {
+                    ypt[place] += c * vp;
+                    ybt[place] += c * vb;
                 }
                 None => {
                     yp_offset[k] += c * vp;
@@ -841,11 +1152,69 @@ mod tests {
                 for (i, v) in yp.iter().chain(yb.iter()).enumerate() {
                     if *v != 0.0 {
                         assert!(
-                            mapped.touched.binary_search(&(i % (n * p))).is_ok(),
+                            mapped.col_major.reset.binary_search(&(i % (n * p))).is_ok(),
                             "{}/{name}: entry {i} not listed",
                             model.name
                         );
                     }
+                }
+            }
+        }
+    }
+
+    /// A row layout holds, bit for bit, the dense outputs' entries of the columns it names, in
+    /// its order: every model and map, each row's columns a shuffled subset (columns a row
+    /// cannot touch included, kept zero), the layout reused from state to state.
+    #[test]
+    fn row_layout_holds_the_dense_entries_bit_for_bit() {
+        for model in models() {
+            let n = model.dof();
+            let mut ws = Workspace::new(&model);
+            for (name, map) in maps(&model) {
+                let p = map.len();
+                let mut mapped = MappedMomentumRegressors::new(&model, &map);
+                let mut rng = crate::dynamics::params::SplitMix(5 + p as u64);
+                let columns: Vec<Vec<usize>> = (0..n)
+                    .map(|_| {
+                        let mut c: Vec<usize> =
+                            (0..p).filter(|_| rng.uniform(0.0, 1.0) < 0.7).collect();
+                        for i in (1..c.len()).rev() {
+                            c.swap(
+                                i,
+                                (rng.uniform(0.0, 1.0) * (i + 1) as f64) as usize % (i + 1),
+                            );
+                        }
+                        c
+                    })
+                    .collect();
+                let layout = mapped.row_layout(&model, &columns);
+                let (mut yp, mut yb) = (DMatrix::zeros(n, p), DMatrix::zeros(n, p));
+                let (mut yp0, mut yb0) = (vec![0.0; n], vec![0.0; n]);
+                let (mut rp, mut rb) = (vec![1.0; layout.len()], vec![-1.0; layout.len()]);
+                let (mut rp0, mut rb0) = (vec![1.0; n], vec![-1.0; n]);
+                for s in 0..4 {
+                    let q: Vec<f64> = (0..n).map(|i| 0.4 * ((i + s) as f64 * 1.3).sin()).collect();
+                    let qd: Vec<f64> = (0..n)
+                        .map(|i| 0.7 * ((i * 2 + s) as f64 * 0.9).cos())
+                        .collect();
+                    mapped.compute(
+                        &model, &mut ws, &q, &qd, &mut yp, &mut yp0, &mut yb, &mut yb0,
+                    );
+                    mapped.compute_rows(
+                        &model, &mut ws, &q, &qd, &layout, &mut rp, &mut rp0, &mut rb, &mut rb0,
+                    );
+                    for (r, cols) in columns.iter().enumerate() {
+                        let at = layout.row(r);
+                        assert_eq!(at.len(), cols.len());
+                        for (i, &c) in at.zip(cols) {
+                            let what = format!("{}/{name} ({r}, {c})", model.name);
+                            assert_eq!(yp[(r, c)].to_bits(), rp[i].to_bits(), "Y_p {what}");
+                            assert_eq!(yb[(r, c)].to_bits(), rb[i].to_bits(), "Y_β {what}");
+                        }
+                    }
+                    let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&yp0), bits(&rp0), "{}/{name} Y_p·b", model.name);
+                    assert_eq!(bits(&yb0), bits(&rb0), "{}/{name} Y_β·b", model.name);
                 }
             }
         }

@@ -22,7 +22,9 @@
 
 use super::filter::zero_phase_lowpass_columns_kept;
 use crate::dynamics::params::{random_state, SplitMix};
-use crate::dynamics::{momentum_regressors, MappedMomentumRegressors, ParamMap, Workspace};
+use crate::dynamics::{
+    momentum_regressors, MappedLayout, MappedMomentumRegressors, ParamMap, Workspace,
+};
 use crate::io::joint_log::Sample;
 use crate::model::{Model, Slot};
 use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView, Dyn};
@@ -327,8 +329,6 @@ struct Ctx<'a> {
     i0: usize,
     setup: &'a Setup<'a>,
     pattern: &'a [Vec<usize>],
-    /// Per joint, its pattern's places in the column-major `dof × np` regressors (`c·dof + j`).
-    entries: &'a [Vec<usize>],
 }
 
 /// One thread's buffers for forming equation rows: the regressors of the sample before the
@@ -336,14 +336,16 @@ struct Ctx<'a> {
 /// row's regressors once.
 struct RowFormer {
     ws: Workspace,
-    // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A
+    // Y_p·A and Y_β·A formed directly (one wrench per θ entry per body), not Y then ·A, and
+    // only each joint's pattern entries: joint j's row of them contiguous (`layout.row(j)`)
     mapped: MappedMomentumRegressors,
-    ypa: DMatrix<f64>,
-    yba: DMatrix<f64>,
+    layout: MappedLayout,
+    ypa: Vec<f64>,
+    yba: Vec<f64>,
     ypb: Vec<f64>,
     ybb: Vec<f64>,
-    prev_p: DMatrix<f64>,
-    prev_b: DMatrix<f64>,
+    prev_p: Vec<f64>,
+    prev_b: Vec<f64>,
     prev_pb: Vec<f64>,
     prev_bb: Vec<f64>,
     qd: Vec<f64>,
@@ -352,17 +354,21 @@ struct RowFormer {
 }
 
 impl RowFormer {
-    fn new(model: &Model, map: &ParamMap) -> Self {
-        let (n, np) = (model.dof(), map.len());
+    fn new(model: &Model, map: &ParamMap, pattern: &[Vec<usize>]) -> Self {
+        let n = model.dof();
+        let mapped = MappedMomentumRegressors::new(model, map);
+        let layout = mapped.row_layout(model, pattern);
+        let len = layout.len();
         Self {
             ws: Workspace::new(model),
-            mapped: MappedMomentumRegressors::new(model, map),
-            ypa: DMatrix::zeros(n, np),
-            yba: DMatrix::zeros(n, np),
+            mapped,
+            layout,
+            ypa: vec![0.0; len],
+            yba: vec![0.0; len],
             ypb: vec![0.0; n],
             ybb: vec![0.0; n],
-            prev_p: DMatrix::zeros(n, np),
-            prev_b: DMatrix::zeros(n, np),
+            prev_p: vec![0.0; len],
+            prev_b: vec![0.0; len],
             prev_pb: vec![0.0; n],
             prev_bb: vec![0.0; n],
             qd: vec![0.0; n],
@@ -382,11 +388,12 @@ impl RowFormer {
         for r in from..=b {
             let s = &win[r];
             velocity(cx.samples, cx.i0 + r, &mut self.qd);
-            self.mapped.compute_sparse(
+            self.mapped.compute_rows(
                 cx.model,
                 &mut self.ws,
                 s.q.as_slice(),
                 &self.qd,
+                &self.layout,
                 &mut self.ypa,
                 &mut self.ypb,
                 &mut self.yba,
@@ -395,15 +402,17 @@ impl RowFormer {
             if r > a {
                 let k = r - 1;
                 let h = s.t - win[k].t;
-                let (cp, cb) = (self.ypa.as_slice(), self.yba.as_slice());
-                let (pp, pb) = (self.prev_p.as_slice(), self.prev_b.as_slice());
-                for (j, (pat, at)) in cx.pattern.iter().zip(cx.entries).enumerate() {
+                for (j, pat) in cx.pattern.iter().enumerate() {
                     let rows = pat.len() + 1 + setup.delays.len();
                     let col = &mut cols[j][rows * (k - a)..rows * (k - a + 1)];
-                    // the joint's pattern entries, written in order: `at` holds each one's
-                    // place in the column-major `dof × np` regressors
-                    for (v, &i) in col.iter_mut().zip(at.iter()) {
-                        *v = (cp[i] - pp[i]) - 0.5 * h * (pb[i] + cb[i]);
+                    // the joint's pattern entries, in order
+                    let at = self.layout.row(j);
+                    let (cp, pp) = (&self.ypa[at.clone()], &self.prev_p[at.clone()]);
+                    let (cb, pb) = (&self.yba[at.clone()], &self.prev_b[at]);
+                    for (v, (((c, p), pb), cb)) in
+                        col.iter_mut().zip(cp.iter().zip(pp).zip(pb).zip(cb))
+                    {
+                        *v = (c - p) - 0.5 * h * (pb + cb);
                     }
                     col[pat.len()] =
                         (self.ypb[j] - self.prev_pb[j]) - 0.5 * h * (self.prev_bb[j] + self.ybb[j]);
@@ -583,22 +592,16 @@ pub(super) fn accumulate(
     let keep_chunks = chunk.bytes() * m.div_ceil(core) <= CHUNK_SUMS_BUDGET;
     let mut chunks = Vec::new();
 
-    let entries: Vec<Vec<usize>> = pattern
-        .iter()
-        .enumerate()
-        .map(|(j, pat)| pat.iter().map(|&c| c * n + j).collect())
-        .collect();
     let cx = Ctx {
         model,
         samples,
         i0,
         setup,
         pattern: &pattern,
-        entries: &entries,
     };
     let nthreads = threads().max(1);
     let mut formers: Vec<RowFormer> = (0..nthreads)
-        .map(|_| RowFormer::new(model, setup.map))
+        .map(|_| RowFormer::new(model, setup.map, &pattern))
         .collect();
     // per joint, one column per equation row: the pattern's θ entries, the fixed part, then
     // h·τ per delay (a row's channels contiguous: the filter runs across them at once); sized
