@@ -580,6 +580,8 @@ fn run_loop(
     let n = est.model().dof();
     let mut sample = Sample::new(n);
     let mut line = String::with_capacity(64 * (n + est.param_names().len() + 12));
+    // the last cutoff's bits and text (a NaN's bits, which no cutoff has, before the first)
+    let mut cutoff_text = (f64::NAN.to_bits(), String::with_capacity(32));
     let mut rec = Record::new(a);
     let mut sd = uncertainty::fit_uncertainty(a, est)?;
     let mut exceed = uncertainty::ExceedCount::new(n);
@@ -668,7 +670,13 @@ fn run_loop(
             }
             line.push_str(if e.contact { ",1," } else { ",0," });
             line.push_str(if e.learning { "1," } else { "0," });
-            RoundTrip(e.cutoff_hz).push_to(&mut line);
+            // the cutoff is the same on every row after the warm-up: its text is kept
+            if e.cutoff_hz.to_bits() != cutoff_text.0 {
+                cutoff_text.1.clear();
+                RoundTrip(e.cutoff_hz).push_to(&mut cutoff_text.1);
+                cutoff_text.0 = e.cutoff_hz.to_bits();
+            }
+            line.push_str(&cutoff_text.1);
             if let Some(sd) = sd.as_mut() {
                 let s = sd.step(sample.t, sample.q.as_slice(), dq, e.cutoff_hz);
                 for v in s {

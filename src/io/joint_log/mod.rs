@@ -102,6 +102,9 @@ pub struct JointLogReader<R: Read> {
     prev_t: Option<f64>,
     /// A stream: a last row without a line end is refused as cut.
     streamed: bool,
+    /// Every column is a number the log's rows need (no extra column): a row read whole in
+    /// one pass holds only numbers, commas and its line end ([`Records::numbers`]).
+    numbers_only: bool,
     /// Rows taken by [`read_fields`] (tests: that the one pass is the path of ordinary rows).
     #[cfg(test)]
     one_pass: u64,
@@ -141,12 +144,14 @@ impl<R: Read> JointLogReader<R> {
             .map(|f| clean_name(f).to_string())
             .collect();
         let slots = Slot::of(&layout);
+        let numbers_only = !slots.contains(&Slot::Skip);
         Ok(Self {
             file: file.to_string(),
             src,
             layout,
             header,
             slots,
+            numbers_only,
             data_rows: 0,
             prev_t: None,
             streamed: false,
@@ -200,6 +205,35 @@ impl<R: Read> JointLogReader<R> {
     /// without its line end; [`LogError::Io`] / [`LogError::Malformed`]
     /// when the input fails.
     pub fn next_into(&mut self, sample: &mut Sample) -> Result<bool, LogError> {
+        let n = self.layout.dof();
+        if sample.dof() != n || sample.dq.len() != n || sample.tau.len() != n {
+            *sample = Sample::new(n);
+        }
+        if self.numbers_only {
+            // the usual row: read in one pass before the checks of `Records::next`
+            let io = |source| LogError::Io {
+                file: self.file.clone(),
+                source,
+            };
+            if let Some((t, end, line_end)) = self
+                .src
+                .numbers(&self.slots, sample, self.streamed)
+                .map_err(io)?
+            {
+                if self.prev_t.is_none_or(|previous| t > previous) {
+                    self.src.consume_row(end, line_end);
+                    self.data_rows += 1;
+                    sample.has_dq = self.layout.dq.is_some();
+                    sample.t = t;
+                    self.prev_t = Some(t);
+                    #[cfg(test)]
+                    {
+                        self.one_pass += 1;
+                    }
+                    return Ok(true);
+                }
+            }
+        }
         let row = loop {
             let Some(row) = self.src.next(&self.file)? else {
                 return if self.data_rows == 0 {
@@ -216,10 +250,6 @@ impl<R: Read> JointLogReader<R> {
             }
         };
         self.data_rows += 1;
-        let n = self.layout.dof();
-        if sample.dof() != n || sample.dq.len() != n || sample.tau.len() != n {
-            *sample = Sample::new(n);
-        }
         let fields = match &row.text {
             Some(text) => {
                 let body = &self.src.lines.buf[text.clone()];
@@ -480,6 +510,42 @@ impl<R: Read> Records<R> {
         Ok(())
     }
 
+    /// The next line read in one pass ([`read_fields`]) into `sample`, when it is complete
+    /// (ends with '\n', or is the last line of a file that is not `streamed`) and every field
+    /// is a number that `read_fields` takes: its `t`, its length and whether it ended with
+    /// '\n', for [`Records::consume_row`]; else `None`, with only empty lines consumed, and the
+    /// line is read by [`Records::next`]. With no extra column, such a line holds only the bytes
+    /// of numbers, commas and a final '\r': no quote and all ASCII, so `next`'s checks of both
+    /// are not needed for it.
+    fn numbers(
+        &mut self,
+        slots: &[Slot],
+        sample: &mut Sample,
+        streamed: bool,
+    ) -> io::Result<Option<(f64, usize, bool)>> {
+        #[cfg(test)]
+        if self.csv_only {
+            return Ok(None);
+        }
+        let Some(end) = self.skip_empty()? else {
+            return Ok(None);
+        };
+        let at = self.lines.start;
+        let line_end = self.lines.buf[at + end - 1] == b'\n';
+        if streamed && !line_end {
+            return Ok(None);
+        }
+        let body = &self.lines.buf[at..at + end - usize::from(line_end)];
+        Ok(read_fields(body, slots, sample).map(|t| (t, end, line_end)))
+    }
+
+    /// Consumes the line [`Records::numbers`] read, as [`Records::next`] consumes a line.
+    fn consume_row(&mut self, end: usize, line_end: bool) {
+        self.lines.consume(end, u64::from(line_end));
+        self.pos.set_record(self.pos.record() + 1);
+        self.pos.set_byte(self.lines.byte).set_line(self.lines.line);
+    }
+
     /// The next record, or `None` at the end of the input.
     fn next(&mut self, file: &str) -> Result<Option<Row>, LogError> {
         let io = |source| LogError::Io {
@@ -623,14 +689,23 @@ impl Slot {
 fn read_fields(body: &[u8], slots: &[Slot], sample: &mut Sample) -> Option<f64> {
     let mut t = 0.0;
     let mut at = 0;
+    // the vectors as slices once: an index into a slice is one comparison
+    let q = sample.q.as_mut_slice();
+    let dq = sample.dq.as_mut_slice();
+    let tau = sample.tau.as_mut_slice();
     for (k, slot) in slots.iter().enumerate() {
         let rest = &body[at..];
-        at += match *slot {
-            Slot::Skip => memchr::memchr(b',', rest).unwrap_or(rest.len()),
-            Slot::T => finite_prefix(rest, &mut t)?,
-            Slot::Q(j) => finite_prefix(rest, &mut sample.q[j])?,
-            Slot::Dq(j) => finite_prefix(rest, &mut sample.dq[j])?,
-            Slot::Tau(j) => finite_prefix(rest, &mut sample.tau[j])?,
+        // one call of the number reader whatever the slot
+        let dst = match *slot {
+            Slot::Skip => None,
+            Slot::T => Some(&mut t),
+            Slot::Q(j) => Some(q.get_mut(j)?),
+            Slot::Dq(j) => Some(dq.get_mut(j)?),
+            Slot::Tau(j) => Some(tau.get_mut(j)?),
+        };
+        at += match dst {
+            Some(v) => finite_prefix(rest, v)?,
+            None => memchr::memchr(b',', rest).unwrap_or(rest.len()),
         };
         // the field ends at a comma, the last one at the line's end (or at the '\r' of a CRLF
         // one, which `Place::number` trims)

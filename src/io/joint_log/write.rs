@@ -45,7 +45,9 @@ impl RoundTrip {
         match self.fast(&mut zmij::Buffer::new()) {
             Some((a, b)) => {
                 out.push_str(a);
-                out.push_str(b);
+                if !b.is_empty() {
+                    out.push_str(b);
+                }
             }
             None => {
                 let _ = std::fmt::Write::write_fmt(out, format_args!("{}", StdText(self.0)));
