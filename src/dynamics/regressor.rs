@@ -324,20 +324,32 @@ struct Run {
 }
 
 impl Run {
-    /// `dst[place + i·stride] += f(src[c + i])`.
+    /// `op(dst[place + i·stride], src[c + i])` for each i.
     #[inline(always)]
-    fn add(&self, dst: &mut [f64], src: &[f64; PARAMS_PER_BODY], f: impl Fn(f64) -> f64) {
+    fn apply(&self, dst: &mut [f64], src: &[f64; PARAMS_PER_BODY], op: impl Fn(&mut f64, f64)) {
         let src = &src[self.c..self.c + self.len];
         if self.stride == 1 {
             for (d, &x) in dst[self.place..self.place + self.len].iter_mut().zip(src) {
-                *d += f(x);
+                op(d, x);
             }
         } else {
             let dst = dst[self.place..].iter_mut().step_by(self.stride);
             for (d, &x) in dst.zip(src) {
-                *d += f(x);
+                op(d, x);
             }
         }
+    }
+}
+
+/// `*d += x`, or, where `d` is known to be the reset `+0` (its first write), `*d = x + 0`: the
+/// same bits (`0 + x` is `x + 0`, a −0 made +0 either way) without reading `d` or resetting
+/// it first.
+#[inline(always)]
+fn accumulate(first: bool, d: &mut f64, x: f64) {
+    if first {
+        *d = x + 0.0;
+    } else {
+        *d += x;
     }
 }
 
@@ -456,6 +468,13 @@ pub struct MappedLayout {
     len: usize,
     /// The entries that can be non-zero (sorted): what the sparse reset zeroes.
     reset: Vec<usize>,
+    /// Whether no place is written by two pairs (no mimic follower shares a row, no θ column
+    /// spans bodies): each pair's write is then the entry's first, made without a reset, and
+    /// only `rest` is reset.
+    unique: bool,
+    /// With `unique`: the places no pair writes (the joint parameters', and the ones nothing
+    /// can touch), what is reset.
+    rest: Vec<usize>,
     /// Per row: its range of places (a row layout; empty for the column-major one).
     rows: Vec<(usize, usize)>,
 }
@@ -680,9 +699,23 @@ impl MappedMomentumRegressors {
                 Some(t) => place(k, t),
             })
             .collect::<Vec<_>>();
+        let mut by_pairs = reset.clone();
+        by_pairs.sort_unstable();
+        let unique = by_pairs.windows(2).all(|w| w[0] != w[1]);
         reset.extend(joints.iter().flatten().filter(|&&i| i != OFFSET));
         reset.sort_unstable();
         reset.dedup();
+        // in a row layout every place is reset (a column nothing touches stays zero); in the
+        // column-major one the entries that can be non-zero
+        let all: Vec<usize> = if rows.is_empty() {
+            reset.clone()
+        } else {
+            (0..len).collect()
+        };
+        let rest = all
+            .into_iter()
+            .filter(|i| by_pairs.binary_search(i).is_err())
+            .collect();
         MappedLayout {
             pair_stores,
             pair_runs,
@@ -691,6 +724,8 @@ impl MappedMomentumRegressors {
             joints,
             len,
             reset,
+            unique,
+            rest,
             rows,
         }
     }
@@ -820,14 +855,14 @@ impl MappedMomentumRegressors {
         );
         self.prepare(model, ws, q, qd, yp_offset, yb_offset);
         let lay = &self.col_major;
-        if sparse {
-            for &i in &lay.reset {
+        if !sparse {
+            ypt.fill(0.0);
+            ybt.fill(0.0);
+        } else {
+            for &i in if lay.unique { &lay.rest } else { &lay.reset } {
                 ypt[i] = 0.0;
                 ybt[i] = 0.0;
             }
-        } else {
-            ypt.fill(0.0);
-            ybt.fill(0.0);
         }
         self.write(model, ws, lay, qd, ypt, yp_offset, ybt, yb_offset);
     }
@@ -860,8 +895,15 @@ impl MappedMomentumRegressors {
             layout.len
         );
         self.prepare(model, ws, q, qd, yp_offset, yb_offset);
-        yp.fill(0.0);
-        yb.fill(0.0);
+        if layout.unique {
+            for &i in &layout.rest {
+                yp[i] = 0.0;
+                yb[i] = 0.0;
+            }
+        } else {
+            yp.fill(0.0);
+            yb.fill(0.0);
+        }
         self.write(model, ws, layout, qd, yp, yp_offset, yb, yb_offset);
     }
 
@@ -939,15 +981,15 @@ impl MappedMomentumRegressors {
             if stores.is_empty() {
                 continue;
             }
-            let (r, mult) = (pair.row, pair.mult);
+            let (r, mult, first) = (pair.row, pair.mult, lay.unique);
             let mut put = |place: u32, vp: f64, vb: f64| {
                 let (vp, vb) = (mult * vp, mult * vb);
                 if place == OFFSET_PLACE {
                     yp_offset[r] += vp;
                     yb_offset[r] += vb;
                 } else {
-                    ypt[place as usize] += vp;
-                    ybt[place as usize] += vb;
+                    accumulate(first, &mut ypt[place as usize], vp);
+                    accumulate(first, &mut ybt[place as usize], vb);
                 }
             };
             if pair.unit_rows {
@@ -956,12 +998,19 @@ impl MappedMomentumRegressors {
                 // term leaves the sums, reset to +0, as they are: the same bits); `1·x` is x
                 let (ra, rz) = lay.pair_runs[pi];
                 for run in &lay.runs[ra..rz] {
-                    if self.unit_mult {
-                        run.add(ypt, &rp, |x| x);
-                        run.add(ybt, &rb, |x| x);
-                    } else {
-                        run.add(ypt, &rp, |x| mult * x);
-                        run.add(ybt, &rb, |x| mult * x);
+                    match (self.unit_mult, first) {
+                        (true, true) => {
+                            run.apply(ypt, &rp, |d, x| *d = x + 0.0);
+                            run.apply(ybt, &rb, |d, x| *d = x + 0.0);
+                        }
+                        (true, false) => {
+                            run.apply(ypt, &rp, |d, x| *d += x);
+                            run.apply(ybt, &rb, |d, x| *d += x);
+                        }
+                        _ => {
+                            run.apply(ypt, &rp, |d, x| accumulate(first, d, mult * x));
+                            run.apply(ybt, &rb, |d, x| accumulate(first, d, mult * x));
+                        }
                     }
                 }
             } else if pair.by_rows {
