@@ -289,8 +289,8 @@ impl ObserverEstimator {
 
 /// `each(j, y0[j] + Σ_c Y[j, c]·θ[c])` for every row `j` in order, `Y` column-major with
 /// `y0.len()` rows: each row summed as `((y0 + Y[j,0]·θ0) + Y[j,1]·θ1) + …`, the row-by-row
-/// product's operations in its order (the same numbers bit for bit), but over blocks of 4, 2
-/// and 1 rows walked by columns, so that `Y` is read contiguously and a block's rows go through
+/// product's operations in its order (the same numbers bit for bit), but over blocks of 4 rows
+/// and one of the 1 to 3 left, walked by columns, so that `Y` is read contiguously and a block's rows go through
 /// the vector unit together (the tick runs three or four of these over the 7 × 70 `Y_f`).
 #[inline]
 fn affine_rows(y: &[f64], y0: &[f64], theta: &[f64], mut each: impl FnMut(usize, f64)) {
@@ -362,16 +362,14 @@ fn affine_rows_many_portable<const K: usize>(
     let mut j0 = 0;
     while j0 < n {
         let left = n - j0;
-        if left >= 4 {
-            affine_block::<4, K>(y, y0, thetas, j0, &mut each);
-            j0 += 4;
-        } else if left >= 2 {
-            affine_block::<2, K>(y, y0, thetas, j0, &mut each);
-            j0 += 2;
-        } else {
-            affine_block::<1, K>(y, y0, thetas, j0, &mut each);
-            j0 += 1;
+        // blocks of 4 rows, then the 1 to 3 left in one block (7 joints: 2 passes, not 3)
+        match left {
+            4.. => affine_block::<4, K>(y, y0, thetas, j0, &mut each),
+            3 => affine_block::<3, K>(y, y0, thetas, j0, &mut each),
+            2 => affine_block::<2, K>(y, y0, thetas, j0, &mut each),
+            _ => affine_block::<1, K>(y, y0, thetas, j0, &mut each),
         }
+        j0 += left.min(4);
     }
 }
 
