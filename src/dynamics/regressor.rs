@@ -327,6 +327,11 @@ impl Run {
     /// `op(dst[place + i·stride], src[c + i])` for each i.
     #[inline(always)]
     fn apply(&self, dst: &mut [f64], src: &[f64; PARAMS_PER_BODY], op: impl Fn(&mut f64, f64)) {
+        if self.len == 1 {
+            // a lone value (a base map's unit entries are mostly scattered): no slices
+            op(&mut dst[self.place], src[self.c]);
+            return;
+        }
         let src = &src[self.c..self.c + self.len];
         if self.stride == 1 {
             for (d, &x) in dst[self.place..self.place + self.len].iter_mut().zip(src) {
