@@ -332,7 +332,10 @@ fn planar<const I: usize, const J: usize>(v: &[f64; 3], c: f64, s: f64) -> [f64;
 
 /// `R·S·Rᵀ` for `S` symmetric and `R` the rotation in the plane `(i, j)` about `k`: the `k`
 /// diagonal entry stays, the `(i, k)`, `(j, k)` pair turns like a vector, and the `(i, j)` block
-/// turns at twice the angle.
+/// turns at twice the angle. In the double-angle form (`cos 2θ = c² − s²`, `sin 2θ = 2cs`) the
+/// block's traceless part `(d, S_ij)`, `d = (S_ii − S_jj)/2`, turns like a vector and the trace
+/// stays: `S_ii' = S_ii + e`, `S_jj' = S_jj − e` with `e = cos 2θ·d − sin 2θ·S_ij − d`
+/// (8 products, not 12).
 #[inline(always)]
 fn planar_sym<const I: usize, const J: usize, const K: usize>(
     m: &Matrix3<f64>,
@@ -341,12 +344,14 @@ fn planar_sym<const I: usize, const J: usize, const K: usize>(
 ) -> Matrix3<f64> {
     let (ii, jj, ij) = (m[(I, I)], m[(J, J)], m[(I, J)]);
     let (ik, jk) = (m[(I, K)], m[(J, K)]);
-    let (cc, ss, cs) = (c * c, s * s, c * s);
+    let (c2, s2) = (c * c - s * s, 2.0 * c * s);
+    let d = 0.5 * (ii - jj);
+    let e = c2 * d - s2 * ij - d;
     let mut out = Matrix3::zeros();
-    out[(I, I)] = cc * ii - 2.0 * cs * ij + ss * jj;
-    out[(J, J)] = ss * ii + 2.0 * cs * ij + cc * jj;
+    out[(I, I)] = ii + e;
+    out[(J, J)] = jj - e;
     out[(K, K)] = m[(K, K)];
-    let oij = cs * (ii - jj) + (cc - ss) * ij;
+    let oij = s2 * d + c2 * ij;
     let oik = c * ik - s * jk;
     let ojk = s * ik + c * jk;
     out[(I, J)] = oij;

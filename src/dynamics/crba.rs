@@ -63,26 +63,6 @@ fn add_transformed(base: &SpatialInertia, ic: &SpatialInertia, x: &AlignedPose) 
     }
 }
 
-/// `S·f` for the joint axis of an aligned body (one component for `±e_k`).
-#[inline(always)]
-fn s_dot(a: &AlignedBody, f: &(V3, V3)) -> f64 {
-    match a.axis_kind {
-        AxisKind::X => a.axis.x * pick(a.kind, f, 0),
-        AxisKind::Y => a.axis.y * pick(a.kind, f, 1),
-        AxisKind::Z => a.axis.z * pick(a.kind, f, 2),
-        AxisKind::General => (0..3).map(|k| a.axis[k] * pick(a.kind, f, k)).sum(),
-    }
-}
-
-/// Component `k` of the angular (revolute) or linear (prismatic) part of `f`.
-#[inline(always)]
-fn pick(kind: JointKind, f: &(V3, V3), k: usize) -> f64 {
-    match kind {
-        JointKind::Revolute => f.1[k],
-        JointKind::Prismatic => f.0[k],
-    }
-}
-
 /// The joint motion `S·x` of an aligned body as `(linear, angular)`.
 #[inline(always)]
 fn subspace(a: &AlignedBody, x: f64) -> (V3, V3) {
@@ -233,8 +213,8 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         } else {
             &ai.inertia
         };
-        let f = inertia_times_axis(ici, ai, ai.multiplier);
-        ms[ai.coord * n + ai.coord] += ai.multiplier * s_dot(ai, &f);
+        let (f, diag) = inertia_times_axis(ici, ai, ai.multiplier);
+        ms[ai.coord * n + ai.coord] += diag;
         let Some(p) = ai.parent else { continue };
         forces[i] = Force::new(f.0.into(), f.1.into());
         let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
@@ -282,9 +262,11 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
 }
 
 /// `I·(S·x)` for an aligned body's joint axis `a`: `(a × h, I·a)·x` for a revolute joint,
-/// `(m·a, h × a)·x` for a prismatic one, reading one column for `a = ±e_k`.
+/// `(m·a, h × a)·x` for a prismatic one, reading one column for `a = ±e_k`; and the diagonal
+/// entry `(S·x)ᵀ I (S·x)`, for `a = ±e_k` the column's `k` entry times `a_k·x` (where the
+/// column is read, not dispatched again on the axis).
 #[inline(always)]
-fn inertia_times_axis(i: &SpatialInertia, b: &AlignedBody, x: f64) -> (V3, V3) {
+fn inertia_times_axis(i: &SpatialInertia, b: &AlignedBody, x: f64) -> ((V3, V3), f64) {
     let a = &b.axis;
     let h = &i.h;
     match b.kind {
@@ -292,19 +274,28 @@ fn inertia_times_axis(i: &SpatialInertia, b: &AlignedBody, x: f64) -> (V3, V3) {
         JointKind::Revolute => match b.axis_kind {
             AxisKind::X => {
                 let ax = a.x * x;
-                ([0.0, -ax * h.z, ax * h.y], v3(&(i.inertia.column(0) * ax)))
+                let w = v3(&(i.inertia.column(0) * ax));
+                (([0.0, -ax * h.z, ax * h.y], w), ax * w[0])
             }
             AxisKind::Y => {
                 let ay = a.y * x;
-                ([ay * h.z, 0.0, -ay * h.x], v3(&(i.inertia.column(1) * ay)))
+                let w = v3(&(i.inertia.column(1) * ay));
+                (([ay * h.z, 0.0, -ay * h.x], w), ay * w[1])
             }
             AxisKind::Z => {
                 let az = a.z * x;
-                ([-az * h.y, az * h.x, 0.0], v3(&(i.inertia.column(2) * az)))
+                let w = v3(&(i.inertia.column(2) * az));
+                (([-az * h.y, az * h.x, 0.0], w), az * w[2])
             }
-            AxisKind::General => (v3(&(a.cross(h) * x)), v3(&(i.inertia * a * x))),
+            AxisKind::General => {
+                let w = i.inertia * a * x;
+                ((v3(&(a.cross(h) * x)), v3(&w)), x * a.dot(&w))
+            }
         },
-        JointKind::Prismatic => (v3(&(a * (i.mass * x))), v3(&(h.cross(a) * x))),
+        JointKind::Prismatic => {
+            let l = a * (i.mass * x);
+            ((v3(&l), v3(&(h.cross(a) * x))), x * a.dot(&l))
+        }
     }
 }
 
