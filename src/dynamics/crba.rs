@@ -88,8 +88,10 @@ fn cross3(a: &V3, b: &V3) -> V3 {
 }
 
 /// One level of the CRBA's force pass: the columns of a subtree (body `i` and its descendants,
-/// their forces in `i`'s frame) and where their entries in the parent's row go.
-struct Columns<'a> {
+/// their forces in `i`'s frame) and where their entries in the parent's row go. `ONCE`: every
+/// entry of `M` off the diagonal is reached at most once (no mimic follower shares a
+/// coordinate), so it is stored, not added to.
+struct Columns<'a, const ONCE: bool> {
     /// The subtree's bodies (for their coordinates) and their column forces.
     bodies: &'a [AlignedBody],
     forces: &'a mut [Force],
@@ -99,13 +101,18 @@ struct Columns<'a> {
     parent_coord: usize,
 }
 
-impl Columns<'_> {
+impl<const ONCE: bool> Columns<'_, ONCE> {
     /// `M[p, k] = M[k, p] += v_k` for the subtree's columns `k`.
     #[inline(always)]
     fn add(&mut self, k: usize, v: f64) {
         let (n, cp, ck) = (self.n, self.parent_coord, self.bodies[k].coord);
-        self.m[ck * n + cp] += v;
-        self.m[cp * n + ck] += v;
+        if ONCE {
+            self.m[ck * n + cp] = v;
+            self.m[cp * n + ck] = v;
+        } else {
+            self.m[ck * n + cp] += v;
+            self.m[cp * n + ck] += v;
+        }
     }
 
     /// Carries every column force across the joint into the parent's frame,
@@ -205,7 +212,33 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
     let forces = &mut ws.f[..nb];
     let ms = m.as_mut_slice();
     ms.fill(0.0);
-    for i in (0..nb).rev() {
+    // a body per coordinate: each pair (ancestor, descendant) of coordinates is one pair of
+    // bodies, met once in the pass
+    if nb == n {
+        force_pass::<true>(aligned, q, sc, ic, forces, ms);
+    } else {
+        force_pass::<false>(aligned, q, sc, ic, forces, ms);
+    }
+    for (k, c) in model.coords.iter().enumerate() {
+        if let Some(ia) = c.armature {
+            m[(k, k)] += ia;
+        }
+    }
+}
+
+/// The pass of [`mass_matrix`] over the bodies from the leaves up, into `ms` (`M` column-major,
+/// zeroed).
+#[inline(always)]
+fn force_pass<const ONCE: bool>(
+    aligned: &[AlignedBody],
+    q: &[f64],
+    sc: &[(f64, f64)],
+    ic: &mut [SpatialInertia],
+    forces: &mut [Force],
+    ms: &mut [f64],
+) {
+    let n = q.len();
+    for i in (0..aligned.len()).rev() {
         let ai = &aligned[i];
         let (head, tail) = ic.split_at_mut(i); // p < i
         let ici = if ai.parent.is_some() && ai.subtree_end > i + 1 {
@@ -220,7 +253,7 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
         let x = AlignedPose::at(ai, ai.multiplier * q[ai.coord] + ai.offset, sc[i]);
         let sub = i..ai.subtree_end;
         let ap = &aligned[p];
-        let mut cols = Columns {
+        let mut cols = Columns::<ONCE> {
             bodies: &aligned[sub.clone()],
             forces: &mut forces[sub.clone()],
             m: &mut *ms,
@@ -252,11 +285,6 @@ pub fn mass_matrix(model: &Model, ws: &mut Workspace, q: &[f64], m: &mut DMatrix
             JointRotation::Y { c, s } => cols.carry(|v| JointRotation::Y { c, s }.apply(v), t, ap),
             JointRotation::Z { c, s } => cols.carry(|v| JointRotation::Z { c, s }.apply(v), t, ap),
             JointRotation::General(_) => cols.carry(|v| x.rot.apply(v), t, ap),
-        }
-    }
-    for (k, c) in model.coords.iter().enumerate() {
-        if let Some(ia) = c.armature {
-            m[(k, k)] += ia;
         }
     }
 }
