@@ -1307,19 +1307,7 @@ mod tests {
     /// none.
     #[test]
     fn flat_full_parameters_are_to_full_bit_for_bit() {
-        use crate::model::{BuildOptions, Model};
-        let urdf = r#"<robot name="two">
-          <link name="base"/>
-          <link name="a"><inertial><origin xyz="0 0 -0.3"/><mass value="1.5"/>
-            <inertia ixx="0.02" iyy="0.02" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
-          <link name="b"><inertial><origin xyz="0 0 -0.2"/><mass value="0.7"/>
-            <inertia ixx="0.01" iyy="0.01" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
-          <joint name="j1" type="continuous"><parent link="base"/><child link="a"/>
-            <axis xyz="1 0 0"/></joint>
-          <joint name="j2" type="continuous"><parent link="a"/><child link="b"/>
-            <origin xyz="0 0 -0.6"/><axis xyz="1 0 0"/></joint>
-        </robot>"#;
-        let model = Model::from_urdf_str(urdf, "two.urdf", &BuildOptions::default()).unwrap();
+        let model = crate::observer::observer_estimator::tests::two_link();
         let maps = [ParamMap::inertial(&model), ParamMap::friction(&model)];
         let map = ParamMap::combine(&model, &maps);
         assert!(full_entries(&ParamMap::masses(&model)).is_empty());

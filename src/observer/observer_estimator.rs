@@ -404,13 +404,14 @@ fn affine_block<const B: usize, const K: usize>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::dynamics::params::ParamMap;
     use crate::model::{BuildOptions, Model};
     use crate::observer::dob::{MomentumObserver, TorqueObserver};
 
-    fn two_link() -> Model {
+    /// A planar two-link arm (also used by `adapt`'s tests).
+    pub(crate) fn two_link() -> Model {
         let urdf = r#"<robot name="two">
           <link name="base"/>
           <link name="a"><inertial><origin xyz="0 0 -0.3"/><mass value="1.5"/>

@@ -223,13 +223,7 @@ impl<R: Read> JointLogReader<R> {
                 if self.prev_t.is_none_or(|previous| t > previous) {
                     self.src.consume_row(end, line_end);
                     self.data_rows += 1;
-                    sample.has_dq = self.layout.dq.is_some();
-                    sample.t = t;
-                    self.prev_t = Some(t);
-                    #[cfg(test)]
-                    {
-                        self.one_pass += 1;
-                    }
+                    self.accept_one_pass(sample, t);
                     return Ok(true);
                 }
             }
@@ -257,13 +251,7 @@ impl<R: Read> JointLogReader<R> {
                 if row.line_end || !self.streamed {
                     if let Some(t) = read_fields(body, &self.slots, sample) {
                         if self.prev_t.is_none_or(|previous| t > previous) {
-                            sample.has_dq = self.layout.dq.is_some();
-                            sample.t = t;
-                            self.prev_t = Some(t);
-                            #[cfg(test)]
-                            {
-                                self.one_pass += 1;
-                            }
+                            self.accept_one_pass(sample, t);
                             return Ok(true);
                         }
                     }
@@ -339,6 +327,19 @@ impl<R: Read> JointLogReader<R> {
         sample.t = t;
         self.prev_t = Some(t);
         Ok(true)
+    }
+
+    /// A row that [`read_fields`] took whole, at time `t` (after the previous row's): `sample`
+    /// holds its values; the reader's time and counters follow it.
+    #[inline(always)]
+    fn accept_one_pass(&mut self, sample: &mut Sample, t: f64) {
+        sample.has_dq = self.layout.dq.is_some();
+        sample.t = t;
+        self.prev_t = Some(t);
+        #[cfg(test)]
+        {
+            self.one_pass += 1;
+        }
     }
 
     /// Reads every remaining row (for the commands that need the whole log, like `identify`).
